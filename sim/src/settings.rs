@@ -1,0 +1,31 @@
+//! Simulator settings that shape a demonstration; stored in every `dataset.json`.
+
+use serde::{Deserialize, Serialize};
+
+/// Defaults are LANRO's as the paper's authors used it (SPEC §4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimSettings {
+    /// Physics rate (500 Hz).
+    pub physics_hz: u32,
+    /// Physics steps per control step (20, so control runs at 25 Hz).
+    pub substeps: u32,
+    /// Largest end-effector move per control step and axis, metres (0.04).
+    pub max_step_m: f32,
+    /// Rendered side before downsampling to the dataset's image size (84).
+    pub render_size: u32,
+    /// Welds a grasped object to the hand. Off by default; every result reports it.
+    pub grasp_assist: bool,
+}
+
+impl Default for SimSettings {
+    fn default() -> Self {
+        Self {
+            physics_hz: 500,
+            substeps: 20,
+            max_step_m: 0.04,
+            render_size: 84,
+            grasp_assist: false,
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! mmvae-trainer: candle models, losses and the training loop that export mmvae model files.

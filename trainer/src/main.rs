@@ -1,0 +1,33 @@
+//! The `mmvae` command line: generate data, train, export, evaluate.
+//!
+//! Each command group lives in its own module under `cli/`; this file only dispatches.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "mmvae",
+    version,
+    about = "Multimodal VAEs for vision-language-action robot manipulation"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Print the model file format version this build reads and writes.
+    FormatVersion,
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Some(Command::FormatVersion) => println!("{}", mmvae_runtime::FORMAT_VERSION),
+        None => println!(
+            "mmvae {}: run `mmvae --help` for the commands",
+            env!("CARGO_PKG_VERSION")
+        ),
+    }
+    Ok(())
+}
