@@ -31,3 +31,49 @@ pub const SMALL_CONFIG_JSON: &str = r#"{
 pub fn small_config() -> ModelConfig {
     ModelConfig::from_json(SMALL_CONFIG_JSON).expect("fixture is valid")
 }
+
+/// The fixture config with another mixing method.
+pub fn config_with(mixing: mmvae_runtime::Mixing) -> ModelConfig {
+    let mut cfg = small_config();
+    cfg.mixing = mixing;
+    cfg
+}
+
+/// A valid model file of the fixture config with seeded random weights.
+pub fn model_bytes(mixing: mmvae_runtime::Mixing, seed: u64) -> Vec<u8> {
+    mmvae_runtime::synth::random_model_bytes(&config_with(mixing), seed)
+}
+
+pub fn model(mixing: mmvae_runtime::Mixing, seed: u64) -> mmvae_runtime::Model {
+    mmvae_runtime::Model::from_safetensors(&model_bytes(mixing, seed)).expect("valid model")
+}
+
+/// A 16x16 RGB test image: a gradient with a bright square.
+pub fn image() -> Vec<u8> {
+    (0..16 * 16 * 3)
+        .map(|i| {
+            let (p, c) = (i / 3, i % 3);
+            let (r, col) = (p / 16, p % 16);
+            if (4..8).contains(&r) && (9..13).contains(&col) {
+                250
+            } else {
+                (r * 8 + col * 4 + c * 20) as u8
+            }
+        })
+        .collect()
+}
+
+/// A 12-step trajectory (x, y, z, gripper) near the fixture's normalisation.
+pub fn trajectory() -> Vec<f32> {
+    (0..12)
+        .flat_map(|t| {
+            let s = t as f32 / 11.0;
+            [
+                0.1 + 0.1 * s,
+                -0.05 * s,
+                0.2 - 0.1 * s,
+                if t < 6 { 1.0 } else { -1.0 },
+            ]
+        })
+        .collect()
+}

@@ -1,0 +1,135 @@
+//! The CNN image encoder: pixels -> (coordinate channels) -> conv + ReLU ... -> head -> fc + ReLU
+//! -> mu, logvar.
+
+use alloc::vec;
+use alloc::vec::Vec;
+
+use super::PAR;
+use crate::config::{ImageConfig, ImageHead};
+use crate::kernels::activations::relu_in_place;
+use crate::kernels::conv::{conv2d, conv2d_scratch};
+use crate::kernels::matmul::linear;
+use crate::kernels::spatial::{coord_channels, hwc_u8_to_chw, spatial_softmax};
+use crate::layers::ImageEncoder;
+
+/// Activations of one image encoding.
+#[derive(Debug, Clone)]
+pub struct ImageBuffers {
+    input: Vec<f32>,   // (C0, S, S): RGB in [0, 1], then the coordinate channels
+    maps: Vec<f32>,    // (2, largest O·side²): ping-pong feature maps
+    head: Vec<f32>,    // (F,): spatial-softmax keypoints
+    hidden: Vec<f32>,  // (H,)
+    scratch: Vec<f32>, // largest conv2d_scratch
+}
+
+impl ImageBuffers {
+    pub fn new(cfg: &ImageConfig, enc: &ImageEncoder) -> Self {
+        let map = enc
+            .convs
+            .iter()
+            .map(|c| c.dims.out * c.dims.out_side() * c.dims.out_side())
+            .max()
+            .unwrap_or(0);
+        let scratch = enc
+            .convs
+            .iter()
+            .map(|c| conv2d_scratch(&c.dims))
+            .max()
+            .unwrap_or(0);
+        ImageBuffers {
+            input: vec![0.0; cfg.in_channels() * cfg.size * cfg.size],
+            maps: vec![0.0; 2 * map],
+            head: vec![0.0; cfg.head_features()],
+            hidden: vec![0.0; cfg.enc_hidden],
+            scratch: vec![0.0; scratch],
+        }
+    }
+
+    pub fn bytes(&self) -> usize {
+        4 * (self.input.len()
+            + self.maps.len()
+            + self.head.len()
+            + self.hidden.len()
+            + self.scratch.len())
+    }
+}
+
+/// `mu`, `logvar (z,)` of `pixels (S, S, channels)` u8 HWC.
+pub fn encode(
+    b: &mut ImageBuffers,
+    enc: &ImageEncoder,
+    cfg: &ImageConfig,
+    pixels: &[u8],
+    mu: &mut [f32],
+    logvar: &mut [f32],
+) {
+    let (s, c) = (cfg.size, cfg.channels);
+    // u8 HWC -> f32 CHW in [0, 1], then x / y coordinate channels
+    hwc_u8_to_chw(&mut b.input, pixels, c, s);
+    if cfg.coord_conv {
+        coord_channels(&mut b.input[c * s * s..], s);
+    }
+    // convolutions + ReLU, alternating between the two halves of `maps`
+    let half = b.maps.len() / 2;
+    let (even, odd) = b.maps.split_at_mut(half);
+    for (i, conv) in enc.convs.iter().enumerate() {
+        let (src, dst): (&[f32], &mut [f32]) = match i {
+            0 => (&b.input, &mut *even),
+            _ if i % 2 == 1 => (&*even, &mut *odd),
+            _ => (&*odd, &mut *even),
+        };
+        conv2d(
+            dst,
+            src,
+            &conv.weight,
+            &conv.bias,
+            PAR,
+            &mut b.scratch,
+            &conv.dims,
+        );
+        let side = conv.dims.out_side();
+        relu_in_place(&mut dst[..conv.dims.out * side * side]);
+    }
+    let last = if enc.convs.len() % 2 == 1 { even } else { odd };
+    // head: the channel-major map itself, or its spatial-softmax keypoints
+    let features: &[f32] = match (enc.head, enc.convs.last()) {
+        (ImageHead::SpatialSoftmax, Some(conv)) => {
+            spatial_softmax(&mut b.head, last, conv.dims.out, conv.dims.out_side());
+            &b.head
+        }
+        _ => last,
+    };
+    // fc + ReLU, then the posterior heads
+    linear(
+        &mut b.hidden,
+        features,
+        &enc.fc.weight,
+        &enc.fc.bias,
+        PAR,
+        1,
+        enc.fc.inp,
+        enc.fc.out,
+    );
+    relu_in_place(&mut b.hidden);
+    let (mu_l, lv_l) = (&enc.mu, &enc.logvar);
+    linear(
+        mu,
+        &b.hidden,
+        &mu_l.weight,
+        &mu_l.bias,
+        PAR,
+        1,
+        mu_l.inp,
+        mu_l.out,
+    );
+    linear(
+        logvar,
+        &b.hidden,
+        &lv_l.weight,
+        &lv_l.bias,
+        PAR,
+        1,
+        lv_l.inp,
+        lv_l.out,
+    );
+}

@@ -1,0 +1,192 @@
+//! Post-LN transformer encoder and decoder stacks (torch's `nn.Transformer{Encoder,Decoder}Layer`,
+//! `norm_first=False`, exact GELU, eps 1e-5, no dropout).
+
+use alloc::vec;
+use alloc::vec::Vec;
+
+use super::PAR;
+use crate::kernels::activations::gelu_in_place;
+use crate::kernels::attention::{attention, attention_scratch};
+use crate::kernels::layer_norm::layer_norm;
+use crate::kernels::matmul::linear;
+use crate::layers::{
+    Attention, Decoder, DecoderLayer, Encoder, EncoderLayer, LayerNorm, Linear, Width,
+};
+
+/// Activations of one transformer pass; sized for the longest sequence and widest model.
+#[derive(Debug, Clone)]
+pub struct TransformerBuffers {
+    x: Vec<f32>,       // (rows, d): the running activations
+    q: Vec<f32>,       // (rows, d)
+    k: Vec<f32>,       // (rows, d)
+    v: Vec<f32>,       // (rows, d)
+    a: Vec<f32>,       // (rows, d): concatenated heads, before o_proj
+    s: Vec<f32>,       // (rows, d): sublayer output, then plus the residual
+    h: Vec<f32>,       // (rows, ff): feed-forward hidden
+    mem: Vec<f32>,     // (d,): decoder memory latent_proj(z); encoder mean-pooled output
+    mem_v: Vec<f32>,   // (d,): v_proj(mem)
+    cross: Vec<f32>,   // (d,): o_proj(v_proj(mem)), the cross-attention output of every query
+    scratch: Vec<f32>, // attention_scratch(rows, rows)
+}
+
+impl TransformerBuffers {
+    pub fn new(rows: usize, d: usize, ff: usize) -> Self {
+        let act = || vec![0.0; rows * d];
+        TransformerBuffers {
+            x: act(),
+            q: act(),
+            k: act(),
+            v: act(),
+            a: act(),
+            s: act(),
+            h: vec![0.0; rows * ff],
+            mem: vec![0.0; d],
+            mem_v: vec![0.0; d],
+            cross: vec![0.0; d],
+            scratch: vec![0.0; attention_scratch(rows, rows)],
+        }
+    }
+
+    pub fn bytes(&self) -> usize {
+        let floats = [
+            &self.x,
+            &self.q,
+            &self.k,
+            &self.v,
+            &self.a,
+            &self.s,
+            &self.h,
+            &self.mem,
+            &self.mem_v,
+            &self.cross,
+            &self.scratch,
+        ]
+        .iter()
+        .map(|b| b.len())
+        .sum::<usize>();
+        floats * 4
+    }
+
+    /// The input rows of the first layer: `(rows, d)`.
+    pub fn input(&mut self) -> &mut [f32] {
+        &mut self.x
+    }
+}
+
+fn apply(out: &mut [f32], x: &[f32], l: &Linear, rows: usize) {
+    linear(out, x, &l.weight, &l.bias, PAR, rows, l.inp, l.out);
+}
+
+/// `s = o_proj(attention(q_proj(x), k_proj(x), v_proj(x)))` over `rows` queries and keys.
+fn self_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, w: Width) {
+    apply(&mut b.q, &b.x, &att.q, rows);
+    apply(&mut b.k, &b.x, &att.k, rows);
+    apply(&mut b.v, &b.x, &att.v, rows);
+    attention(
+        &mut b.a,
+        &b.q,
+        &b.k,
+        &b.v,
+        PAR,
+        &mut b.scratch,
+        rows,
+        rows,
+        w.d,
+        w.heads,
+    );
+    apply(&mut b.s, &b.a, &att.o, rows);
+}
+
+/// Cross-attention on a one-token memory: the softmax over a single key is exactly 1, so every
+/// query receives `o_proj(v_proj(mem))` and the q / k projections cannot change the result.
+fn cross_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, d: usize) {
+    apply(&mut b.mem_v, &b.mem, &att.v, 1);
+    apply(&mut b.cross, &b.mem_v, &att.o, 1);
+    for row in b.s[..rows * d].chunks_exact_mut(d) {
+        row.copy_from_slice(&b.cross);
+    }
+}
+
+/// `s = linear2(gelu(linear1(x)))`.
+fn feed_forward(b: &mut TransformerBuffers, l1: &Linear, l2: &Linear, rows: usize) {
+    apply(&mut b.h, &b.x, l1, rows);
+    gelu_in_place(&mut b.h[..rows * l1.out]);
+    apply(&mut b.s, &b.h, l2, rows);
+}
+
+/// `x = norm(x + s)`.
+fn add_and_norm(b: &mut TransformerBuffers, norm: &LayerNorm, rows: usize, d: usize) {
+    for (s, x) in b.s[..rows * d].iter_mut().zip(&b.x) {
+        *s += x;
+    }
+    layer_norm(&mut b.x, &b.s, &norm.weight, &norm.bias, rows, d);
+}
+
+fn encoder_layer(b: &mut TransformerBuffers, l: &EncoderLayer, rows: usize, w: Width) {
+    // x = norm1(x + SA(x))
+    self_attention(b, &l.self_attn, rows, w);
+    add_and_norm(b, &l.norm1, rows, w.d);
+    // x = norm2(x + FF(x))
+    feed_forward(b, &l.linear1, &l.linear2, rows);
+    add_and_norm(b, &l.norm2, rows, w.d);
+}
+
+fn decoder_layer(b: &mut TransformerBuffers, l: &DecoderLayer, rows: usize, w: Width) {
+    // x = norm1(x + SA(x))
+    self_attention(b, &l.self_attn, rows, w);
+    add_and_norm(b, &l.norm1, rows, w.d);
+    // x = norm2(x + CA(x, mem))
+    cross_attention(b, &l.cross_attn, rows, w.d);
+    add_and_norm(b, &l.norm2, rows, w.d);
+    // x = norm3(x + FF(x))
+    feed_forward(b, &l.linear1, &l.linear2, rows);
+    add_and_norm(b, &l.norm3, rows, w.d);
+}
+
+/// `mu`, `logvar (z,)` of the `len` valid rows already in [`TransformerBuffers::input`].
+///
+/// Padded positions are masked as keys and excluded from the mean, and every other step works
+/// row by row, so they cannot change the result: only the `len` valid rows are computed.
+pub fn encode(
+    b: &mut TransformerBuffers,
+    enc: &Encoder,
+    len: usize,
+    mu: &mut [f32],
+    logvar: &mut [f32],
+) {
+    let d = enc.width.d;
+    for l in &enc.layers {
+        encoder_layer(b, l, len, enc.width);
+    }
+    // mean over the valid rows
+    b.mem[..d].fill(0.0);
+    for row in b.x[..len * d].chunks_exact(d) {
+        for (m, v) in b.mem.iter_mut().zip(row) {
+            *m += v;
+        }
+    }
+    let inv = 1.0 / len as f32;
+    b.mem[..d].iter_mut().for_each(|m| *m *= inv);
+    // posterior heads
+    apply(mu, &b.mem, &enc.mu, 1);
+    apply(logvar, &b.mem, &enc.logvar, 1);
+}
+
+/// `out (rows, n)` = the decoder's outputs for latent `z`, queries `pe (rows, d)`.
+pub fn decode(
+    b: &mut TransformerBuffers,
+    dec: &Decoder,
+    z: &[f32],
+    pe: &[f32],
+    rows: usize,
+    out: &mut [f32],
+) {
+    let d = dec.width.d;
+    // memory = one token latent_proj(z); queries = positional encodings
+    apply(&mut b.mem, z, &dec.latent_proj, 1);
+    b.x[..rows * d].copy_from_slice(&pe[..rows * d]);
+    for l in &dec.layers {
+        decoder_layer(b, l, rows, dec.width);
+    }
+    apply(out, &b.x, &dec.output, rows);
+}

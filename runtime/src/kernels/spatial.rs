@@ -1,0 +1,58 @@
+//! Image-plane helpers: pixel decoding, CoordConv channels, and the spatial-softmax head.
+
+use super::activations::softmax_in_place;
+
+/// Coordinate of pixel `i` of `side`, linear from -1 (first) to 1 (last), as `linspace(-1, 1)`.
+pub fn grid_coord(i: usize, side: usize) -> f32 {
+    if side < 2 {
+        return 0.0;
+    }
+    -1.0 + 2.0 * i as f32 / (side - 1) as f32
+}
+
+/// `out (channels, side, side)` in [0, 1] from `pixels (side, side, channels)` u8 HWC.
+pub fn hwc_u8_to_chw(out: &mut [f32], pixels: &[u8], channels: usize, side: usize) {
+    for (p, px) in pixels[..side * side * channels]
+        .chunks_exact(channels)
+        .enumerate()
+    {
+        for (c, &v) in px.iter().enumerate() {
+            out[c * side * side + p] = f32::from(v) / 255.0;
+        }
+    }
+}
+
+/// `out (2, side, side)`: the x coordinate of each column, then the y coordinate of each row.
+pub fn coord_channels(out: &mut [f32], side: usize) {
+    let (xs, ys) = out[..2 * side * side].split_at_mut(side * side);
+    for (r, (xr, yr)) in xs
+        .chunks_exact_mut(side)
+        .zip(ys.chunks_exact_mut(side))
+        .enumerate()
+    {
+        for (c, (x, y)) in xr.iter_mut().zip(yr.iter_mut()).enumerate() {
+            *x = grid_coord(c, side);
+            *y = grid_coord(r, side);
+        }
+    }
+}
+
+/// `out (2·channels,)` = per channel, the expected (x, y) under the softmax of its map.
+///
+/// `maps (channels, side, side)` is turned into those softmax maps in place.
+pub fn spatial_softmax(out: &mut [f32], maps: &mut [f32], channels: usize, side: usize) {
+    let n = side * side;
+    for (c, map) in maps[..channels * n].chunks_exact_mut(n).enumerate() {
+        softmax_in_place(map, n);
+        let (mut ex, mut ey) = (0.0, 0.0);
+        for (r, row) in map.chunks_exact(side).enumerate() {
+            let y = grid_coord(r, side);
+            for (col, &p) in row.iter().enumerate() {
+                ex += p * grid_coord(col, side);
+                ey += p * y;
+            }
+        }
+        out[2 * c] = ex;
+        out[2 * c + 1] = ey;
+    }
+}
