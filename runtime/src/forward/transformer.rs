@@ -103,7 +103,7 @@ fn cross_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, d: 
     apply(&mut b.mem_v, &b.mem, &att.v, 1);
     apply(&mut b.cross, &b.mem_v, &att.o, 1);
     for row in b.s[..rows * d].chunks_exact_mut(d) {
-        row.copy_from_slice(&b.cross);
+        row.copy_from_slice(&b.cross[..d]);
     }
 }
 

@@ -68,7 +68,10 @@ fn faer_gemm(
     (m, k, n): (usize, usize, usize),
 ) {
     use faer::{MatMut, MatRef};
-    let dst = MatMut::from_row_major_slice_with_stride_mut(out, m, n, ld_out);
+    // faer 0.24.4's `from_row_major_slice_with_stride_mut` builds a column-major view (row
+    // stride 1, column stride `row_stride`), which writes out of place and out of bounds; the
+    // transpose of the column-major view is the row-major one.
+    let dst = MatMut::from_column_major_slice_with_stride_mut(out, n, m, ld_out).transpose_mut();
     let a = MatRef::from_row_major_slice_with_stride(lhs.data, m, k, lhs.ld);
     let b = match layout {
         Rhs::Plain => MatRef::from_row_major_slice_with_stride(rhs.data, k, n, rhs.ld),

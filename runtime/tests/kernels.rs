@@ -1,0 +1,295 @@
+//! Every kernel against a naive reference at the `Close` tolerance, on seeded random inputs.
+
+use mmvae_runtime::kernels::activations::{gelu_in_place, softmax_in_place};
+use mmvae_runtime::kernels::attention::{attention, attention_scratch};
+use mmvae_runtime::kernels::conv::{conv2d, conv2d_scratch, ConvDims};
+use mmvae_runtime::kernels::layer_norm::layer_norm;
+use mmvae_runtime::kernels::matmul::{gemm, linear, Accum, Rhs, Strided};
+use mmvae_runtime::kernels::positional::positional_encoding;
+use mmvae_runtime::kernels::spatial::spatial_softmax;
+use mmvae_runtime::kernels::Par;
+use mmvae_runtime::rng::Rng;
+use mmvae_runtime::tolerance::{close_enough, Tolerance};
+
+fn random(n: usize, seed: u64) -> Vec<f32> {
+    let mut rng = Rng::new(seed);
+    (0..n).map(|_| (2.0 * rng.uniform() - 1.0) as f32).collect()
+}
+
+fn check(name: &str, got: &[f32], reference: &[f32]) {
+    close_enough(name, got, reference, Tolerance::Close).unwrap();
+}
+
+/// `(m, n)` of `lhs (m, k) @ rhs`, rhs read through `b(p, j)`, in f64.
+fn naive_product(
+    a: &[f32],
+    lda: usize,
+    b: impl Fn(usize, usize) -> f32,
+    m: usize,
+    k: usize,
+    n: usize,
+) -> Vec<f32> {
+    let mut out = vec![0.0; m * n];
+    for i in 0..m {
+        for j in 0..n {
+            out[i * n + j] = (0..k)
+                .map(|p| f64::from(a[i * lda + p]) * f64::from(b(p, j)))
+                .sum::<f64>() as f32;
+        }
+    }
+    out
+}
+
+#[test]
+fn gemm_matches_the_naive_product_for_both_layouts_and_strides() {
+    for &(m, k, n) in &[
+        (1, 1, 1),
+        (3, 5, 2),
+        (17, 33, 9),
+        (64, 32, 100),
+        (100, 48, 256),
+    ] {
+        let (ld_a, ld_b) = (k + 3, n.max(k) + 2);
+        let a = random(m * ld_a, 1);
+        let b = random(n.max(k) * ld_b, 2);
+        for layout in [Rhs::Plain, Rhs::Transposed] {
+            let get = |p: usize, j: usize| match layout {
+                Rhs::Plain => b[p * ld_b + j],
+                Rhs::Transposed => b[j * ld_b + p],
+            };
+            let reference = naive_product(&a, ld_a, get, m, k, n);
+            let ld_out = n + 1;
+            let mut out = vec![7.0; m * ld_out];
+            let lhs = Strided { data: &a, ld: ld_a };
+            let rhs = Strided { data: &b, ld: ld_b };
+            gemm(
+                &mut out,
+                ld_out,
+                lhs,
+                rhs,
+                layout,
+                0.5,
+                Accum::Replace,
+                Par::Seq,
+                (m, k, n),
+            );
+            let got: Vec<f32> = out
+                .chunks(ld_out)
+                .flat_map(|r| r[..n].iter().map(|v| 2.0 * v))
+                .collect();
+            check(&format!("gemm {m}x{k}x{n} {layout:?}"), &got, &reference);
+            assert!(
+                out.chunks(ld_out).all(|r| r[n] == 7.0),
+                "gemm wrote past its columns"
+            );
+        }
+    }
+}
+
+#[test]
+fn linear_adds_the_bias_to_x_times_w_transposed() {
+    let (m, k, n) = (5, 7, 3);
+    let (x, w, b) = (random(m * k, 3), random(n * k, 4), random(n, 5));
+    let mut out = vec![0.0; m * n];
+    linear(&mut out, &x, &w, &b, Par::Seq, m, k, n);
+    let mut reference = naive_product(&x, k, |p, j| w[j * k + p], m, k, n);
+    for (i, v) in reference.iter_mut().enumerate() {
+        *v += b[i % n];
+    }
+    check("linear", &out, &reference);
+}
+
+#[test]
+fn layer_norm_rows_have_zero_mean_unit_variance_before_the_affine() {
+    let (rows, d) = (4, 10);
+    let x = random(rows * d, 6);
+    let (w, b) = (random(d, 7), random(d, 8));
+    let mut out = vec![0.0; rows * d];
+    layer_norm(&mut out, &x, &w, &b, rows, d);
+    let reference: Vec<f32> = x
+        .chunks(d)
+        .flat_map(|r| {
+            let mean = r.iter().map(|&v| f64::from(v)).sum::<f64>() / d as f64;
+            let var = r
+                .iter()
+                .map(|&v| (f64::from(v) - mean).powi(2))
+                .sum::<f64>()
+                / d as f64;
+            (0..d).map(move |i| ((f64::from(r[i]) - mean) / (var + 1e-5).sqrt()) as f32)
+        })
+        .enumerate()
+        .map(|(i, v)| v * w[i % d] + b[i % d])
+        .collect();
+    check("layer_norm", &out, &reference);
+}
+
+#[test]
+fn gelu_is_x_times_the_normal_cdf() {
+    let mut x: Vec<f32> = (-40..=40).map(|i| i as f32 * 0.15).collect();
+    let reference: Vec<f32> = x
+        .iter()
+        .map(|&v| (0.5 * f64::from(v) * (1.0 + libm::erf(f64::from(v) / 2f64.sqrt()))) as f32)
+        .collect();
+    gelu_in_place(&mut x);
+    check("gelu", &x, &reference);
+}
+
+#[test]
+fn softmax_of_one_value_is_exactly_one() {
+    let mut x = [123.0f32, 9.0];
+    softmax_in_place(&mut x, 1);
+    assert_eq!(x, [1.0, 9.0]);
+    let mut y = [1.0f32, 2.0, 3.0];
+    softmax_in_place(&mut y, 3);
+    let e: Vec<f32> = [1.0f64, 2.0, 3.0]
+        .iter()
+        .map(|v| v.exp() / (1f64.exp() + 2f64.exp() + 3f64.exp()))
+        .map(|v| v as f32)
+        .collect();
+    check("softmax", &y, &e);
+}
+
+/// Naive multi-head attention over the first `tk` keys, in f64.
+fn naive_attention(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    tq: usize,
+    tk: usize,
+    d: usize,
+    heads: usize,
+) -> Vec<f32> {
+    let dh = d / heads;
+    let mut out = vec![0.0; tq * d];
+    for h in 0..heads {
+        for i in 0..tq {
+            let s: Vec<f64> = (0..tk)
+                .map(|j| {
+                    (0..dh)
+                        .map(|c| {
+                            f64::from(q[i * d + h * dh + c]) * f64::from(k[j * d + h * dh + c])
+                        })
+                        .sum::<f64>()
+                        / (dh as f64).sqrt()
+                })
+                .collect();
+            let max = s.iter().cloned().fold(f64::MIN, f64::max);
+            let e: Vec<f64> = s.iter().map(|x| (x - max).exp()).collect();
+            let sum: f64 = e.iter().sum();
+            for c in 0..dh {
+                out[i * d + h * dh + c] = (0..tk)
+                    .map(|j| e[j] / sum * f64::from(v[j * d + h * dh + c]))
+                    .sum::<f64>() as f32;
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn attention_matches_the_naive_reference_and_ignores_masked_keys() {
+    let (tq, tk, d, heads) = (7, 5, 8, 2);
+    let (q, k, mut v) = (random(tq * d, 9), random(tq * d, 10), random(tq * d, 11));
+    let mut scratch = vec![0.0; attention_scratch(tq, tq)];
+    let mut out = vec![0.0; tq * d];
+    attention(
+        &mut out,
+        &q,
+        &k,
+        &v,
+        Par::Seq,
+        &mut scratch,
+        tq,
+        tk,
+        d,
+        heads,
+    );
+    check(
+        "attention",
+        &out,
+        &naive_attention(&q, &k, &v, tq, tk, d, heads),
+    );
+    // Keys past tk are masked: changing their values changes nothing.
+    v[tk * d..].fill(1e6);
+    let mut again = vec![0.0; tq * d];
+    attention(
+        &mut again,
+        &q,
+        &k,
+        &v,
+        Par::Seq,
+        &mut scratch,
+        tq,
+        tk,
+        d,
+        heads,
+    );
+    assert_eq!(again, out);
+}
+
+#[test]
+fn conv2d_matches_a_direct_convolution() {
+    let dims = ConvDims {
+        channels: 3,
+        side: 9,
+        out: 4,
+        kernel: 4,
+        stride: 2,
+        padding: 1,
+    };
+    let os = dims.out_side();
+    assert_eq!(os, 4);
+    let x = random(3 * 81, 12);
+    let w = random(4 * 3 * 16, 13);
+    let b = random(4, 14);
+    let mut out = vec![0.0; 4 * os * os];
+    let mut scratch = vec![0.0; conv2d_scratch(&dims)];
+    conv2d(&mut out, &x, &w, &b, Par::Seq, &mut scratch, &dims);
+    let mut reference = vec![0.0; 4 * os * os];
+    for o in 0..4 {
+        for oy in 0..os {
+            for ox in 0..os {
+                let mut acc = f64::from(b[o]);
+                for c in 0..3 {
+                    for ki in 0..4 {
+                        for kj in 0..4 {
+                            let (y, xx) = ((oy * 2 + ki) as i64 - 1, (ox * 2 + kj) as i64 - 1);
+                            if (0..9).contains(&y) && (0..9).contains(&xx) {
+                                acc += f64::from(w[((o * 3 + c) * 4 + ki) * 4 + kj])
+                                    * f64::from(x[c * 81 + y as usize * 9 + xx as usize]);
+                            }
+                        }
+                    }
+                }
+                reference[(o * os + oy) * os + ox] = acc as f32;
+            }
+        }
+    }
+    check("conv2d", &out, &reference);
+}
+
+#[test]
+fn spatial_softmax_finds_a_peak() {
+    // One channel, 5x5, a sharp peak at row 1, column 4: expected (x, y) = (1, -0.5).
+    let mut map = vec![0.0; 25];
+    map[5 + 4] = 50.0;
+    let mut out = [0.0; 2];
+    spatial_softmax(&mut out, &mut map, 1, 5);
+    check("spatial_softmax", &out, &[1.0, -0.5]);
+}
+
+#[test]
+fn positional_encoding_follows_the_formula() {
+    let (rows, d) = (100, 6);
+    let mut pe = vec![0.0; rows * d];
+    positional_encoding(&mut pe, rows, d);
+    assert_eq!(&pe[..6], &[0.0, 1.0, 0.0, 1.0, 0.0, 1.0]);
+    let t = 73.0f64;
+    let expected: Vec<f32> = (0..d)
+        .map(|i| {
+            let a = t / 10000f64.powf((i - i % 2) as f64 / d as f64);
+            if i % 2 == 0 { a.sin() } else { a.cos() }.to_owned() as f32
+        })
+        .collect();
+    check("pe[73]", &pe[73 * d..74 * d], &expected);
+}

@@ -1,0 +1,288 @@
+//! `Session` calls: deterministic bits, the documented semantics (masking, mixing), and a clear
+//! error for every wrong input.
+
+mod common;
+
+use mmvae_runtime::{Error, GenerateOptions, Inputs, Mixing, Modality, Model, Session};
+
+const MIXINGS: [Mixing; 3] = [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe];
+const T: usize = 12;
+const Z: usize = 8;
+const WORDS: [u32; 4] = [1, 2, 6, 9]; // move left the soap
+
+fn generate(s: &mut Session, m: &Model, seed: Option<u64>) -> Vec<f32> {
+    let mut out = vec![0.0; T * 4];
+    let opts = GenerateOptions { sample_seed: seed };
+    assert_eq!(
+        s.generate(m, &common::image(), &WORDS, &mut out, &opts),
+        Ok(T)
+    );
+    out
+}
+
+fn encode(s: &mut Session, m: &Model, inputs: &Inputs<'_>) -> (Vec<f32>, Vec<f32>) {
+    let (mut mu, mut var) = (vec![0.0; Z], vec![0.0; Z]);
+    s.encode(m, inputs, &mut mu, &mut var).unwrap();
+    (mu, var)
+}
+
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn same_inputs_same_bits_across_calls_and_sessions() {
+    for mixing in MIXINGS {
+        let m = common::model(mixing, 4);
+        let (mut a, mut b) = (Session::new(&m).unwrap(), Session::new(&m).unwrap());
+        let first = generate(&mut a, &m, None);
+        assert!(first.iter().all(|v| v.is_finite()));
+        for _ in 0..3 {
+            assert_eq!(bits(&generate(&mut a, &m, None)), bits(&first));
+        }
+        assert_eq!(
+            bits(&generate(&mut b, &m, None)),
+            bits(&first),
+            "{mixing:?}"
+        );
+        let traj = common::trajectory();
+        let mut words = ([0u32; 4], [0u32; 4]);
+        let na = a
+            .caption(&m, &traj, T, &common::image(), &mut words.0)
+            .unwrap();
+        let nb = b
+            .caption(&m, &traj, T, &common::image(), &mut words.1)
+            .unwrap();
+        assert_eq!((na, words.0), (nb, words.1));
+        assert!(words.0[..na].iter().all(|&w| (1..10).contains(&w)));
+    }
+}
+
+#[test]
+fn same_seed_same_sample_other_seed_other_sample() {
+    for mixing in MIXINGS {
+        let m = common::model(mixing, 5);
+        let mut s = Session::new(&m).unwrap();
+        let a = generate(&mut s, &m, Some(11));
+        assert_eq!(bits(&generate(&mut s, &m, Some(11))), bits(&a));
+        assert_ne!(bits(&generate(&mut s, &m, Some(12))), bits(&a));
+        assert_ne!(bits(&generate(&mut s, &m, None)), bits(&a));
+    }
+}
+
+#[test]
+fn padded_steps_and_pad_tokens_do_not_change_the_encoding() {
+    let m = common::model(Mixing::Mvae, 6);
+    let mut s = Session::new(&m).unwrap();
+    let mut traj = common::trajectory();
+    let short = Inputs {
+        trajectory: Some((&traj[..5 * 4], 5)),
+        ..Default::default()
+    };
+    let reference = encode(&mut s, &m, &short);
+    traj[5 * 4..].fill(1e6);
+    let padded = Inputs {
+        trajectory: Some((&traj, 5)),
+        ..Default::default()
+    };
+    assert_eq!(encode(&mut s, &m, &padded), reference);
+    let words = |t: &'static [u32]| Inputs {
+        tokens: Some(t),
+        ..Default::default()
+    };
+    assert_eq!(
+        encode(&mut s, &m, &words(&[4, 6])),
+        encode(&mut s, &m, &words(&[4, 6, 0, 0]))
+    );
+    assert_ne!(
+        encode(&mut s, &m, &words(&[4, 6])),
+        encode(&mut s, &m, &words(&[4, 7]))
+    );
+}
+
+#[test]
+fn one_modality_moe_and_mopoe_agree_and_the_prior_shrinks_the_poe() {
+    // Same weights (same seed), only the mixing differs.
+    let models = MIXINGS.map(|mx| common::model(mx, 7));
+    let img = common::image();
+    let only_image = Inputs {
+        image: Some(&img),
+        ..Default::default()
+    };
+    let [poe, moe, mopoe] = [0, 1, 2].map(|i| {
+        let mut s = Session::new(&models[i]).unwrap();
+        encode(&mut s, &models[i], &only_image)
+    });
+    // One expert: both mixtures are that expert.
+    assert_eq!(moe.0, mopoe.0);
+    for j in 0..Z {
+        assert!((moe.1[j] - mopoe.1[j]).abs() <= 1e-6 * moe.1[j].abs().max(1.0));
+        // PoE with the N(0, 1) prior: precision 1 + 1/var, mean shrunk toward 0.
+        let var = 1.0 / (1.0 + 1.0 / moe.1[j]);
+        assert!((poe.1[j] - var).abs() <= 1e-5 * var, "dim {j}");
+        assert!((poe.0[j] - var * moe.0[j] / moe.1[j]).abs() <= 1e-5 * (1.0 + poe.0[j].abs()));
+    }
+}
+
+#[test]
+fn mixture_mean_is_the_average_of_expert_means() {
+    let m = common::model(Mixing::Mmvae, 8);
+    let mut s = Session::new(&m).unwrap();
+    let (img, traj) = (common::image(), common::trajectory());
+    let a = encode(
+        &mut s,
+        &m,
+        &Inputs {
+            image: Some(&img),
+            ..Default::default()
+        },
+    );
+    let b = encode(
+        &mut s,
+        &m,
+        &Inputs {
+            trajectory: Some((&traj, T)),
+            ..Default::default()
+        },
+    );
+    let both = encode(
+        &mut s,
+        &m,
+        &Inputs {
+            image: Some(&img),
+            trajectory: Some((&traj, T)),
+            tokens: None,
+        },
+    );
+    for j in 0..Z {
+        let mean = 0.5 * (a.0[j] + b.0[j]);
+        let var = 0.5 * (a.1[j] + a.0[j] * a.0[j] + b.1[j] + b.0[j] * b.0[j]) - mean * mean;
+        assert!((both.0[j] - mean).abs() < 1e-6);
+        assert!((both.1[j] - var).abs() < 1e-5 * var.max(1.0));
+    }
+}
+
+#[test]
+fn wrong_inputs_name_the_argument() {
+    let m = common::model(Mixing::Mopoe, 9);
+    let mut s = Session::new(&m).unwrap();
+    let (img, traj) = (common::image(), common::trajectory());
+    let opts = GenerateOptions::default();
+    let mut out = vec![0.0; T * 4];
+    let err = |r: Result<usize, Error>| r.unwrap_err();
+    assert_eq!(
+        err(s.generate(&m, &img, &WORDS, &mut out[..10], &opts)),
+        Error::BufferTooSmall {
+            arg: "out",
+            needed: 48,
+            got: 10
+        }
+    );
+    assert!(matches!(
+        err(s.generate(&m, &img[1..], &WORDS, &mut out, &opts)),
+        Error::InvalidInput { arg: "image", .. }
+    ));
+    for bad in [
+        &[][..],
+        &[0, 1][..],
+        &[1, 10][..],
+        &[1, 0, 2][..],
+        &[1, 2, 3, 4, 5][..],
+    ] {
+        assert!(
+            matches!(
+                err(s.generate(&m, &img, bad, &mut out, &opts)),
+                Error::InvalidInput { arg: "tokens", .. }
+            ),
+            "{bad:?}"
+        );
+    }
+    let mut words = [0u32; 4];
+    let mut nan = traj.clone();
+    nan[7] = f32::NAN;
+    assert_eq!(
+        err(s.caption(&m, &nan, T, &img, &mut words)),
+        Error::NonFiniteInput {
+            arg: "trajectory",
+            index: 7
+        }
+    );
+    assert!(matches!(
+        err(s.caption(&m, &traj, 0, &img, &mut words)),
+        Error::InvalidInput { arg: "steps", .. }
+    ));
+    assert!(matches!(
+        err(s.caption(&m, &traj, T + 1, &img, &mut words)),
+        Error::InvalidInput { arg: "steps", .. }
+    ));
+    assert!(matches!(
+        err(s.caption(&m, &traj[..8], 3, &img, &mut words)),
+        Error::BufferTooSmall {
+            arg: "trajectory",
+            needed: 12,
+            got: 8
+        }
+    ));
+    assert!(matches!(
+        err(s.caption(&m, &traj, T, &img, &mut words[..3])),
+        Error::BufferTooSmall {
+            arg: "out_tokens",
+            ..
+        }
+    ));
+    let (mut mu, mut var) = ([0.0; Z], [0.0; Z]);
+    assert_eq!(
+        s.encode(&m, &Inputs::default(), &mut mu, &mut var),
+        Err(Error::MissingInput { arg: "inputs" })
+    );
+    assert!(matches!(
+        s.encode(
+            &m,
+            &Inputs {
+                image: Some(&img),
+                ..Default::default()
+            },
+            &mut mu[..7],
+            &mut var
+        ),
+        Err(Error::BufferTooSmall { arg: "mu", .. })
+    ));
+}
+
+#[test]
+fn absent_modalities_and_other_models_are_refused() {
+    let mut cfg = common::small_config();
+    cfg.language = None;
+    let m = Model::from_safetensors(&mmvae_runtime::synth::random_model_bytes(&cfg, 1)).unwrap();
+    let mut s = Session::new(&m).unwrap();
+    let (img, traj) = (common::image(), common::trajectory());
+    let mut out = vec![0.0; T * 4];
+    let opts = GenerateOptions::default();
+    // No language: the instruction must be empty, and captions are impossible.
+    assert_eq!(s.generate(&m, &img, &[], &mut out, &opts), Ok(T));
+    assert_eq!(
+        s.generate(&m, &img, &[1], &mut out, &opts),
+        Err(Error::ModalityAbsent {
+            modality: Modality::Language
+        })
+    );
+    assert_eq!(
+        s.caption(&m, &traj, T, &img, &mut [0; 4]),
+        Err(Error::ModalityAbsent {
+            modality: Modality::Language
+        })
+    );
+    assert_eq!(
+        s.generate(&m, &[], &[], &mut out, &opts).unwrap_err(),
+        Error::InvalidInput {
+            arg: "image",
+            reason: "needs size * size * channels bytes (HWC)"
+        }
+    );
+    // A session sized for another model.
+    let other = common::model(Mixing::Mvae, 1);
+    assert_eq!(
+        s.generate(&other, &img, &WORDS, &mut out, &opts),
+        Err(Error::ModelMismatch)
+    );
+}
