@@ -135,6 +135,32 @@ fn gelu_is_x_times_the_normal_cdf() {
 }
 
 #[test]
+fn erf_is_within_5e_7_of_the_exact_value() {
+    let mut worst = 0.0f64;
+    for i in -60_000..=60_000 {
+        let x = i as f32 * 1e-4;
+        let err = (f64::from(mmvae_runtime::kernels::activations::erf(x))
+            - libm::erf(f64::from(x)))
+        .abs();
+        worst = worst.max(err);
+    }
+    assert!(worst < 5e-7, "max |error| {worst:e}");
+}
+
+#[test]
+fn exp_is_within_3e_7_relative_of_the_exact_value() {
+    use mmvae_runtime::kernels::activations::exp;
+    assert_eq!(exp(0.0), 1.0);
+    let mut worst = 0.0f64;
+    for i in -86_990..=87_990 {
+        let x = i as f32 * 1e-3;
+        let exact = libm::exp(f64::from(x));
+        worst = worst.max((f64::from(exp(x)) - exact).abs() / exact);
+    }
+    assert!(worst < 3e-7, "max relative error {worst:e}");
+}
+
+#[test]
 fn softmax_of_one_value_is_exactly_one() {
     let mut x = [123.0f32, 9.0];
     softmax_in_place(&mut x, 1);

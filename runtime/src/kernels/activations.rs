@@ -12,21 +12,76 @@ pub fn relu_in_place(x: &mut [f32]) {
 /// Exact GELU, `x · Φ(x) = 0.5 · x · (1 + erf(x / √2))` (torch's `approximate="none"`).
 pub fn gelu_in_place(x: &mut [f32]) {
     for v in x {
-        *v = 0.5 * *v * (1.0 + libm::erff(*v * FRAC_1_SQRT_2));
+        *v = 0.5 * *v * (1.0 + erf(*v * FRAC_1_SQRT_2));
     }
+}
+
+/// erf(x) as the rational `x · P(x²) / Q(x²)` on x clamped to [-4, 4] (Eigen's and XLA's f32
+/// erf; |error| < 5e-7 (a few f32 ulps) against the exact value: the `erf` kernel test).
+///
+/// Branch-free, so the GELU loop vectorises: libm's `erff` branches per range and took half of
+/// a `paper` generate call. Plain `*` and `+` only, so every build gives the same bits.
+pub fn erf(x: f32) -> f32 {
+    const P: [f32; 7] = [
+        -2.726_142_3e-10,
+        2.770_681_4e-8,
+        -2.101_024e-6,
+        -5.692_506_4e-5,
+        -7.349_906_3e-4,
+        -2.954_600e-3,
+        -1.609_603_3e-2,
+    ];
+    const Q: [f32; 5] = [
+        -1.456_607_2e-5,
+        -2.133_740_6e-4,
+        -1.682_827e-3,
+        -7.373_329e-3,
+        -1.426_474e-2,
+    ];
+    let x = x.clamp(-4.0, 4.0);
+    let x2 = x * x;
+    let p = P[1..].iter().fold(P[0], |acc, &c| acc * x2 + c) * x;
+    let q = Q[1..].iter().fold(Q[0], |acc, &c| acc * x2 + c);
+    p / q
 }
 
 /// `x = softmax(x)` over the first `n` values: max-subtracted, so one value gives exactly 1.
 pub fn softmax_in_place(x: &mut [f32], n: usize) {
     let x = &mut x[..n];
     let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    let mut sum = 0.0;
     for v in x.iter_mut() {
-        *v = libm::expf(*v - max);
-        sum += *v;
+        *v = exp(*v - max);
     }
-    let inv = 1.0 / sum;
+    let inv = 1.0 / x.iter().sum::<f32>();
     for v in x.iter_mut() {
         *v *= inv;
     }
+}
+
+/// e^x for x in [-87, 88] (clamped outside): `2^n · e^r` with `r = x - n ln 2` in ±ln2/2 and a
+/// degree-7 Taylor polynomial (relative error < 3e-7: the `exp` kernel test).
+///
+/// Branch-free so the softmax loop vectorises (libm's `expf` was 14 % of a `paper` call), and
+/// plain arithmetic, so every build gives the same bits; `exp(0)` is exactly 1.
+pub fn exp(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // Adding 1.5 · 2^23 rounds to an integer in f32 arithmetic (no `round` in core).
+    const ROUND: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * core::f32::consts::LOG2_E + ROUND) - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let mut p = 1.0 / 5040.0;
+    for c in [
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + c;
+    }
+    p * f32::from_bits(((n as i32 + 127) << 23) as u32)
 }
