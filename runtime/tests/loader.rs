@@ -204,3 +204,38 @@ fn tokenize_maps_words_and_names_unknown_ones() {
     assert_eq!(m.word(0), Some("<pad>"));
     assert_eq!(m.word(10), None);
 }
+
+/// A seeded mutation run (the in-tree companion of the `cargo fuzz` target): bit flips, byte
+/// overwrites, truncations and header-length edits of a valid file all end in `Ok` or an error.
+#[test]
+fn mutated_files_never_panic() {
+    let valid = common::model_bytes(Mixing::Mopoe, 1);
+    let header_end = 8 + u64::from_le_bytes(valid[..8].try_into().unwrap()) as usize;
+    let mut rng = mmvae_runtime::rng::Rng::new(77);
+    let mut errors = 0;
+    for _ in 0..400 {
+        let mut bytes = valid.clone();
+        for _ in 0..1 + rng.below(4) {
+            // Mostly inside the header, where the structure is.
+            let at = if rng.below(4) == 0 {
+                rng.below(bytes.len())
+            } else {
+                rng.below(header_end.min(bytes.len()))
+            };
+            match rng.below(4) {
+                0 => bytes[at] ^= 1 << rng.below(8),
+                1 => bytes[at] = rng.next_u64() as u8,
+                2 => bytes.truncate(at),
+                _ => bytes[..8]
+                    .copy_from_slice(&(rng.next_u64() % (2 * header_end as u64)).to_le_bytes()),
+            }
+            if bytes.len() < 8 {
+                break;
+            }
+        }
+        if Model::from_safetensors(&bytes).is_err() {
+            errors += 1;
+        }
+    }
+    assert!(errors > 300, "only {errors} of 400 mutations were refused");
+}
