@@ -140,7 +140,9 @@ fn check_dim(field: &'static str, v: usize) -> Result<(), Error> {
 
 /// Output side of a convolution, or None when the kernel does not fit.
 pub fn conv_out_size(input: usize, c: &ConvSpec) -> Option<usize> {
-    let padded = input + 2 * c.padding;
+    // Checked: `padding` is not bounded by `check_dim`, and any JSON number must be refused
+    // rather than overflow.
+    let padded = input.checked_add(c.padding.checked_mul(2)?)?;
     if c.stride == 0 || padded < c.kernel {
         return None;
     }
@@ -149,8 +151,11 @@ pub fn conv_out_size(input: usize, c: &ConvSpec) -> Option<usize> {
 
 /// Output side of a transposed convolution, or None when it would be empty.
 pub fn deconv_out_size(input: usize, c: &ConvSpec) -> Option<usize> {
-    ((input - 1) * c.stride + c.kernel)
-        .checked_sub(2 * c.padding)
+    input
+        .checked_sub(1)?
+        .checked_mul(c.stride)?
+        .checked_add(c.kernel)?
+        .checked_sub(c.padding.checked_mul(2)?)
         .filter(|&s| s > 0)
 }
 
