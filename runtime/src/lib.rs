@@ -11,6 +11,16 @@
 //! - [`kernels`]: the numeric kernels; [`forward`]: the forward passes built on them;
 //!   [`mixing`]: PoE / MoE / MoPoE; [`rng`]: the seeded generator.
 //! - [`synth`]: random-weight model files; [`tolerance`]: named tolerance levels for tests.
+//!
+//! Guarantees and limits:
+//! - After [`Session::new`], `generate`, `caption`, `encode` and [`Model::tokenize`] allocate
+//!   nothing and never panic; bad input is an [`Error`] naming the argument.
+//! - Same build, same inputs: the same bits, across calls and sessions. The `std` build (faer's
+//!   SIMD products) and the `no_std` build (a plain loop product) agree to rounding only.
+//!   Element-wise maths (exp, erf, sin, cos, sqrt) is our own or libm's in both builds.
+//! - Loops are bounded by the config's maximum lengths; shorter inputs do less work.
+//! - faer's per-thread packing buffer is created by `Session::new` for the calling thread only.
+//! - The image decoder's weights are validated but unused: inference never decodes images.
 #![no_std]
 
 extern crate alloc;

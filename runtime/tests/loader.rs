@@ -239,3 +239,30 @@ fn mutated_files_never_panic() {
     }
     assert!(errors > 300, "only {errors} of 400 mutations were refused");
 }
+
+/// A padding near `usize::MAX` in the config is refused, not an arithmetic overflow.
+#[test]
+fn huge_padding_is_refused_without_overflow() {
+    for field in ["\"padding\": 1}", "\"padding\": 1}]"] {
+        let json = common::SMALL_CONFIG_JSON.replacen(
+            field,
+            &field.replace('1', "18446744073709551615"),
+            1,
+        );
+        assert!(
+            matches!(
+                mmvae_runtime::ModelConfig::from_json(&json),
+                Err(Error::ConfigInvalid { .. })
+            ),
+            "{field}"
+        );
+    }
+    let json = common::SMALL_CONFIG_JSON.replace(
+        "{\"out\": 3, \"kernel\": 4, \"stride\": 2, \"padding\": 1}]",
+        "{\"out\": 3, \"kernel\": 4, \"stride\": 2, \"padding\": 18446744073709551615}]",
+    );
+    assert!(matches!(
+        mmvae_runtime::ModelConfig::from_json(&json),
+        Err(Error::ConfigInvalid { .. })
+    ));
+}
