@@ -253,45 +253,64 @@ fn attention_matches_the_naive_reference_and_ignores_masked_keys() {
     assert_eq!(again, out);
 }
 
-#[test]
-fn conv2d_matches_a_direct_convolution() {
-    let dims = ConvDims {
-        channels: 3,
-        side: 9,
-        out: 4,
-        kernel: 4,
-        stride: 2,
-        padding: 1,
-    };
+fn check_conv(dims: ConvDims) {
+    let (c, side, o, k, st, p) = (
+        dims.channels,
+        dims.side,
+        dims.out,
+        dims.kernel,
+        dims.stride,
+        dims.padding,
+    );
     let os = dims.out_side();
-    assert_eq!(os, 4);
-    let x = random(3 * 81, 12);
-    let w = random(4 * 3 * 16, 13);
-    let b = random(4, 14);
-    let mut out = vec![0.0; 4 * os * os];
+    let x = random(c * side * side, 12);
+    let w = random(o * c * k * k, 13);
+    let b = random(o, 14);
+    let mut out = vec![0.0; o * os * os];
     let mut scratch = vec![0.0; conv2d_scratch(&dims)];
     conv2d(&mut out, &x, &w, &b, Par::Seq, &mut scratch, &dims);
-    let mut reference = vec![0.0; 4 * os * os];
-    for o in 0..4 {
+    let mut reference = vec![0.0; o * os * os];
+    for oc in 0..o {
         for oy in 0..os {
             for ox in 0..os {
-                let mut acc = f64::from(b[o]);
-                for c in 0..3 {
-                    for ki in 0..4 {
-                        for kj in 0..4 {
-                            let (y, xx) = ((oy * 2 + ki) as i64 - 1, (ox * 2 + kj) as i64 - 1);
-                            if (0..9).contains(&y) && (0..9).contains(&xx) {
-                                acc += f64::from(w[((o * 3 + c) * 4 + ki) * 4 + kj])
-                                    * f64::from(x[c * 81 + y as usize * 9 + xx as usize]);
+                let mut acc = f64::from(b[oc]);
+                for ci in 0..c {
+                    for ki in 0..k {
+                        for kj in 0..k {
+                            let (y, xx) = (
+                                (oy * st + ki) as i64 - p as i64,
+                                (ox * st + kj) as i64 - p as i64,
+                            );
+                            if (0..side as i64).contains(&y) && (0..side as i64).contains(&xx) {
+                                acc += f64::from(w[((oc * c + ci) * k + ki) * k + kj])
+                                    * f64::from(
+                                        x[ci * side * side + y as usize * side + xx as usize],
+                                    );
                             }
                         }
                     }
                 }
-                reference[(o * os + oy) * os + ox] = acc as f32;
+                reference[(oc * os + oy) * os + ox] = acc as f32;
             }
         }
     }
-    check("conv2d", &out, &reference);
+    check(&format!("conv2d {dims:?}"), &out, &reference);
+}
+
+#[test]
+fn conv2d_matches_a_direct_convolution() {
+    let d = |channels, side, out, kernel, stride, padding| ConvDims {
+        channels,
+        side,
+        out,
+        kernel,
+        stride,
+        padding,
+    };
+    check_conv(d(3, 9, 4, 4, 2, 1));
+    check_conv(d(2, 8, 3, 3, 1, 0));
+    check_conv(d(2, 7, 3, 3, 3, 2));
+    check_conv(d(1, 5, 2, 5, 1, 4));
 }
 
 #[test]

@@ -40,17 +40,22 @@ fn im2col(col: &mut [f32], x: &[f32], dims: &ConvDims) {
         for ki in 0..k {
             for kj in 0..k {
                 let Some(row) = rows.next() else { return };
+                // Output columns whose input column `ox·s + kj - p` lies inside the image.
+                let lo = p.saturating_sub(kj).div_ceil(s).min(os);
+                let hi = (side + p).saturating_sub(kj).div_ceil(s).clamp(lo, os);
                 for (oy, r) in row.chunks_exact_mut(os).enumerate() {
-                    // Padded coordinates: the input pixel is at (y - p, x - p) when in range.
+                    // Padded coordinates: the input row is y - p when in range.
                     let y = (oy * s + ki).wrapping_sub(p);
-                    for (ox, v) in r.iter_mut().enumerate() {
-                        let xx = (ox * s + kj).wrapping_sub(p);
-                        *v = if y < side && xx < side {
-                            plane[y * side + xx]
-                        } else {
-                            0.0
-                        };
+                    if y >= side {
+                        r.fill(0.0);
+                        continue;
                     }
+                    let src = &plane[y * side..(y + 1) * side];
+                    r[..lo].fill(0.0);
+                    for (ox, v) in (lo..hi).zip(&mut r[lo..hi]) {
+                        *v = src[ox * s + kj - p];
+                    }
+                    r[hi..].fill(0.0);
                 }
             }
         }
