@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Build libmmvae in release mode and install it into PREFIX:
+#   PREFIX/include/mmvae.h, PREFIX/lib/libmmvae.{so,a}, PREFIX/lib/pkgconfig/mmvae.pc,
+#   PREFIX/lib/cmake/mmvae/ (find_package(mmvae) -> target mmvae::mmvae).
+# Usage: ffi/install.sh PREFIX
+set -euo pipefail
+prefix=${1:?usage: ffi/install.sh PREFIX}
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+cargo build --release -p mmvae-ffi
+target=${CARGO_TARGET_DIR:-$root/target}/release
+version=$(sed -n 's/^#define MMVAE_VERSION "\(.*\)"/\1/p' include/mmvae.h)
+
+mkdir -p "$prefix/include" "$prefix/lib/pkgconfig" "$prefix/lib/cmake/mmvae"
+prefix=$(cd "$prefix" && pwd)
+install -m 644 include/mmvae.h "$prefix/include/"
+install -m 755 "$target/libmmvae.so" "$prefix/lib/"
+install -m 644 "$target/libmmvae.a" "$prefix/lib/"
+sed -e "s|@PREFIX@|$prefix|g" -e "s|@VERSION@|$version|g" ffi/cmake/mmvae.pc.in > "$prefix/lib/pkgconfig/mmvae.pc"
+install -m 644 ffi/cmake/mmvaeConfig.cmake "$prefix/lib/cmake/mmvae/"
+sed -e "s|@VERSION@|$version|g" ffi/cmake/mmvaeConfigVersion.cmake.in > "$prefix/lib/cmake/mmvae/mmvaeConfigVersion.cmake"
+echo "installed libmmvae $version into $prefix"
