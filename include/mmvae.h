@@ -14,6 +14,137 @@
 #define MMVAE_VERSION "0.1.0"
 
 
+/**
+ * Result of every libmmvae call. `MMVAE_RESULT_OK` is 0; anything else is an error whose text
+ * `mmvae_last_error_message` returns on the same thread.
+ */
+enum mmvae_result
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  MMVAE_RESULT_OK = 0,
+  /**
+   * A required pointer argument was NULL.
+   */
+  MMVAE_RESULT_NULL_ARGUMENT = 100,
+  /**
+   * A string argument is not UTF-8.
+   */
+  MMVAE_RESULT_INVALID_UTF8 = 101,
+  /**
+   * An output buffer is smaller than the call needs.
+   */
+  MMVAE_RESULT_BUFFER_TOO_SMALL = 102,
+  /**
+   * An input has the wrong size or holds a NaN / infinity.
+   */
+  MMVAE_RESULT_INVALID_INPUT = 103,
+  /**
+   * A word is not in the model's vocabulary.
+   */
+  MMVAE_RESULT_UNKNOWN_WORD = 104,
+  /**
+   * The call needs a modality the model lacks, or none was given.
+   */
+  MMVAE_RESULT_MODALITY_MISSING = 105,
+  /**
+   * The session was created for another model.
+   */
+  MMVAE_RESULT_MODEL_MISMATCH = 106,
+  /**
+   * The model file could not be read.
+   */
+  MMVAE_RESULT_IO = 200,
+  /**
+   * The bytes are not a well-formed safetensors container.
+   */
+  MMVAE_RESULT_CONTAINER = 201,
+  /**
+   * The model config is missing, malformed or invalid.
+   */
+  MMVAE_RESULT_CONFIG = 202,
+  /**
+   * The file's major format version is not this library's.
+   */
+  MMVAE_RESULT_UNSUPPORTED_VERSION = 203,
+  /**
+   * A tensor is missing, unexpected, or of the wrong shape or dtype.
+   */
+  MMVAE_RESULT_TENSOR = 204,
+  /**
+   * A weight is NaN or infinite.
+   */
+  MMVAE_RESULT_NON_FINITE = 205,
+  /**
+   * A bug: the library caught an internal panic. The object involved should be freed.
+   */
+  MMVAE_RESULT_PANIC = 900,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum mmvae_result mmvae_result;
+#else
+typedef uint32_t mmvae_result;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * A loaded, validated model. Opaque; created by `mmvae_model_load_*`, freed by `mmvae_model_free`.
+ * Sessions keep their own reference, so a model may be freed while sessions still use it.
+ */
+typedef struct mmvae_model mmvae_model;
+
+/**
+ * Working memory for one thread. Opaque; created by `mmvae_session_new`, freed by
+ * `mmvae_session_free`. Not thread-safe: one session per thread.
+ */
+typedef struct mmvae_session mmvae_session;
+
+/**
+ * Sizes a caller needs to allocate its buffers. Absent modalities have 0 sizes.
+ */
+typedef struct mmvae_model_info {
+  /**
+   * Side of the square RGB input image, pixels; the image is `image_size² · 3` bytes, HWC.
+   */
+  size_t image_size;
+  /**
+   * Steps a generated trajectory holds.
+   */
+  size_t max_steps;
+  /**
+   * Values per step (x, y, z, gripper).
+   */
+  size_t step_dim;
+  /**
+   * Tokens per sentence, at most.
+   */
+  size_t max_tokens;
+  /**
+   * Words in the vocabulary, `<pad>` (id 0) included.
+   */
+  size_t vocab_size;
+  /**
+   * Size of the joint latent.
+   */
+  size_t latent_dim;
+} mmvae_model_info;
+
+/**
+ * Options for `mmvae_session_generate`. Pass NULL for the defaults (posterior mean).
+ */
+typedef struct mmvae_generate_options {
+  /**
+   * Non-zero: sample the latent with `seed` instead of using the posterior mean.
+   */
+  uint8_t sample;
+  /**
+   * Seed of the sampled latent; the same seed gives the same trajectory.
+   */
+  uint64_t seed;
+} mmvae_generate_options;
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
@@ -22,6 +153,167 @@ extern "C" {
  * The library's version string, e.g. "0.1.0". Static storage: the caller must not free it.
  */
 const char *mmvae_version(void);
+
+/**
+ * Copy this thread's last error message, NUL-terminated, into `buf` of `len` bytes.
+ *
+ * `*written_out` (when not NULL) receives the message length without the NUL. Returns
+ * `MMVAE_RESULT_BUFFER_TOO_SMALL` (copying what fits) when `len` is not larger than that.
+ * The message stays until the next failing call on this thread.
+ *
+ * # Safety
+ * `buf` must be NULL or point to `len` writable bytes.
+ */
+mmvae_result mmvae_last_error_message(char *buf, size_t len, size_t *written_out);
+
+/**
+ * A static, NUL-terminated name for a result code ("MMVAE_RESULT_OK", ...); "unknown" otherwise.
+ */
+const char *mmvae_result_name(uint32_t code);
+
+/**
+ * Load and validate a model file. On success `*model_out` receives a model to free with
+ * `mmvae_model_free`; on failure it is left unchanged.
+ *
+ * # Safety
+ * `path` must be NULL or a NUL-terminated string; `model_out` NULL or writable.
+ */
+mmvae_result mmvae_model_load_file(const char *path, struct mmvae_model **model_out);
+
+/**
+ * Load and validate a model from `len` bytes at `data` (copied; the buffer may be freed after).
+ *
+ * # Safety
+ * `data` must be NULL or point to `len` readable bytes; `model_out` NULL or writable.
+ */
+mmvae_result mmvae_model_load_buffer(const uint8_t *data,
+                                     size_t len,
+                                     struct mmvae_model **model_out);
+
+/**
+ * Free a model. NULL is accepted and ignored. Sessions created from it stay valid.
+ *
+ * # Safety
+ * `model` must be NULL or a pointer from `mmvae_model_load_*` not yet freed.
+ */
+void mmvae_model_free(struct mmvae_model *model);
+
+/**
+ * Fill `*info_out` with the model's sizes.
+ *
+ * # Safety
+ * `model` must be NULL or a live model; `info_out` NULL or writable.
+ */
+mmvae_result mmvae_model_info_get(const struct mmvae_model *model,
+                                  struct mmvae_model_info *info_out);
+
+/**
+ * Split `text` (space-separated words) into token ids. `*n_out` receives the count.
+ * Unknown words give `MMVAE_RESULT_UNKNOWN_WORD` naming the word; more words than `capacity`
+ * give `MMVAE_RESULT_BUFFER_TOO_SMALL`. Does not allocate.
+ *
+ * # Safety
+ * `text` NULL or NUL-terminated; `tokens_out` NULL or `capacity` writable u32; `n_out` NULL or writable.
+ */
+mmvae_result mmvae_model_tokenize(const struct mmvae_model *model,
+                                  const char *text,
+                                  uint32_t *tokens_out,
+                                  size_t capacity,
+                                  size_t *n_out);
+
+/**
+ * Copy the word of token `id`, NUL-terminated, into `buf` of `len` bytes; `*written_out`
+ * (when not NULL) receives its length without the NUL.
+ *
+ * # Safety
+ * `buf` NULL or `len` writable bytes; `written_out` NULL or writable.
+ */
+mmvae_result mmvae_model_word(const struct mmvae_model *model,
+                              uint32_t id,
+                              char *buf,
+                              size_t len,
+                              size_t *written_out);
+
+/**
+ * Create a session for `model`, reserving all its memory. On success `*session_out`
+ * receives a session to free with `mmvae_session_free`; on failure it is left unchanged.
+ *
+ * # Safety
+ * `model` NULL or live; `session_out` NULL or writable.
+ */
+mmvae_result mmvae_session_new(const struct mmvae_model *model, struct mmvae_session **session_out);
+
+/**
+ * Free a session. NULL is accepted and ignored.
+ *
+ * # Safety
+ * `session` NULL or a pointer from `mmvae_session_new` not yet freed.
+ */
+void mmvae_session_free(struct mmvae_session *session);
+
+/**
+ * Bytes of working memory the session reserved.
+ *
+ * # Safety
+ * `session` NULL or live; `bytes_out` NULL or writable.
+ */
+mmvae_result mmvae_session_workspace_bytes(const struct mmvae_session *session, size_t *bytes_out);
+
+/**
+ * Generate a trajectory from an image and an instruction.
+ *
+ * `image`: `image_size² · 3` bytes, RGB, HWC. `tokens`: `n_tokens` ids (may be NULL with 0 for
+ * models without language). `trajectory_out`: `capacity` floats, at least `max_steps · step_dim`;
+ * step `t` is `trajectory_out[t·step_dim ..]` = x, y, z, gripper. `*steps_out` receives the
+ * steps written. `options` may be NULL. Allocates nothing.
+ *
+ * # Safety
+ * Every pointer NULL or valid for its stated length; `session` live.
+ */
+mmvae_result mmvae_session_generate(struct mmvae_session *session,
+                                    const uint8_t *image,
+                                    size_t image_len,
+                                    const uint32_t *tokens,
+                                    size_t n_tokens,
+                                    const struct mmvae_generate_options *options,
+                                    float *trajectory_out,
+                                    size_t capacity,
+                                    size_t *steps_out);
+
+/**
+ * Name the action: from a trajectory (`steps` steps of `step_dim` floats) and an image, write
+ * the caption's token ids into `tokens_out` (`capacity` ids, at least `max_tokens`);
+ * `*n_out` receives the words written (the end token excluded). Allocates nothing.
+ *
+ * # Safety
+ * Every pointer NULL or valid for its stated length; `session` live.
+ */
+mmvae_result mmvae_session_caption(struct mmvae_session *session,
+                                   const float *trajectory,
+                                   size_t steps,
+                                   const uint8_t *image,
+                                   size_t image_len,
+                                   uint32_t *tokens_out,
+                                   size_t capacity,
+                                   size_t *n_out);
+
+/**
+ * The joint posterior of any subset of modalities: pass NULL for an absent one. Writes
+ * `latent_dim` means into `mu_out` and variances into `var_out` (each `capacity` floats).
+ *
+ * # Safety
+ * Every non-NULL pointer valid for its stated length; `session` live.
+ */
+mmvae_result mmvae_session_encode(struct mmvae_session *session,
+                                  const uint8_t *image,
+                                  size_t image_len,
+                                  const float *trajectory,
+                                  size_t steps,
+                                  const uint32_t *tokens,
+                                  size_t n_tokens,
+                                  float *mu_out,
+                                  float *var_out,
+                                  size_t capacity);
 
 #ifdef __cplusplus
 }  // extern "C"

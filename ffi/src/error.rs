@@ -88,7 +88,9 @@ pub(crate) fn fail(code: mmvae_result, message: fmt::Arguments<'_>) -> mmvae_res
 /// The code for a runtime error, with its message recorded.
 pub(crate) fn runtime_error(e: &Error) -> mmvae_result {
     let code = match e {
-        Error::ConfigParse { .. } | Error::ConfigInvalid { .. } | Error::MissingConfig => mmvae_result::Config,
+        Error::ConfigParse { .. } | Error::ConfigInvalid { .. } | Error::MissingConfig => {
+            mmvae_result::Config
+        }
         Error::UnsupportedVersion { .. } => mmvae_result::UnsupportedVersion,
         Error::Container { .. } => mmvae_result::Container,
         Error::MissingTensor { .. }
@@ -97,9 +99,9 @@ pub(crate) fn runtime_error(e: &Error) -> mmvae_result {
         | Error::DtypeMismatch { .. } => mmvae_result::Tensor,
         Error::NonFinite { .. } => mmvae_result::NonFinite,
         Error::BufferTooSmall { .. } => mmvae_result::BufferTooSmall,
-        Error::InvalidInput { .. } => mmvae_result::InvalidInput,
+        Error::InvalidInput { .. } | Error::NonFiniteInput { .. } => mmvae_result::InvalidInput,
         Error::UnknownWord { .. } => mmvae_result::UnknownWord,
-        Error::ModalityMissing { .. } => mmvae_result::ModalityMissing,
+        Error::ModalityAbsent { .. } | Error::MissingInput { .. } => mmvae_result::ModalityMissing,
         Error::ModelMismatch => mmvae_result::ModelMismatch,
     };
     fail(code, format_args!("{e}"))
@@ -114,7 +116,11 @@ pub(crate) fn runtime_error(e: &Error) -> mmvae_result {
 /// # Safety
 /// `buf` must be NULL or point to `len` writable bytes.
 #[no_mangle]
-pub unsafe extern "C" fn mmvae_last_error_message(buf: *mut c_char, len: usize, written_out: *mut usize) -> mmvae_result {
+pub unsafe extern "C" fn mmvae_last_error_message(
+    buf: *mut c_char,
+    len: usize,
+    written_out: *mut usize,
+) -> mmvae_result {
     LAST_ERROR.with(|cell| {
         let Ok(slot) = cell.try_borrow() else {
             return mmvae_result::Panic;
@@ -125,7 +131,11 @@ pub unsafe extern "C" fn mmvae_last_error_message(buf: *mut c_char, len: usize, 
             unsafe { *written_out = n };
         }
         if buf.is_null() || len == 0 {
-            return if n == 0 && len == 0 && buf.is_null() { mmvae_result::Ok } else { mmvae_result::BufferTooSmall };
+            return if n == 0 && len == 0 && buf.is_null() {
+                mmvae_result::Ok
+            } else {
+                mmvae_result::BufferTooSmall
+            };
         }
         let copy = n.min(len - 1);
         // SAFETY: buf holds `len` bytes; `copy + 1 <= len`.

@@ -8,6 +8,8 @@
 //! `ffi/tests/header.rs` fails when it drifts.
 #![allow(non_camel_case_types)]
 
+#[cfg(test)]
+mod alloc_test;
 pub mod error;
 pub mod model;
 mod panic;

@@ -32,9 +32,14 @@ pub struct mmvae_model_info {
     pub latent_dim: usize,
 }
 
-fn publish(model: Result<Model, mmvae_runtime::Error>, model_out: &mut *mut mmvae_model) -> Result<(), mmvae_result> {
+fn publish(
+    model: Result<Model, mmvae_runtime::Error>,
+    model_out: &mut *mut mmvae_model,
+) -> Result<(), mmvae_result> {
     let model = model.map_err(|e| runtime_error(&e))?;
-    *model_out = Box::into_raw(Box::new(mmvae_model { inner: Arc::new(model) }));
+    *model_out = Box::into_raw(Box::new(mmvae_model {
+        inner: Arc::new(model),
+    }));
     Ok(())
 }
 
@@ -44,7 +49,10 @@ fn publish(model: Result<Model, mmvae_runtime::Error>, model_out: &mut *mut mmva
 /// # Safety
 /// `path` must be NULL or a NUL-terminated string; `model_out` NULL or writable.
 #[no_mangle]
-pub unsafe extern "C" fn mmvae_model_load_file(path: *const c_char, model_out: *mut *mut mmvae_model) -> mmvae_result {
+pub unsafe extern "C" fn mmvae_model_load_file(
+    path: *const c_char,
+    model_out: *mut *mut mmvae_model,
+) -> mmvae_result {
     boundary(|| {
         // SAFETY: the caller's contract.
         let out = unsafe { arg_mut(model_out, "model_out")? };
@@ -52,10 +60,14 @@ pub unsafe extern "C" fn mmvae_model_load_file(path: *const c_char, model_out: *
             return Err(crate::panic::null("path"));
         }
         // SAFETY: non-NULL and NUL-terminated by contract.
-        let path = unsafe { CStr::from_ptr(path) }
-            .to_str()
-            .map_err(|_| fail(mmvae_result::InvalidUtf8, format_args!("argument `path` is not UTF-8")))?;
-        let bytes = std::fs::read(path).map_err(|e| fail(mmvae_result::Io, format_args!("{path}: {e}")))?;
+        let path = unsafe { CStr::from_ptr(path) }.to_str().map_err(|_| {
+            fail(
+                mmvae_result::InvalidUtf8,
+                format_args!("argument `path` is not UTF-8"),
+            )
+        })?;
+        let bytes =
+            std::fs::read(path).map_err(|e| fail(mmvae_result::Io, format_args!("{path}: {e}")))?;
         publish(Model::from_safetensors(&bytes), out)
     })
 }
@@ -65,7 +77,11 @@ pub unsafe extern "C" fn mmvae_model_load_file(path: *const c_char, model_out: *
 /// # Safety
 /// `data` must be NULL or point to `len` readable bytes; `model_out` NULL or writable.
 #[no_mangle]
-pub unsafe extern "C" fn mmvae_model_load_buffer(data: *const u8, len: usize, model_out: *mut *mut mmvae_model) -> mmvae_result {
+pub unsafe extern "C" fn mmvae_model_load_buffer(
+    data: *const u8,
+    len: usize,
+    model_out: *mut *mut mmvae_model,
+) -> mmvae_result {
     boundary(|| {
         // SAFETY: the caller's contract.
         let out = unsafe { arg_mut(model_out, "model_out")? };
@@ -92,7 +108,10 @@ pub unsafe extern "C" fn mmvae_model_free(model: *mut mmvae_model) {
 /// # Safety
 /// `model` must be NULL or a live model; `info_out` NULL or writable.
 #[no_mangle]
-pub unsafe extern "C" fn mmvae_model_info_get(model: *const mmvae_model, info_out: *mut mmvae_model_info) -> mmvae_result {
+pub unsafe extern "C" fn mmvae_model_info_get(
+    model: *const mmvae_model,
+    info_out: *mut mmvae_model_info,
+) -> mmvae_result {
     boundary(|| {
         // SAFETY: the caller's contract.
         let (model, out) = unsafe { (arg(model, "model")?, arg_mut(info_out, "info_out")?) };
@@ -132,12 +151,18 @@ pub unsafe extern "C" fn mmvae_model_tokenize(
             return Err(crate::panic::null("text"));
         }
         // SAFETY: non-NULL and NUL-terminated by contract.
-        let text = unsafe { CStr::from_ptr(text) }
-            .to_str()
-            .map_err(|_| fail(mmvae_result::InvalidUtf8, format_args!("argument `text` is not UTF-8")))?;
+        let text = unsafe { CStr::from_ptr(text) }.to_str().map_err(|_| {
+            fail(
+                mmvae_result::InvalidUtf8,
+                format_args!("argument `text` is not UTF-8"),
+            )
+        })?;
         // SAFETY: the caller's contract.
         let tokens = unsafe { slice_arg_mut(tokens_out, capacity, "tokens_out")? };
-        *n_out = model.inner.tokenize(text, tokens).map_err(|e| runtime_error(&e))?;
+        *n_out = model
+            .inner
+            .tokenize(text, tokens)
+            .map_err(|e| runtime_error(&e))?;
         Ok(())
     })
 }
@@ -160,14 +185,20 @@ pub unsafe extern "C" fn mmvae_model_word(
         let model = unsafe { arg(model, "model")? };
         // SAFETY: the caller's contract.
         let buf = unsafe { slice_arg_mut(buf.cast::<u8>(), len, "buf")? };
-        let word = model
-            .inner
-            .word(id)
-            .ok_or_else(|| fail(mmvae_result::InvalidInput, format_args!("token id {id} is outside the vocabulary")))?;
+        let word = model.inner.word(id).ok_or_else(|| {
+            fail(
+                mmvae_result::InvalidInput,
+                format_args!("token id {id} is outside the vocabulary"),
+            )
+        })?;
         if buf.len() <= word.len() {
             return Err(fail(
                 mmvae_result::BufferTooSmall,
-                format_args!("`buf` holds {} bytes; the word needs {}", buf.len(), word.len() + 1),
+                format_args!(
+                    "`buf` holds {} bytes; the word needs {}",
+                    buf.len(),
+                    word.len() + 1
+                ),
             ));
         }
         buf[..word.len()].copy_from_slice(word.as_bytes());

@@ -9,13 +9,19 @@ pub(crate) fn boundary(body: impl FnOnce() -> Result<(), mmvae_result>) -> mmvae
     match catch_unwind(AssertUnwindSafe(body)) {
         Ok(Ok(())) => mmvae_result::Ok,
         Ok(Err(code)) => code,
-        Err(_) => fail(mmvae_result::Panic, format_args!("internal panic caught at the C boundary")),
+        Err(_) => fail(
+            mmvae_result::Panic,
+            format_args!("internal panic caught at the C boundary"),
+        ),
     }
 }
 
 /// The error for a NULL `name` argument.
 pub(crate) fn null(name: &str) -> mmvae_result {
-    fail(mmvae_result::NullArgument, format_args!("argument `{name}` is NULL"))
+    fail(
+        mmvae_result::NullArgument,
+        format_args!("argument `{name}` is NULL"),
+    )
 }
 
 /// A shared reference from a pointer argument, or `NullArgument` naming it.
@@ -40,7 +46,11 @@ pub(crate) unsafe fn arg_mut<'a, T>(ptr: *mut T, name: &str) -> Result<&'a mut T
 ///
 /// # Safety
 /// `ptr` must be NULL or valid for reads of `len` elements.
-pub(crate) unsafe fn slice_arg<'a, T>(ptr: *const T, len: usize, name: &str) -> Result<&'a [T], mmvae_result> {
+pub(crate) unsafe fn slice_arg<'a, T>(
+    ptr: *const T,
+    len: usize,
+    name: &str,
+) -> Result<&'a [T], mmvae_result> {
     match (ptr.is_null(), len) {
         (true, 0) => Ok(&[]),
         (true, _) => Err(null(name)),
@@ -53,7 +63,11 @@ pub(crate) unsafe fn slice_arg<'a, T>(ptr: *const T, len: usize, name: &str) -> 
 ///
 /// # Safety
 /// `ptr` must be NULL or valid for writes of `len` elements, and unaliased.
-pub(crate) unsafe fn slice_arg_mut<'a, T>(ptr: *mut T, len: usize, name: &str) -> Result<&'a mut [T], mmvae_result> {
+pub(crate) unsafe fn slice_arg_mut<'a, T>(
+    ptr: *mut T,
+    len: usize,
+    name: &str,
+) -> Result<&'a mut [T], mmvae_result> {
     match (ptr.is_null(), len) {
         (true, 0) => Ok(&mut []),
         (true, _) => Err(null(name)),

@@ -34,12 +34,18 @@ pub struct mmvae_generate_options {
 /// # Safety
 /// `model` NULL or live; `session_out` NULL or writable.
 #[no_mangle]
-pub unsafe extern "C" fn mmvae_session_new(model: *const mmvae_model, session_out: *mut *mut mmvae_session) -> mmvae_result {
+pub unsafe extern "C" fn mmvae_session_new(
+    model: *const mmvae_model,
+    session_out: *mut *mut mmvae_session,
+) -> mmvae_result {
     boundary(|| {
         // SAFETY: the caller's contract.
         let (model, out) = unsafe { (arg(model, "model")?, arg_mut(session_out, "session_out")?) };
         let session = Session::new(&model.inner).map_err(|e| runtime_error(&e))?;
-        *out = Box::into_raw(Box::new(mmvae_session { model: Arc::clone(&model.inner), session }));
+        *out = Box::into_raw(Box::new(mmvae_session {
+            model: Arc::clone(&model.inner),
+            session,
+        }));
         Ok(())
     })
 }
@@ -61,7 +67,10 @@ pub unsafe extern "C" fn mmvae_session_free(session: *mut mmvae_session) {
 /// # Safety
 /// `session` NULL or live; `bytes_out` NULL or writable.
 #[no_mangle]
-pub unsafe extern "C" fn mmvae_session_workspace_bytes(session: *const mmvae_session, bytes_out: *mut usize) -> mmvae_result {
+pub unsafe extern "C" fn mmvae_session_workspace_bytes(
+    session: *const mmvae_session,
+    bytes_out: *mut usize,
+) -> mmvae_result {
     boundary(|| {
         // SAFETY: the caller's contract.
         let (s, out) = unsafe { (arg(session, "session")?, arg_mut(bytes_out, "bytes_out")?) };
@@ -167,11 +176,14 @@ pub unsafe extern "C" fn mmvae_session_encode(
         let dim = s.model.config().trajectory.as_ref().map_or(0, |t| t.dim);
         let inputs = Inputs {
             image: unsafe { optional_slice(image, image_len) },
-            trajectory: unsafe { optional_slice(trajectory, steps.saturating_mul(dim)) }.map(|t| (t, steps)),
+            trajectory: unsafe { optional_slice(trajectory, steps.saturating_mul(dim)) }
+                .map(|t| (t, steps)),
             tokens: unsafe { optional_slice(tokens, n_tokens) },
         };
         let mu = unsafe { slice_arg_mut(mu_out, capacity, "mu_out")? };
         let var = unsafe { slice_arg_mut(var_out, capacity, "var_out")? };
-        s.session.encode(&s.model, &inputs, mu, var).map_err(|e| runtime_error(&e))
+        s.session
+            .encode(&s.model, &inputs, mu, var)
+            .map_err(|e| runtime_error(&e))
     })
 }

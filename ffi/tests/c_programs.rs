@@ -5,20 +5,10 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use mmvae_runtime::{tensor_specs, GenerateOptions, Model, ModelConfig, Session};
+use mmvae_runtime::{GenerateOptions, Model, ModelConfig, Session};
 
-const CONFIG: &str = r#"{
-  "format_version": "1.0", "mixing": "mvae", "latent_dim": 8,
-  "image": {"size": 16, "channels": 3, "coord_conv": true,
-    "enc_convs": [{"out": 4, "kernel": 4, "stride": 2, "padding": 1}],
-    "enc_head": "flatten", "enc_hidden": 12, "dec_hidden": [32], "dec_channels": 2, "dec_size": 4,
-    "dec_convs": [{"out": 3, "kernel": 4, "stride": 2, "padding": 1},
-                  {"out": 3, "kernel": 4, "stride": 2, "padding": 1}]},
-  "trajectory": {"max_len": 10, "dim": 4, "d_model": 8, "heads": 2, "ff": 16,
-    "enc_layers": 1, "dec_layers": 2, "mean": [0.1, 0.0, 0.2, 0.0], "std": [0.1, 0.1, 0.05, 1.0]},
-  "language": {"vocab": ["<pad>", "move", "left", "right", "lift", "reach", "the", "lemon", "apple", "soap"],
-    "max_len": 4, "d_model": 6, "heads": 2, "ff": 10, "enc_layers": 1, "dec_layers": 1}
-}"#;
+/// The small all-modality config the C tests use (shared with the allocation test).
+const CONFIG: &str = include_str!("fixture_config.json");
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 
@@ -28,33 +18,21 @@ fn lib_dir() -> PathBuf {
     exe.parent().and_then(Path::parent).unwrap().to_path_buf()
 }
 
-/// A model file with small seeded pseudo-random weights, written with safetensors.
+/// A model file with small seeded random weights.
 fn write_fixture_model(path: &Path) {
     let cfg = ModelConfig::from_json(CONFIG).unwrap();
-    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
-    let data: Vec<(String, Vec<usize>, Vec<u8>)> = tensor_specs(&cfg)
-        .into_iter()
-        .map(|s| {
-            let n: usize = s.shape.iter().product();
-            let bytes = (0..n)
-                .flat_map(|_| {
-                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-                    let v = ((state >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 0.6;
-                    v.to_le_bytes()
-                })
-                .collect();
-            (s.name, s.shape, bytes)
-        })
-        .collect();
-    let views = data.iter().map(|(name, shape, bytes)| {
-        (name.as_str(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes).unwrap())
-    });
-    let meta = [(mmvae_runtime::CONFIG_KEY.to_string(), cfg.to_json())].into_iter().collect();
-    std::fs::write(path, safetensors::serialize(views, Some(meta)).unwrap()).unwrap();
+    std::fs::write(path, mmvae_runtime::synth::random_model_bytes(&cfg, 7)).unwrap();
 }
 
 /// Compile `sources` into `out`, linking libmmvae (shared unless `static_lib`).
-fn compile(compiler: &str, std: &str, sources: &[&str], out: &Path, extra: &[&str], static_lib: bool) {
+fn compile(
+    compiler: &str,
+    std: &str,
+    sources: &[&str],
+    out: &Path,
+    extra: &[&str],
+    static_lib: bool,
+) {
     let lib = lib_dir();
     let mut cmd = Command::new(compiler);
     cmd.args([std, "-Wall", "-Wextra", "-Werror", "-pedantic", "-g"])
@@ -65,7 +43,8 @@ fn compile(compiler: &str, std: &str, sources: &[&str], out: &Path, extra: &[&st
         .arg("-o")
         .arg(out);
     if static_lib {
-        cmd.arg(lib.join("libmmvae.a")).args(["-lpthread", "-ldl", "-lm"]);
+        cmd.arg(lib.join("libmmvae.a"))
+            .args(["-lpthread", "-ldl", "-lm"]);
     } else {
         cmd.arg(format!("-L{}", lib.display()))
             .arg(format!("-Wl,-rpath,{}", lib.display()))
@@ -103,7 +82,13 @@ fn fixture() -> Fixture {
     let model = dir.path().join("model.safetensors");
     write_fixture_model(&model);
     let image = dir.path().join("scene.rgb");
-    std::fs::write(&image, (0..16 * 16 * 3).map(|i| (i * 37 % 251) as u8).collect::<Vec<u8>>()).unwrap();
+    std::fs::write(
+        &image,
+        (0..16 * 16 * 3)
+            .map(|i| (i * 37 % 251) as u8)
+            .collect::<Vec<u8>>(),
+    )
+    .unwrap();
     Fixture { dir, model, image }
 }
 
@@ -114,10 +99,30 @@ fn c_error_paths_pass_under_asan_and_ubsan() {
     let truncated = f.dir.path().join("truncated.safetensors");
     std::fs::write(&truncated, &bytes[..bytes.len() / 3]).unwrap();
     let garbage = f.dir.path().join("garbage.safetensors");
-    std::fs::write(&garbage, (0..4096u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect::<Vec<u8>>()).unwrap();
+    std::fs::write(
+        &garbage,
+        (0..4096u32)
+            .map(|i| (i.wrapping_mul(2654435761) >> 13) as u8)
+            .collect::<Vec<u8>>(),
+    )
+    .unwrap();
     let exe = f.dir.path().join("api_errors");
-    compile("gcc", "-std=c11", &["ffi/tests/c/api_errors.c"], &exe, &["-fsanitize=address,undefined", "-fno-omit-frame-pointer"], false);
-    let out = run(&exe, &[f.model.to_str().unwrap(), truncated.to_str().unwrap(), garbage.to_str().unwrap()]);
+    compile(
+        "gcc",
+        "-std=c11",
+        &["ffi/tests/c/api_errors.c"],
+        &exe,
+        &["-fsanitize=address,undefined", "-fno-omit-frame-pointer"],
+        false,
+    );
+    let out = run(
+        &exe,
+        &[
+            f.model.to_str().unwrap(),
+            truncated.to_str().unwrap(),
+            garbage.to_str().unwrap(),
+        ],
+    );
     assert!(out.contains("all checks passed"), "{out}");
 }
 
@@ -125,12 +130,32 @@ fn c_error_paths_pass_under_asan_and_ubsan() {
 fn c_control_loop_equals_rust_runtime_bit_for_bit() {
     let f = fixture();
     let exe = f.dir.path().join("control_loop");
-    compile("gcc", "-std=c11", &["examples/c/control_loop.c"], &exe, &[], false);
-    let out = run(&exe, &[f.model.to_str().unwrap(), f.image.to_str().unwrap(), "move left the soap", "--fast", "--bits"]);
+    compile(
+        "gcc",
+        "-std=c11",
+        &["examples/c/control_loop.c"],
+        &exe,
+        &[],
+        false,
+    );
+    let out = run(
+        &exe,
+        &[
+            f.model.to_str().unwrap(),
+            f.image.to_str().unwrap(),
+            "move left the soap",
+            "--fast",
+            "--bits",
+        ],
+    );
     let c_bits: Vec<u32> = out
         .lines()
         .filter(|l| l.len() == 35 && l.split(' ').all(|w| w.len() == 8))
-        .flat_map(|l| l.split(' ').map(|w| u32::from_str_radix(w, 16).unwrap()).collect::<Vec<_>>())
+        .flat_map(|l| {
+            l.split(' ')
+                .map(|w| u32::from_str_radix(w, 16).unwrap())
+                .collect::<Vec<_>>()
+        })
         .collect();
 
     let model = Model::from_safetensors(&std::fs::read(&f.model).unwrap()).unwrap();
@@ -139,7 +164,15 @@ fn c_control_loop_equals_rust_runtime_bit_for_bit() {
     let n = model.tokenize("move left the soap", &mut tokens).unwrap();
     let mut traj = vec![0f32; 10 * 4];
     let image = std::fs::read(&f.image).unwrap();
-    let steps = session.generate(&model, &image, &tokens[..n], &mut traj, &GenerateOptions::default()).unwrap();
+    let steps = session
+        .generate(
+            &model,
+            &image,
+            &tokens[..n],
+            &mut traj,
+            &GenerateOptions::default(),
+        )
+        .unwrap();
     let rust_bits: Vec<u32> = traj[..steps * 4].iter().map(|v| v.to_bits()).collect();
     assert_eq!(c_bits, rust_bits, "C output:\n{out}");
     assert!(out.contains("caption"), "{out}");
@@ -149,11 +182,24 @@ fn c_control_loop_equals_rust_runtime_bit_for_bit() {
 fn cpp_raii_wrapper_example_runs() {
     let f = fixture();
     let exe = f.dir.path().join("generate_cpp");
-    compile("g++", "-std=c++17", &["examples/cpp/generate.cpp"], &exe, &[], false);
-    let out = run(&exe, &[f.model.to_str().unwrap(), "lift", f.image.to_str().unwrap()]);
+    compile(
+        "g++",
+        "-std=c++17",
+        &["examples/cpp/generate.cpp"],
+        &exe,
+        &[],
+        false,
+    );
+    let out = run(
+        &exe,
+        &[f.model.to_str().unwrap(), "lift", f.image.to_str().unwrap()],
+    );
     assert!(out.starts_with("10 steps"), "{out}");
     // A bad instruction surfaces as a C++ exception with the library's message.
-    let bad = Command::new(&exe).args([f.model.to_str().unwrap(), "lift the banana"]).output().unwrap();
+    let bad = Command::new(&exe)
+        .args([f.model.to_str().unwrap(), "lift the banana"])
+        .output()
+        .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("banana"));
 }
@@ -162,7 +208,22 @@ fn cpp_raii_wrapper_example_runs() {
 fn static_library_links_and_runs() {
     let f = fixture();
     let exe = f.dir.path().join("control_loop_static");
-    compile("gcc", "-std=c11", &["examples/c/control_loop.c"], &exe, &[], true);
-    let out = run(&exe, &[f.model.to_str().unwrap(), f.image.to_str().unwrap(), "reach", "--fast"]);
+    compile(
+        "gcc",
+        "-std=c11",
+        &["examples/c/control_loop.c"],
+        &exe,
+        &[],
+        true,
+    );
+    let out = run(
+        &exe,
+        &[
+            f.model.to_str().unwrap(),
+            f.image.to_str().unwrap(),
+            "reach",
+            "--fast",
+        ],
+    );
     assert!(out.contains("generate"), "{out}");
 }
