@@ -377,7 +377,7 @@ pub const DRAWER_TRAVEL: f32 = 0.13;
 /// part that sticks out when fully open.
 pub const DRAWER_BOTTOM: [f32; 3] = [0.07, 0.0, 0.02];
 /// The handle point in the drawer's frame.
-pub const DRAWER_HANDLE: [f32; 3] = [-0.02, 0.0, 0.05];
+pub const DRAWER_HANDLE: [f32; 3] = [-0.01, 0.0, 0.05];
 
 /// A fixed or drawer-part box: centre and half extents, in the owner's frame.
 fn plate(centre: [f32; 3], half: [f32; 3], look: (Material, InteractionGroups)) -> ColliderBuilder {
@@ -409,7 +409,7 @@ pub fn cabinet(physics: &mut PhysicsWorld, d: &[f32; 4]) -> CabinetHandles {
             .colliders
             .insert_with_parent(plate(c, h, look), cabinet, &mut physics.bodies);
     }
-    // The drawer: floor, front, back and side walls (inner depth 0.16 m, height 0.07 m).
+    // The drawer: floor, front, back and side walls (outer depth 0.18 m, walls 0.08 m high).
     let look = (
         Material::Drawer,
         groups(G_DRAWER, G_OBJECT | G_FINGER | G_ARM),
@@ -541,6 +541,23 @@ impl World {
         let p = self.physics.bodies[c.drawer].position();
         let at = |v: [f32; 3]| p.transform_point(Vector::from(v)).to_array();
         Some((at(DRAWER_BOTTOM), at(DRAWER_HANDLE)))
+    }
+
+    /// Drawer opening now (0 = shut), metres.
+    pub fn drawer_opening(&self) -> Option<f32> {
+        let c = self.cabinet?;
+        let cab = self.physics.bodies[c.cabinet].translation();
+        Some(cab.x - self.physics.bodies[c.drawer].translation().x)
+    }
+
+    /// Whether `p` (world) lies inside the drawer's walls, below their tops.
+    pub fn in_drawer(&self, p: [f32; 3]) -> bool {
+        let Some(c) = self.cabinet else { return false };
+        let local = self.physics.bodies[c.drawer]
+            .position()
+            .inverse_transform_point(Vector::from(p));
+        let half_y = CABINET_SIZE[1] / 2.0 - 0.025;
+        (0.02..0.16).contains(&local.x) && local.y.abs() < half_y && (0.0..0.1).contains(&local.z)
     }
 
     /// Current finger openings (m each), left then right.
