@@ -22,8 +22,9 @@ pub const MOVE_LIFT: f32 = 0.05;
 pub const CARRY_Z: f32 = 0.2;
 pub const RELEASE_Z: f32 = 0.12;
 /// The closed fingers come down this far in front of the handle point (2 cm clear of the bar),
-/// then push until their front is 5 mm past where the bar sits when shut.
+/// then push until their front is where the bar sits when shut, then back off by RETREAT.
 pub const PUSH_BACKOFF: f32 = 0.04;
+pub const RETREAT: f32 = 0.03;
 /// Control steps a segment may take at most (SPEC §4).
 pub const SEGMENT_STEPS: usize = 20;
 /// Control steps to close or open the fingers.
@@ -103,7 +104,10 @@ pub fn demonstrate(scene: &Scene, settings: &SimSettings) -> Demo {
                 let x = handle[0] - PUSH_BACKOFF;
                 s.go([x, handle[1], CARRY_Z], CLOSE);
                 s.go([x, handle[1], handle[2]], CLOSE);
-                s.go([x + opening + PUSH_BACKOFF - 0.015, handle[1], handle[2]], CLOSE);
+                let shut = x + opening + PUSH_BACKOFF - 0.02;
+                s.go([shut, handle[1], handle[2]], CLOSE);
+                // Back off, so the fingers do not lean on the shut drawer while it is judged.
+                s.go([shut - RETREAT, handle[1], handle[2]], CLOSE);
             }
         }
     }
