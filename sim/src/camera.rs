@@ -58,10 +58,7 @@ impl Camera {
         }
         let t = (self.fov_deg.to_radians() / 2.0).tan();
         let (x, y) = (d.dot(r) / z / t, d.dot(u) / z / t);
-        Some((
-            (1.0 - y) * size as f32 / 2.0,
-            (x + 1.0) * size as f32 / 2.0,
-        ))
+        Some(((1.0 - y) * size as f32 / 2.0, (x + 1.0) * size as f32 / 2.0))
     }
 }
 
@@ -107,7 +104,7 @@ fn albedo(m: Material, local: Vector) -> [f32; 3] {
         // Light blue with white bands across its length.
         Material::Soap => {
             if (local.x * 60.0).sin() > 0.6 {
-                [0.95, 0.97, 1.0]
+                [0.78, 0.9, 1.0]
             } else {
                 [0.35, 0.6, 0.95]
             }
@@ -137,7 +134,11 @@ pub fn render_raw(world: &World, camera: &Camera, size: usize) -> RgbImage {
         let p = ray.point_at(hit.time_of_impact);
         let local = collider
             .parent()
-            .map(|b| world.physics.bodies[b].position().inverse_transform_point(p))
+            .map(|b| {
+                world.physics.bodies[b]
+                    .position()
+                    .inverse_transform_point(p)
+            })
             .unwrap_or(p);
         let shade = AMBIENT + (1.0 - AMBIENT) * hit.normal.dot(light).max(0.0);
         Rgb(albedo(m, local).map(|c| (c * shade * 255.0).round().clamp(0.0, 255.0) as u8))
@@ -150,7 +151,12 @@ pub fn render_world(world: &World, render_size: usize) -> Vec<u8> {
     let small = if render_size == IMAGE_SIZE {
         raw
     } else {
-        imageops::resize(&raw, IMAGE_SIZE as u32, IMAGE_SIZE as u32, imageops::FilterType::Triangle)
+        imageops::resize(
+            &raw,
+            IMAGE_SIZE as u32,
+            IMAGE_SIZE as u32,
+            imageops::FilterType::Triangle,
+        )
     };
     small.into_raw()
 }

@@ -88,7 +88,11 @@ pub fn demonstrate(scene: &Scene, settings: &SimSettings) -> Demo {
         Task::Reach => {}
         Task::Lift | Task::ReachLift => s.go([o[0], o[1], o[2] + LIFT_M], CLOSE),
         Task::MoveLeft | Task::MoveRight => {
-            let side = if scene.task == Task::MoveLeft { -1.0 } else { 1.0 };
+            let side = if scene.task == Task::MoveLeft {
+                -1.0
+            } else {
+                1.0
+            };
             let up = [o[0], o[1], o[2] + MOVE_LIFT];
             s.go(up, CLOSE);
             s.go([up[0], up[1] + side * MOVE_SHIFT, up[2]], CLOSE);

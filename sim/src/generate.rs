@@ -31,7 +31,9 @@ pub const MAX_ATTEMPTS: u64 = 20;
 pub enum GenerateError {
     #[error(transparent)]
     Dataset(#[from] DatasetError),
-    #[error("{dir}: {what} differs from the dataset being resumed ({found} there, {wanted} asked)")]
+    #[error(
+        "{dir}: {what} differs from the dataset being resumed ({found} there, {wanted} asked)"
+    )]
     Mismatch {
         dir: String,
         what: &'static str,
@@ -126,13 +128,25 @@ fn resume_meta(out_dir: &Path, fresh: DatasetMeta, n: usize) -> Result<DatasetMe
         return Err(mismatch("preset", old.preset, fresh.preset));
     }
     if old.seed != fresh.seed {
-        return Err(mismatch("seed", old.seed.to_string(), fresh.seed.to_string()));
+        return Err(mismatch(
+            "seed",
+            old.seed.to_string(),
+            fresh.seed.to_string(),
+        ));
     }
     if old.sim != fresh.sim || old.shard_size != fresh.shard_size {
-        return Err(mismatch("sim settings or shard size", format!("{:?}", old.sim), format!("{:?}", fresh.sim)));
+        return Err(mismatch(
+            "sim settings or shard size",
+            format!("{:?}", old.sim),
+            format!("{:?}", fresh.sim),
+        ));
     }
     if old.count > n {
-        return Err(mismatch("sample count", old.count.to_string(), n.to_string()));
+        return Err(mismatch(
+            "sample count",
+            old.count.to_string(),
+            n.to_string(),
+        ));
     }
     Ok(old)
 }
@@ -146,7 +160,17 @@ pub fn generate_dataset(
     out_dir: &Path,
     on_progress: impl Fn(usize) + Sync,
 ) -> Result<DatasetMeta, GenerateError> {
-    generate_with(preset, n, seed, out_dir, &SimSettings::default(), on_progress)
+    let opts = GenerateOptions::default();
+    generate_with(preset, n, seed, out_dir, &opts, on_progress)
+}
+
+/// Knobs of [`generate_with`]; defaults in the field docs.
+#[derive(Debug, Clone, Default)]
+pub struct GenerateOptions {
+    /// Simulator settings (SimSettings::default()).
+    pub settings: SimSettings,
+    /// Samples per shard (None: SHARD_SIZE).
+    pub shard_size: Option<usize>,
 }
 
 /// [`generate_dataset`] under explicit settings.
@@ -155,17 +179,30 @@ pub fn generate_with(
     n: usize,
     seed: u64,
     out_dir: &Path,
-    settings: &SimSettings,
+    opts: &GenerateOptions,
     on_progress: impl Fn(usize) + Sync,
 ) -> Result<DatasetMeta, GenerateError> {
+    let settings = &opts.settings;
+    let shard_size = opts.shard_size.unwrap_or(SHARD_SIZE).max(1);
     std::fs::create_dir_all(out_dir)
         .map_err(|e| GenerateError::Io(out_dir.display().to_string(), e))?;
-    let mut meta = resume_meta(out_dir, fresh_meta(preset, seed, settings), n)?;
+    let mut fresh = fresh_meta(preset, seed, settings);
+    fresh.shard_size = shard_size;
+    let mut meta = resume_meta(out_dir, fresh, n)?;
+    // A short last shard means an earlier run finished a smaller n: its slots differ.
+    if meta.count < n && meta.shards.last().is_some_and(|s| s.count < shard_size) {
+        return Err(GenerateError::Mismatch {
+            dir: out_dir.display().to_string(),
+            what: "sample count (the earlier run finished with a short last shard)",
+            found: meta.count.to_string(),
+            wanted: n.to_string(),
+        });
+    }
     let done = AtomicUsize::new(meta.count);
     on_progress(meta.count);
     while meta.count < n {
         let k = meta.shards.len();
-        let (start, end) = (k * SHARD_SIZE, ((k + 1) * SHARD_SIZE).min(n));
+        let (start, end) = (k * shard_size, ((k + 1) * shard_size).min(n));
         let results: Vec<(Sample, usize)> = (start..end)
             .into_par_iter()
             .map(|i| {

@@ -42,10 +42,10 @@ pub fn words(tokens: &[u32]) -> Result<Vec<&'static str>, String> {
     tokens
         .iter()
         .map(|&t| {
-            VOCAB
-                .get(t as usize)
-                .copied()
-                .ok_or(format!("token id {t} is outside the {}-word vocabulary", VOCAB.len()))
+            VOCAB.get(t as usize).copied().ok_or(format!(
+                "token id {t} is outside the {}-word vocabulary",
+                VOCAB.len()
+            ))
         })
         .collect()
 }

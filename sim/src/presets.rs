@@ -69,7 +69,10 @@ const TASK_SETS: [(&str, &[Task]); 6] = [
     ("right", &[Task::MoveRight]),
     ("lift", &[Task::Lift]),
     ("right-lift", &[Task::MoveRight, Task::Lift]),
-    ("right-left-lift", &[Task::MoveRight, Task::MoveLeft, Task::Lift]),
+    (
+        "right-left-lift",
+        &[Task::MoveRight, Task::MoveLeft, Task::Lift],
+    ),
 ];
 const COMPLEXITIES: [(&str, Complexity); 4] = [
     ("fixed", Complexity::Fixed),
@@ -129,7 +132,11 @@ fn scatter(rng: &mut ChaCha8Rng, count: usize, xs: (f32, f32), ys: (f32, f32)) -
         let kind = kinds.remove(rng.random_range(0..kinds.len()));
         let mut p;
         loop {
-            p = placement(kind, rng.random_range(xs.0..=xs.1), rng.random_range(ys.0..=ys.1));
+            p = placement(
+                kind,
+                rng.random_range(xs.0..=xs.1),
+                rng.random_range(ys.0..=ys.1),
+            );
             let far = |o: &Placement| {
                 (o.pose[0] - p.pose[0]).hypot(o.pose[1] - p.pose[1]) >= MIN_SEPARATION
             };
@@ -197,10 +204,19 @@ impl Preset {
             }
             Layout::Drawer(v) => {
                 // The object stays in front of the open drawer (its handle is at x >= -0.01).
-                let ys = if v == Variability::Var1 { (0.0, 0.0) } else { (-0.1, 0.1) };
+                let ys = if v == Variability::Var1 {
+                    (0.0, 0.0)
+                } else {
+                    (-0.1, 0.1)
+                };
                 let objects = scatter(&mut rng, 1, (-0.27, -0.07), ys);
                 let dy = rng.random_range(ys.0..=ys.1);
-                let drawer = [rng.random_range(CABINET_X.0..=CABINET_X.1), dy, 0.0, DRAWER_OPEN];
+                let drawer = [
+                    rng.random_range(CABINET_X.0..=CABINET_X.1),
+                    dy,
+                    0.0,
+                    DRAWER_OPEN,
+                ];
                 let by = match v {
                     Variability::Var3 => rng.random_range(-0.2..=0.2),
                     _ => 0.0,
@@ -227,10 +243,16 @@ mod tests {
     fn there_are_36_presets_with_the_issue_names() {
         let all = Preset::all();
         assert_eq!(all.len(), 36);
-        for name in ["right-left-lift-2distractors", "reach-fixed", "reach-lift-insert-close-var3"] {
+        for name in [
+            "right-left-lift-2distractors",
+            "reach-fixed",
+            "reach-lift-insert-close-var3",
+        ] {
             assert_eq!(Preset::from_name(name).unwrap().name, name);
         }
-        let err = Preset::from_name("lift-3distractors").unwrap_err().to_string();
+        let err = Preset::from_name("lift-3distractors")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("lift-3distractors"), "{err}");
     }
 
@@ -249,7 +271,8 @@ mod tests {
         for i in 0..50 {
             let s = p.draw_scene(Stream::Train, 1, i, 0);
             assert_eq!(s.objects.len(), 3);
-            let kinds: std::collections::HashSet<_> = s.objects.iter().map(|o| o.kind as u32).collect();
+            let kinds: std::collections::HashSet<_> =
+                s.objects.iter().map(|o| o.kind as u32).collect();
             assert_eq!(kinds.len(), 3);
             for (a, b) in [(0, 1), (0, 2), (1, 2)] {
                 let (p, q) = (s.objects[a].pose, s.objects[b].pose);

@@ -57,7 +57,10 @@ impl Execution {
 
     /// Idle where the task needs it, then judge.
     pub fn finish(mut self) -> Verdict {
-        if matches!(self.task, Task::ReachLiftInsert | Task::ReachLiftInsertClose) {
+        if matches!(
+            self.task,
+            Task::ReachLiftInsert | Task::ReachLiftInsertClose
+        ) {
             self.world.idle(DRAWER_IDLE_STEPS, self.last_gripper);
         }
         self.rollout.object_end = self.object();

@@ -98,7 +98,8 @@ fn l2(a: [f32; 3], b: [f32; 3]) -> f32 {
 /// The distances of a rollout.
 pub fn distances(r: &Rollout) -> Distances {
     let start = r.object.first().copied().unwrap_or(r.object_end);
-    let min = |f: &dyn Fn([f32; 3]) -> f32| r.ee.iter().map(|&e| f(e)).fold(f32::INFINITY, f32::min);
+    let min =
+        |f: &dyn Fn([f32; 3]) -> f32| r.ee.iter().map(|&e| f(e)).fold(f32::INFINITY, f32::min);
     Distances {
         reach_euclidean: min(&|e| l2(e, start)),
         reach_l1: min(&|e| l1(e, start)),
@@ -170,7 +171,11 @@ mod tests {
     #[test]
     fn reach_protocols_differ_between_l2_and_l1() {
         // 4 cm off along two axes: 5.7 cm Euclidean (paper: yes) but 8 cm L1 (code: no).
-        let v = judge(Task::Reach, &rollout([0.04, 0.04, 0.03], [0.0, 0.0, 0.03]), false);
+        let v = judge(
+            Task::Reach,
+            &rollout([0.04, 0.04, 0.03], [0.0, 0.0, 0.03]),
+            false,
+        );
         assert!(v.paper && !v.code, "{v:?}");
     }
 

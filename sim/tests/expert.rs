@@ -34,7 +34,10 @@ fn check_expert(n: u64, min_rate: f64) {
         }
         eprintln!("{name}: paper {paper}/{n}, code {code}/{n}, longest {max_len} steps");
         let rate = paper.min(code) as f64 / n as f64;
-        assert!(rate >= min_rate, "{name}: success {rate}; first failures {failures:?}");
+        assert!(
+            rate >= min_rate,
+            "{name}: success {rate}; first failures {failures:?}"
+        );
     }
 }
 
