@@ -44,6 +44,8 @@ pub enum GenerateError {
     ExpertFails { index: usize },
     #[error("{0}: {1}")]
     Io(String, std::io::Error),
+    #[error("sim.grasp_assist: no grasp assist exists; grasps hold by friction only")]
+    GraspAssist,
 }
 
 /// Drop the scene's objects and let them settle; the scene with their resting poses.
@@ -183,6 +185,9 @@ pub fn generate_with(
     on_progress: impl Fn(usize) + Sync,
 ) -> Result<DatasetMeta, GenerateError> {
     let settings = &opts.settings;
+    if settings.grasp_assist {
+        return Err(GenerateError::GraspAssist);
+    }
     let shard_size = opts.shard_size.unwrap_or(SHARD_SIZE).max(1);
     std::fs::create_dir_all(out_dir)
         .map_err(|e| GenerateError::Io(out_dir.display().to_string(), e))?;

@@ -10,6 +10,7 @@
 //! - [`expert`]: the scripted demonstrations; [`success`]: both protocols' checks.
 //! - [`replay`]: executing any trajectory in a rebuilt scene.
 //! - [`presets`]: the 36 datasets; [`language`]: instructions; [`generate`]: dataset generation.
+//! - [`sheet`]: contact sheets of samples with their trajectories drawn in.
 
 pub mod atomic;
 pub mod camera;
@@ -22,6 +23,7 @@ pub mod presets;
 pub mod replay;
 pub mod scene;
 pub mod settings;
+pub mod sheet;
 pub mod success;
 pub mod world;
 

@@ -60,8 +60,11 @@ pub struct Preset {
 }
 
 #[derive(Debug, thiserror::Error)]
-#[error("unknown preset `{0}`; run `mmvae data gen --help` or see SPEC §5 for the 36 names")]
-pub struct UnknownPreset(pub String);
+#[error("unknown preset `{name}`; the presets are: {}", known.join(", "))]
+pub struct UnknownPreset {
+    pub name: String,
+    pub known: Vec<String>,
+}
 
 const TASK_SETS: [(&str, &[Task]); 6] = [
     ("reach", &[Task::Reach]),
@@ -173,7 +176,10 @@ impl Preset {
         Self::all()
             .into_iter()
             .find(|p| p.name == name)
-            .ok_or_else(|| UnknownPreset(name.to_string()))
+            .ok_or_else(|| UnknownPreset {
+                name: name.to_string(),
+                known: Self::all().into_iter().map(|p| p.name).collect(),
+            })
     }
 
     /// Whether its samples carry an instruction.
@@ -253,7 +259,10 @@ mod tests {
         let err = Preset::from_name("lift-3distractors")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("lift-3distractors"), "{err}");
+        assert!(
+            err.contains("lift-3distractors") && err.contains("reach-lift-var1"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -85,3 +85,32 @@ fn recorded_demonstrations_succeed_when_replayed() {
         }
     }
 }
+
+/// FNV-1a over the bytes of every file of a dataset folder, in name order.
+fn fingerprint(dir: &Path) -> u64 {
+    files(dir)
+        .iter()
+        .flat_map(|(name, bytes)| name.as_bytes().iter().chain(bytes))
+        .fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        })
+}
+
+/// The bytes do not depend on how the workspace is built: `cargo test -p mmvae-sim` and
+/// `cargo test --workspace` (which unifies other crates' features into rapier's dependencies)
+/// must both give this fingerprint. A deliberate generator change updates it and bumps
+/// GENERATOR_VERSION.
+#[test]
+fn dataset_bytes_match_the_recorded_fingerprint() {
+    let preset = Preset::from_name("lift-1distractor").unwrap();
+    let d = tempfile::tempdir().unwrap();
+    generate_with(&preset, 3, 5, d.path(), &opts(), |_| {}).unwrap();
+    assert_eq!(
+        fingerprint(d.path()),
+        GOLDEN,
+        "fingerprint {:#x}",
+        fingerprint(d.path())
+    );
+}
+
+const GOLDEN: u64 = 0x0e27_65b7_38bc_9a5f;

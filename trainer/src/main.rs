@@ -2,6 +2,8 @@
 //!
 //! Each command group lives in its own module under `cli/`; this file only dispatches.
 
+mod cli;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -19,11 +21,14 @@ struct Cli {
 enum Command {
     /// Print the model file format version this build reads and writes.
     FormatVersion,
+    /// Generate a dataset of demonstrations, or describe one.
+    Data(cli::data::DataArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Some(Command::FormatVersion) => println!("{}", mmvae_runtime::FORMAT_VERSION),
+        Some(Command::Data(a)) => cli::data::run(&a)?,
         None => println!(
             "mmvae {}: run `mmvae --help` for the commands",
             env!("CARGO_PKG_VERSION")
