@@ -78,9 +78,10 @@ fn axis_of(j: &urdf_rs::Joint) -> Unit<Vector3<f64>> {
 }
 
 impl Chain {
-    /// The chain of the repository's Panda.
-    pub fn panda() -> Self {
-        Self::from_urdf(PANDA_URDF).expect("the bundled URDF is valid")
+    /// The chain of the repository's Panda, parsed once per process.
+    pub fn panda() -> &'static Self {
+        static PANDA: std::sync::OnceLock<Chain> = std::sync::OnceLock::new();
+        PANDA.get_or_init(|| Self::from_urdf(PANDA_URDF).expect("the bundled URDF is valid"))
     }
 
     /// Read a Panda-like URDF: 7 revolute joints from `panda_link0`, fixed joints to `panda_hand`,

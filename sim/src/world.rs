@@ -456,7 +456,7 @@ pub fn cabinet(physics: &mut PhysicsWorld, d: &[f32; 4]) -> CabinetHandles {
 /// One scene's physics and its controller state.
 pub struct World {
     pub physics: PhysicsWorld,
-    pub chain: Chain,
+    pub chain: &'static Chain,
     pub robot: RobotHandles,
     /// One body per `Scene::objects` entry, same order.
     pub objects: Vec<RigidBodyHandle>,
@@ -485,7 +485,7 @@ impl World {
         let chain = Chain::panda();
         let [bx, by, bz] = scene.robot_base.map(f64::from);
         let base = Isometry3::translation(bx, by, bz);
-        let robot = panda(&mut physics, &chain, &base, &NEUTRAL, opts);
+        let robot = panda(&mut physics, chain, &base, &NEUTRAL, opts);
         let objects = scene
             .objects
             .iter()
