@@ -1,1 +1,24 @@
 //! mmvae-trainer: candle models, losses and the training loop that export mmvae model files.
+//!
+//! - [`nn`]: transformer blocks; [`image`], [`sequence`]: per-modality encoders and decoders.
+//! - [`model`]: the multimodal VAE and its inference API; [`mixing`]: PoE, mixtures, KL.
+//! - [`loss`]: MSE, sigma-VAE and masked cross-entropy; [`objective`]: the three methods'
+//!   training objectives (MVAE subsets, MMVAE IWAE / DReG, MoPoE).
+//! - [`data`], [`noise`], [`init`], [`optim`], [`train`], [`plot`]: the training pipeline.
+//! - [`config`]: TOML run configs; [`export`]: model files of docs/model-format.md.
+
+pub mod config;
+pub mod data;
+pub mod export;
+pub mod image;
+pub mod init;
+pub mod loss;
+pub mod mixing;
+pub mod model;
+pub mod nn;
+pub mod noise;
+pub mod objective;
+pub mod optim;
+pub mod plot;
+pub mod sequence;
+pub mod train;

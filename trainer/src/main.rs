@@ -2,6 +2,8 @@
 //!
 //! Each command group lives in its own module under `cli/`; this file only dispatches.
 
+mod cli;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -19,11 +21,20 @@ struct Cli {
 enum Command {
     /// Print the model file format version this build reads and writes.
     FormatVersion,
+    /// Train a model on a dataset into a run folder.
+    Train(cli::train::TrainArgs),
+    /// Export a run folder's checkpoint as a model file.
+    Export(cli::export::ExportArgs),
+    /// Run the candle model on dataset samples.
+    Infer(cli::infer::InferArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Some(Command::FormatVersion) => println!("{}", mmvae_runtime::FORMAT_VERSION),
+        Some(Command::Train(a)) => cli::train::run(&a)?,
+        Some(Command::Export(a)) => cli::export::run(&a)?,
+        Some(Command::Infer(a)) => cli::infer::run(&a)?,
         None => println!(
             "mmvae {}: run `mmvae --help` for the commands",
             env!("CARGO_PKG_VERSION")

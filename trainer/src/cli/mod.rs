@@ -1,0 +1,4 @@
+//! The command groups of the `mmvae` binary, one module each.
+pub mod export;
+pub mod infer;
+pub mod train;

@@ -1,0 +1,147 @@
+//! Training run configuration from TOML: `[model]` (the fields of `mmvae_runtime::ModelConfig`
+//! that are not taken from the dataset) and `[train]` (optimiser, loss and objective options).
+
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use mmvae_runtime::{ModelConfig, FORMAT_VERSION};
+use mmvae_sim::dataset::{DatasetMeta, STEP_DIM};
+use serde::{Deserialize, Serialize};
+
+use crate::loss::Recon;
+use crate::objective::{MmvaeObjective, MvaeSubsets, ObjectiveConfig};
+
+fn default_true() -> bool {
+    true
+}
+fn default_val() -> f64 {
+    0.1
+}
+fn default_beta() -> f64 {
+    1.0
+}
+fn default_k() -> usize {
+    1
+}
+
+/// `[train]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Seeds the split, the initial weights, the shuffles and every latent sample.
+    pub seed: u64,
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub lr: f64,
+    /// Decoupled weight decay (AdamW); 0 = Adam.
+    #[serde(default)]
+    pub weight_decay: f64,
+    /// AMSGrad: divide by the running maximum of the second moment (default true, as the paper).
+    #[serde(default = "default_true")]
+    pub amsgrad: bool,
+    #[serde(default = "default_val")]
+    pub val_fraction: f64,
+    pub recon: Recon,
+    #[serde(default = "default_beta")]
+    pub beta: f64,
+    pub mvae_subsets: MvaeSubsets,
+    pub mmvae_objective: MmvaeObjective,
+    /// Importance samples per expert for MMVAE.
+    #[serde(default = "default_k")]
+    pub k: usize,
+}
+
+impl TrainConfig {
+    pub fn objective(&self) -> ObjectiveConfig {
+        ObjectiveConfig {
+            recon: self.recon,
+            beta: self.beta,
+            mvae_subsets: self.mvae_subsets,
+            mmvae_objective: self.mmvae_objective,
+            k: self.k,
+        }
+    }
+
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let checks = [
+            (self.epochs > 0, "train.epochs must be positive"),
+            (self.batch_size > 0, "train.batch_size must be positive"),
+            (
+                self.lr > 0.0 && self.lr.is_finite(),
+                "train.lr must be positive",
+            ),
+            (
+                self.weight_decay >= 0.0,
+                "train.weight_decay must not be negative",
+            ),
+            (
+                (0.0..1.0).contains(&self.val_fraction),
+                "train.val_fraction must be in [0, 1)",
+            ),
+            (self.beta >= 0.0, "train.beta must not be negative"),
+            (self.k > 0, "train.k must be positive"),
+        ];
+        match checks.iter().find(|(ok, _)| !ok) {
+            Some((_, msg)) => bail!("{msg}"),
+            None => Ok(()),
+        }
+    }
+}
+
+/// A whole config file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    pub model: toml::Table,
+    pub train: TrainConfig,
+}
+
+impl RunConfig {
+    pub fn from_file(path: &Path) -> anyhow::Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("config {}", path.display()))
+    }
+
+    pub fn parse(text: &str) -> anyhow::Result<Self> {
+        let run: RunConfig = toml::from_str(text)?;
+        run.train.validate()?;
+        Ok(run)
+    }
+
+    /// The model config: `[model]` plus what the dataset decides (sequence lengths, the
+    /// vocabulary, the trajectory statistics). Language is dropped for a dataset without it.
+    pub fn model_config(
+        &self,
+        meta: &DatasetMeta,
+        mean: &[f32],
+        std: &[f32],
+    ) -> anyhow::Result<ModelConfig> {
+        let mut m = self.model.clone();
+        m.insert("format_version".into(), FORMAT_VERSION.into());
+        if let Some(toml::Value::Table(t)) = m.get_mut("trajectory") {
+            t.insert("max_len".into(), (meta.max_traj_len as i64).into());
+            t.insert("dim".into(), (STEP_DIM as i64).into());
+            t.insert(
+                "mean".into(),
+                mean.iter().map(|&v| v as f64).collect::<Vec<_>>().into(),
+            );
+            t.insert(
+                "std".into(),
+                std.iter().map(|&v| v as f64).collect::<Vec<_>>().into(),
+            );
+        }
+        if meta.vocab.is_empty() {
+            m.remove("language");
+        } else if let Some(toml::Value::Table(t)) = m.get_mut("language") {
+            t.insert("vocab".into(), meta.vocab.clone().into());
+            t.insert("max_len".into(), (meta.max_sentence_len as i64).into());
+        }
+        if let Some(toml::Value::Table(t)) = m.get_mut("image") {
+            t.insert("size".into(), (meta.image_size as i64).into());
+        }
+        let json = serde_json::to_string(&m)?;
+        let cfg = ModelConfig::from_json(&json).map_err(|e| anyhow::anyhow!("[model]: {e}"))?;
+        Ok(cfg)
+    }
+}

@@ -1,0 +1,233 @@
+//! Dataset samples as device tensors, the seeded train / validation split, trajectory
+//! statistics, and batches cut from them by index.
+
+use anyhow::{bail, Context};
+use candle_core::{Device, Tensor};
+use mmvae_runtime::ModelConfig;
+use mmvae_sim::dataset::{Sample, STEP_DIM};
+
+use crate::model::{Inputs, MultimodalVae};
+use crate::noise::Noise;
+
+/// Every sample of a dataset, stacked (N rows), trajectories normalised by the model's stats.
+pub struct Tensors {
+    pub images: Option<Tensor>,   // (N, S, S, 3) u8
+    pub traj: Option<Tensor>,     // (N, T, dim) f32, normalised
+    pub traj_raw: Option<Tensor>, // (N, T, dim) f32, metres
+    pub traj_len: Vec<usize>,     // (N,)
+    pub tokens: Option<Tensor>,   // (N, L) u32
+    pub tok_len: Vec<usize>,      // (N,)
+}
+
+/// One mini-batch: the same fields for `len()` rows.
+pub struct Batch {
+    pub images: Option<Tensor>,
+    pub traj: Option<Tensor>,
+    pub traj_raw: Option<Tensor>,
+    pub traj_len: Vec<usize>,
+    pub tokens: Option<Tensor>,
+    pub tok_len: Vec<usize>,
+}
+
+impl Batch {
+    pub fn len(&self) -> usize {
+        self.traj_len.len().max(self.tok_len.len())
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Every modality of the batch as encoder inputs.
+    pub fn inputs(&self) -> Inputs<'_> {
+        Inputs {
+            images: self.images.as_ref(),
+            traj: self.traj.as_ref().map(|t| (t, self.traj_len.as_slice())),
+            tokens: self.tokens.as_ref().map(|t| (t, self.tok_len.as_slice())),
+        }
+    }
+}
+
+/// A trajectory padded to `t` steps by holding its last step (as the shards store it).
+fn padded(traj: &[[f32; STEP_DIM]], t: usize) -> impl Iterator<Item = f32> + '_ {
+    let last = traj.last().copied().unwrap_or([0.0; STEP_DIM]);
+    traj.iter()
+        .copied()
+        .chain(std::iter::repeat(last))
+        .take(t)
+        .flatten()
+}
+
+impl Tensors {
+    /// Stack `samples` for `model`; a sample that does not fit the config is named.
+    pub fn new(samples: &[Sample], model: &MultimodalVae, device: &Device) -> anyhow::Result<Self> {
+        let cfg = &model.cfg;
+        let n = samples.len();
+        let images = cfg
+            .image
+            .as_ref()
+            .map(|c| {
+                let bytes = c.size * c.size * 3;
+                if let Some(i) = samples.iter().position(|s| s.image.len() != bytes) {
+                    bail!("sample {i}: image is not {}x{}x3", c.size, c.size);
+                }
+                let flat: Vec<u8> = samples
+                    .iter()
+                    .flat_map(|s| s.image.iter().copied())
+                    .collect();
+                Ok(Tensor::from_vec(flat, (n, c.size, c.size, 3), device)?)
+            })
+            .transpose()?;
+        let mut traj_len = Vec::new();
+        let traj_raw = cfg
+            .trajectory
+            .as_ref()
+            .map(|c| {
+                if let Some(i) = samples
+                    .iter()
+                    .position(|s| s.trajectory.is_empty() || s.trajectory.len() > c.max_len)
+                {
+                    bail!("sample {i}: trajectory length not in 1..={}", c.max_len);
+                }
+                traj_len = samples.iter().map(|s| s.trajectory.len()).collect();
+                let flat: Vec<f32> = samples
+                    .iter()
+                    .flat_map(|s| padded(&s.trajectory, c.max_len))
+                    .collect();
+                Ok(Tensor::from_vec(flat, (n, c.max_len, STEP_DIM), device)?)
+            })
+            .transpose()?;
+        let mut tok_len = Vec::new();
+        let tokens = cfg
+            .language
+            .as_ref()
+            .map(|c| {
+                let v = c.vocab.len() as u32;
+                if let Some(i) = samples.iter().position(|s| {
+                    s.tokens.is_empty()
+                        || s.tokens.len() > c.max_len
+                        || s.tokens.iter().any(|&t| t == 0 || t >= v)
+                }) {
+                    bail!("sample {i}: tokens must be 1..={} ids in 1..{v}", c.max_len);
+                }
+                tok_len = samples.iter().map(|s| s.tokens.len()).collect();
+                let flat: Vec<u32> = samples
+                    .iter()
+                    .flat_map(|s| {
+                        s.tokens
+                            .iter()
+                            .copied()
+                            .chain(std::iter::repeat(0))
+                            .take(c.max_len)
+                    })
+                    .collect();
+                Ok(Tensor::from_vec(flat, (n, c.max_len), device)?)
+            })
+            .transpose()?;
+        let traj = traj_raw.as_ref().map(|t| model.normalise(t)).transpose()?;
+        Ok(Self {
+            images,
+            traj,
+            traj_raw,
+            traj_len,
+            tokens,
+            tok_len,
+        })
+    }
+
+    /// The rows `idx`, in that order.
+    pub fn batch(&self, idx: &[usize]) -> anyhow::Result<Batch> {
+        let dev = self
+            .images
+            .as_ref()
+            .or(self.traj.as_ref())
+            .or(self.tokens.as_ref())
+            .context("no modality")?
+            .device();
+        let ids = Tensor::from_vec(
+            idx.iter().map(|&i| i as u32).collect::<Vec<_>>(),
+            idx.len(),
+            dev,
+        )?;
+        let sel = |t: &Option<Tensor>| t.as_ref().map(|t| t.index_select(&ids, 0)).transpose();
+        let lens = |l: &[usize]| {
+            if l.is_empty() {
+                Vec::new()
+            } else {
+                idx.iter().map(|&i| l[i]).collect()
+            }
+        };
+        Ok(Batch {
+            images: sel(&self.images)?,
+            traj: sel(&self.traj)?,
+            traj_raw: sel(&self.traj_raw)?,
+            traj_len: lens(&self.traj_len),
+            tokens: sel(&self.tokens)?,
+            tok_len: lens(&self.tok_len),
+        })
+    }
+}
+
+/// Seeded shuffle of `0..n`; the first `val_fraction` (at least one when n > 1) is validation.
+pub fn split(n: usize, val_fraction: f64, seed: u64) -> (Vec<usize>, Vec<usize>) {
+    let mut idx: Vec<usize> = (0..n).collect();
+    Noise::new(seed, 0).shuffle(&mut idx);
+    let n_val =
+        ((n as f64 * val_fraction).round() as usize).clamp(usize::from(n > 1), n.saturating_sub(1));
+    let train = idx.split_off(n_val);
+    (train, idx)
+}
+
+/// Per-value mean and standard deviation over the true steps of the `indices` samples.
+/// A constant value gets std 1, so normalising never divides by zero.
+pub fn trajectory_stats(samples: &[Sample], indices: &[usize]) -> (Vec<f32>, Vec<f32>) {
+    let mut sum = [0f64; STEP_DIM];
+    let mut sq = [0f64; STEP_DIM];
+    let mut count = 0f64;
+    for step in indices.iter().flat_map(|&i| samples[i].trajectory.iter()) {
+        for k in 0..STEP_DIM {
+            sum[k] += step[k] as f64;
+            sq[k] += (step[k] as f64).powi(2);
+        }
+        count += 1.0;
+    }
+    let count = count.max(1.0);
+    let mean: Vec<f32> = sum.iter().map(|s| (s / count) as f32).collect();
+    let std = (0..STEP_DIM)
+        .map(|k| {
+            let var = sq[k] / count - (sum[k] / count).powi(2);
+            if var > 1e-12 {
+                var.sqrt() as f32
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    (mean, std)
+}
+
+/// Mean Euclidean error (metres) of x, y, z over the true steps: predicted vs recorded.
+pub fn trajectory_error(pred: &Tensor, truth: &Tensor, lengths: &[usize]) -> anyhow::Result<f64> {
+    let p = pred.to_vec3::<f32>()?;
+    let t = truth.to_vec3::<f32>()?;
+    let (mut sum, mut count) = (0f64, 0usize);
+    for (i, &n) in lengths.iter().enumerate() {
+        for s in 0..n {
+            let d2: f32 = (0..3).map(|k| (p[i][s][k] - t[i][s][k]).powi(2)).sum();
+            sum += d2.sqrt() as f64;
+            count += 1;
+        }
+    }
+    Ok(sum / count.max(1) as f64)
+}
+
+/// Check that `cfg` can be trained on `samples` (the modalities the config names must exist).
+pub fn check_fits(cfg: &ModelConfig, samples: &[Sample]) -> anyhow::Result<()> {
+    if samples.is_empty() {
+        bail!("the dataset has no samples");
+    }
+    if cfg.language.is_some() && samples.iter().any(|s| s.tokens.is_empty()) {
+        bail!("the model has language but a sample has no instruction");
+    }
+    Ok(())
+}

@@ -1,0 +1,171 @@
+//! Image encoder (CNN with optional CoordConv and spatial-softmax head) and decoder
+//! (linears + transposed convolutions, sigmoid), as docs/model-format.md describes them.
+
+use candle_core::{DType, Device, Result, Tensor, D};
+use candle_nn::{
+    conv2d, conv_transpose2d, linear, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig,
+    Linear, Module, VarBuilder,
+};
+use mmvae_runtime::{ImageConfig, ImageHead};
+
+use crate::mixing::Gaussian;
+
+/// `n` values evenly spaced over [-1, 1] (0 for a single value).
+fn linspace(n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|j| match n {
+            1 => 0.0,
+            _ => -1.0 + 2.0 * j as f32 / (n - 1) as f32,
+        })
+        .collect()
+}
+
+/// u8 HWC images (b, s, s, 3) -> f32 CHW in [0, 1] (b, 3, s, s).
+pub fn to_chw_unit(images: &Tensor) -> Result<Tensor> {
+    (images.to_dtype(DType::F32)?.permute((0, 3, 1, 2))? / 255.0)?.contiguous()
+}
+
+pub struct ImageEncoder {
+    convs: Vec<Conv2d>,
+    fc: Linear,
+    mu: Linear,
+    logvar: Linear,
+    head: ImageHead,
+    coord: Option<Tensor>,  // (1, 2, s, s): x then y channel, when coord_conv
+    grid: (Tensor, Tensor), // (1, 1, h*w) each: the x and y of every cell of the last map
+}
+
+impl ImageEncoder {
+    pub fn load(c: &ImageConfig, latent: usize, vb: VarBuilder) -> Result<Self> {
+        let mut convs = Vec::with_capacity(c.enc_convs.len());
+        let mut inp = c.in_channels();
+        for (i, s) in c.enc_convs.iter().enumerate() {
+            let cfg = Conv2dConfig {
+                padding: s.padding,
+                stride: s.stride,
+                ..Default::default()
+            };
+            convs.push(conv2d(
+                inp,
+                s.out,
+                s.kernel,
+                cfg,
+                vb.pp(format!("convs.{i}")),
+            )?);
+            inp = s.out;
+        }
+        let device = vb.device();
+        let coord = c
+            .coord_conv
+            .then(|| coord_channels(c.size, device))
+            .transpose()?;
+        let (_, side) = c.enc_feature_map();
+        Ok(Self {
+            convs,
+            fc: linear(c.head_features(), c.enc_hidden, vb.pp("fc"))?,
+            mu: linear(c.enc_hidden, latent, vb.pp("mu"))?,
+            logvar: linear(c.enc_hidden, latent, vb.pp("logvar"))?,
+            head: c.enc_head,
+            coord,
+            grid: cell_grid(side, device)?,
+        })
+    }
+
+    /// `images` u8 (b, s, s, 3) -> the posterior (b, latent).
+    pub fn forward(&self, images: &Tensor) -> Result<Gaussian> {
+        let mut x = to_chw_unit(images)?;
+        if let Some(c) = &self.coord {
+            let b = x.dim(0)?;
+            x = Tensor::cat(&[&x, &c.broadcast_as((b, 2, c.dim(2)?, c.dim(3)?))?], 1)?;
+        }
+        for conv in &self.convs {
+            x = conv.forward(&x)?.relu()?;
+        }
+        let feats = match self.head {
+            ImageHead::Flatten => x.flatten_from(1)?,
+            ImageHead::SpatialSoftmax => self.spatial_softmax(&x)?,
+        };
+        let h = self.fc.forward(&feats)?.relu()?;
+        Ok(Gaussian {
+            mu: self.mu.forward(&h)?,
+            logvar: self.logvar.forward(&h)?,
+        })
+    }
+
+    /// (b, c, h, w) -> (b, 2c): expected x and y of each channel's softmax map, x0, y0, x1, ...
+    fn spatial_softmax(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, c, _, _) = x.dims4()?;
+        let p = crate::nn::softmax_last(&x.flatten_from(2)?)?;
+        let ex = p.broadcast_mul(&self.grid.0)?.sum_keepdim(D::Minus1)?;
+        let ey = p.broadcast_mul(&self.grid.1)?.sum_keepdim(D::Minus1)?;
+        Tensor::cat(&[ex, ey], D::Minus1)?.reshape((b, 2 * c))
+    }
+}
+
+/// (1, 2, s, s): channel 0 is x (linear over columns), channel 1 is y (over rows).
+fn coord_channels(s: usize, device: &Device) -> Result<Tensor> {
+    let (xs, ys) = cell_grid(s, device)?;
+    Tensor::cat(&[xs, ys], 1)?.reshape((1, 2, s, s))
+}
+
+/// The x and y in [-1, 1] of every cell of an (s, s) map, row-major, each (1, 1, s*s).
+fn cell_grid(s: usize, device: &Device) -> Result<(Tensor, Tensor)> {
+    let l = linspace(s);
+    let xs: Vec<f32> = (0..s * s).map(|i| l[i % s]).collect();
+    let ys: Vec<f32> = (0..s * s).map(|i| l[i / s]).collect();
+    Ok((
+        Tensor::from_vec(xs, (1, 1, s * s), device)?,
+        Tensor::from_vec(ys, (1, 1, s * s), device)?,
+    ))
+}
+
+pub struct ImageDecoder {
+    fcs: Vec<Linear>,
+    deconvs: Vec<ConvTranspose2d>,
+    map: (usize, usize), // (dec_channels, dec_size)
+}
+
+impl ImageDecoder {
+    pub fn load(c: &ImageConfig, latent: usize, vb: VarBuilder) -> Result<Self> {
+        let mut fcs = Vec::with_capacity(c.dec_hidden.len());
+        let mut inp = latent;
+        for (j, &h) in c.dec_hidden.iter().enumerate() {
+            fcs.push(linear(inp, h, vb.pp(format!("fcs.{j}")))?);
+            inp = h;
+        }
+        let mut deconvs = Vec::with_capacity(c.dec_convs.len());
+        let mut inp = c.dec_channels;
+        for (j, s) in c.dec_convs.iter().enumerate() {
+            let cfg = ConvTranspose2dConfig {
+                padding: s.padding,
+                stride: s.stride,
+                ..Default::default()
+            };
+            let vbj = vb.pp(format!("deconvs.{j}"));
+            deconvs.push(conv_transpose2d(inp, s.out, s.kernel, cfg, vbj)?);
+            inp = s.out;
+        }
+        Ok(Self {
+            fcs,
+            deconvs,
+            map: (c.dec_channels, c.dec_size),
+        })
+    }
+
+    /// z (b, latent) -> pixel means in [0, 1], CHW (b, channels, size, size).
+    pub fn forward(&self, z: &Tensor) -> Result<Tensor> {
+        let mut x = z.clone();
+        for fc in &self.fcs {
+            x = fc.forward(&x)?.relu()?;
+        }
+        let (c, s) = self.map;
+        x = x.reshape((x.dim(0)?, c, s, s))?;
+        for (j, d) in self.deconvs.iter().enumerate() {
+            x = d.forward(&x)?;
+            if j + 1 < self.deconvs.len() {
+                x = x.relu()?;
+            }
+        }
+        candle_nn::ops::sigmoid(&x)
+    }
+}

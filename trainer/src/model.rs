@@ -1,0 +1,234 @@
+//! The multimodal VAE: one encoder and decoder per modality, built from a VarBuilder whose paths
+//! are the names of `mmvae_runtime::tensor_specs`, and the inference API (encode, generate,
+//! caption) with the joint posterior of docs/model-format.md.
+
+use std::path::Path;
+
+use anyhow::{bail, Context};
+use candle_core::{DType, Device, Tensor, D};
+use candle_nn::VarBuilder;
+use mmvae_runtime::{Mixing, Modality, ModelConfig};
+
+use crate::image::{ImageDecoder, ImageEncoder};
+use crate::mixing::{mixture_moments, nonempty_subsets, product_of_experts, Gaussian};
+use crate::sequence::{SeqDecoder, SeqEncoder};
+
+/// What a forward pass is given; a present field is a present modality.
+#[derive(Default, Clone, Copy)]
+pub struct Inputs<'a> {
+    /// u8 RGB HWC (b, s, s, 3).
+    pub images: Option<&'a Tensor>,
+    /// Normalised steps (b, T, dim) and their true lengths.
+    pub traj: Option<(&'a Tensor, &'a [usize])>,
+    /// Token ids u32 (b, L) and the words per sentence.
+    pub tokens: Option<(&'a Tensor, &'a [usize])>,
+}
+
+pub struct MultimodalVae {
+    pub cfg: ModelConfig,
+    img: Option<(ImageEncoder, ImageDecoder)>,
+    traj: Option<(SeqEncoder, SeqDecoder)>,
+    lang: Option<(SeqEncoder, SeqDecoder)>,
+    traj_mean: Option<Tensor>, // (1, 1, dim)
+    traj_std: Option<Tensor>,  // (1, 1, dim)
+    device: Device,
+}
+
+impl MultimodalVae {
+    /// Build (or, from a VarMap, create) every block; `cfg` must be valid.
+    pub fn new(cfg: &ModelConfig, vb: VarBuilder) -> candle_core::Result<Self> {
+        let z = cfg.latent_dim;
+        let img = cfg
+            .image
+            .as_ref()
+            .map(|c| {
+                Ok::<_, candle_core::Error>((
+                    ImageEncoder::load(c, z, vb.pp("img_enc"))?,
+                    ImageDecoder::load(c, z, vb.pp("img_dec"))?,
+                ))
+            })
+            .transpose()?;
+        let traj = cfg
+            .trajectory
+            .as_ref()
+            .map(|c| {
+                Ok::<_, candle_core::Error>((
+                    SeqEncoder::load(c.into(), c.dim, None, z, vb.pp("traj_enc"))?,
+                    SeqDecoder::load(c.into(), c.dim, z, vb.pp("traj_dec"))?,
+                ))
+            })
+            .transpose()?;
+        let lang = cfg
+            .language
+            .as_ref()
+            .map(|c| {
+                let v = c.vocab.len();
+                Ok::<_, candle_core::Error>((
+                    SeqEncoder::load(c.into(), 0, Some(v), z, vb.pp("lang_enc"))?,
+                    SeqDecoder::load(c.into(), v, z, vb.pp("lang_dec"))?,
+                ))
+            })
+            .transpose()?;
+        let dev = vb.device().clone();
+        let stat = |v: &[f32]| Tensor::from_slice(v, (1, 1, v.len()), &dev);
+        Ok(Self {
+            traj_mean: cfg.trajectory.as_ref().map(|c| stat(&c.mean)).transpose()?,
+            traj_std: cfg.trajectory.as_ref().map(|c| stat(&c.std)).transpose()?,
+            cfg: cfg.clone(),
+            img,
+            traj,
+            lang,
+            device: dev,
+        })
+    }
+
+    /// Load an exported model file (docs/model-format.md) onto the CPU.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        Self::load_on(path, &Device::Cpu)
+    }
+
+    pub fn load_on(path: &Path, device: &Device) -> anyhow::Result<Self> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let cfg = crate::export::check_model_file(&bytes)
+            .with_context(|| format!("model file {}", path.display()))?;
+        let vb = VarBuilder::from_buffered_safetensors(bytes, DType::F32, device)?;
+        Ok(Self::new(&cfg, vb)?)
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Raw trajectories in metres (b, T, dim) -> what the model sees.
+    pub fn normalise(&self, traj: &Tensor) -> anyhow::Result<Tensor> {
+        let (Some(m), Some(s)) = (&self.traj_mean, &self.traj_std) else {
+            bail!("this model has no trajectory modality");
+        };
+        Ok(traj.broadcast_sub(m)?.broadcast_div(s)?)
+    }
+
+    fn denormalise(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        match (&self.traj_mean, &self.traj_std) {
+            (Some(m), Some(s)) => x.broadcast_mul(s)?.broadcast_add(m),
+            _ => Ok(x.clone()),
+        }
+    }
+
+    /// The unimodal posteriors of the given modalities, in the fixed modality order.
+    pub fn experts(&self, x: &Inputs) -> anyhow::Result<Vec<(Modality, Gaussian)>> {
+        let mut out = Vec::with_capacity(3);
+        if let Some(images) = x.images {
+            let (enc, _) = self
+                .img
+                .as_ref()
+                .context("this model has no image modality")?;
+            out.push((Modality::Image, enc.forward(images)?));
+        }
+        if let Some((t, len)) = x.traj {
+            let (enc, _) = self.traj.as_ref().context("this model has no trajectory")?;
+            out.push((Modality::Trajectory, enc.forward(t, len)?));
+        }
+        if let Some((t, len)) = x.tokens {
+            let (enc, _) = self.lang.as_ref().context("this model has no language")?;
+            out.push((Modality::Language, enc.forward(t, len)?));
+        }
+        if out.is_empty() {
+            bail!("no modality given to encode");
+        }
+        Ok(out)
+    }
+
+    /// The joint posterior's mean and variance (moment-matched for the mixtures).
+    pub fn joint(&self, experts: &[Gaussian]) -> candle_core::Result<(Tensor, Tensor)> {
+        match self.cfg.mixing {
+            Mixing::Mvae => {
+                let refs: Vec<&Gaussian> = experts.iter().collect();
+                let q = product_of_experts(&refs, true)?;
+                Ok((q.mu.clone(), q.var()?))
+            }
+            Mixing::Mmvae => mixture_moments(experts),
+            Mixing::Mopoe => {
+                let comps = nonempty_subsets(experts.len())
+                    .iter()
+                    .map(|s| {
+                        product_of_experts(
+                            &s.iter().map(|&i| &experts[i]).collect::<Vec<_>>(),
+                            false,
+                        )
+                    })
+                    .collect::<candle_core::Result<Vec<_>>>()?;
+                mixture_moments(&comps)
+            }
+        }
+    }
+
+    /// (mean, var) of the joint posterior of any subset of modalities; trajectories in metres.
+    pub fn encode(
+        &self,
+        images: Option<&Tensor>,
+        traj: Option<(&Tensor, &[usize])>,
+        tokens: Option<(&Tensor, &[usize])>,
+    ) -> anyhow::Result<(Tensor, Tensor)> {
+        let norm = traj.map(|(t, _)| self.normalise(t)).transpose()?;
+        let inputs = Inputs {
+            images,
+            traj: norm.as_ref().zip(traj.map(|(_, l)| l)),
+            tokens,
+        };
+        let experts: Vec<Gaussian> = self.experts(&inputs)?.into_iter().map(|(_, g)| g).collect();
+        Ok(self.joint(&experts)?)
+    }
+
+    /// Normalised trajectory (b, T, dim) from z.
+    pub fn decode_trajectory(&self, z: &Tensor) -> anyhow::Result<Tensor> {
+        let (_, dec) = self.traj.as_ref().context("this model has no trajectory")?;
+        Ok(dec.forward(z)?)
+    }
+
+    /// Image means in [0, 1], CHW (b, 3, s, s), from z.
+    pub fn decode_image(&self, z: &Tensor) -> anyhow::Result<Tensor> {
+        let (_, dec) = self
+            .img
+            .as_ref()
+            .context("this model has no image modality")?;
+        Ok(dec.forward(z)?)
+    }
+
+    /// Token logits (b, L, V) from z.
+    pub fn decode_language(&self, z: &Tensor) -> anyhow::Result<Tensor> {
+        let (_, dec) = self.lang.as_ref().context("this model has no language")?;
+        Ok(dec.forward(z)?)
+    }
+
+    /// Image (+ instruction) -> trajectory in metres (b, T, dim), from the posterior mean.
+    /// `tokens` is None for a model without language.
+    pub fn generate(
+        &self,
+        images: &Tensor,
+        tokens: Option<&Tensor>,
+        token_lengths: &[usize],
+    ) -> anyhow::Result<Tensor> {
+        let (mean, _) = self.encode(Some(images), None, tokens.map(|t| (t, token_lengths)))?;
+        Ok(self.denormalise(&self.decode_trajectory(&mean)?)?)
+    }
+
+    /// Trajectory (metres) + image -> instruction tokens (b, L) u32: the argmax per position,
+    /// every position after the first `<pad>` set to `<pad>`.
+    pub fn caption(
+        &self,
+        traj: &Tensor,
+        traj_lengths: &[usize],
+        images: &Tensor,
+    ) -> anyhow::Result<Tensor> {
+        let (mean, _) = self.encode(Some(images), Some((traj, traj_lengths)), None)?;
+        let ids = self.decode_language(&mean)?.argmax(D::Minus1)?;
+        let mut rows = ids.to_dtype(DType::U32)?.to_vec2::<u32>()?;
+        for row in &mut rows {
+            if let Some(end) = row.iter().position(|&t| t == 0) {
+                row[end..].fill(0);
+            }
+        }
+        let (b, l) = ids.dims2()?;
+        Ok(Tensor::from_vec(rows.concat(), (b, l), &self.device)?)
+    }
+}

@@ -1,0 +1,204 @@
+//! Transformer building blocks (post-LayerNorm, exact GELU) as plain structs with `forward`.
+//!
+//! Everything here is differentiable: candle-nn's fused LayerNorm and softmax ops have no
+//! backward pass, so both are written out of elementary ops.
+
+use candle_core::{Device, Result, Tensor, D};
+use candle_nn::{linear, Linear, Module, VarBuilder};
+
+/// LayerNorm eps of torch's default, as docs/model-format.md fixes it.
+pub const LN_EPS: f64 = 1e-5;
+/// Additive attention mask value for padded keys: finite, so a fully masked row stays finite.
+const MASKED: f32 = -1e9;
+
+/// LayerNorm over the last axis with weight and bias.
+pub struct LayerNorm {
+    weight: Tensor, // (d,)
+    bias: Tensor,   // (d,)
+}
+
+impl LayerNorm {
+    pub fn load(d: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            weight: vb.get(d, "weight")?,
+            bias: vb.get(d, "bias")?,
+        })
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let x = x.broadcast_sub(&x.mean_keepdim(D::Minus1)?)?;
+        let var = x.sqr()?.mean_keepdim(D::Minus1)?;
+        x.broadcast_div(&(var + LN_EPS)?.sqrt()?)?
+            .broadcast_mul(&self.weight)?
+            .broadcast_add(&self.bias)
+    }
+}
+
+/// Softmax over the last axis from elementary (differentiable) ops.
+pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
+    candle_nn::ops::softmax(x, D::Minus1)
+}
+
+/// Multi-head attention with q/k/v/o projections; heads are contiguous slices of `d`.
+pub struct Attention {
+    q_proj: Linear,
+    k_proj: Linear,
+    v_proj: Linear,
+    o_proj: Linear,
+    heads: usize,
+}
+
+impl Attention {
+    pub fn load(d: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            q_proj: linear(d, d, vb.pp("q_proj"))?,
+            k_proj: linear(d, d, vb.pp("k_proj"))?,
+            v_proj: linear(d, d, vb.pp("v_proj"))?,
+            o_proj: linear(d, d, vb.pp("o_proj"))?,
+            heads,
+        })
+    }
+
+    /// (b, t, d) -> (b, heads, t, d / heads)
+    fn split(&self, x: &Tensor) -> Result<Tensor> {
+        let (b, t, d) = x.dims3()?;
+        x.reshape((b, t, self.heads, d / self.heads))?
+            .transpose(1, 2)?
+            .contiguous()
+    }
+
+    /// `q_in` (b, tq, d) attends to `kv_in` (b, tk, d); `mask` (b, 1, 1, tk) is added to scores.
+    pub fn forward(&self, q_in: &Tensor, kv_in: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+        let (b, tq, d) = q_in.dims3()?;
+        let q = self.split(&self.q_proj.forward(q_in)?)?;
+        let k = self.split(&self.k_proj.forward(kv_in)?)?;
+        let v = self.split(&self.v_proj.forward(kv_in)?)?;
+        let scale = 1.0 / ((d / self.heads) as f64).sqrt();
+        let mut scores = (q.matmul(&k.t()?.contiguous()?)? * scale)?;
+        if let Some(m) = mask {
+            scores = scores.broadcast_add(m)?;
+        }
+        let out = softmax_last(&scores)?.matmul(&v)?;
+        let out = out.transpose(1, 2)?.contiguous()?.reshape((b, tq, d))?;
+        self.o_proj.forward(&out)
+    }
+
+    /// Attention to a memory of one token: its softmax weight is exactly 1, so the result is
+    /// `o_proj(v_proj(mem))` for every query (q_proj and k_proj cannot change it).
+    pub fn forward_single_memory(&self, mem: &Tensor) -> Result<Tensor> {
+        self.o_proj.forward(&self.v_proj.forward(mem)?)
+    }
+}
+
+/// `linear2(gelu(linear1(x)))` with the exact (erf) GELU.
+pub struct FeedForward {
+    linear1: Linear,
+    linear2: Linear,
+}
+
+impl FeedForward {
+    pub fn load(d: usize, ff: usize, vb: &VarBuilder) -> Result<Self> {
+        Ok(Self {
+            linear1: linear(d, ff, vb.pp("linear1"))?,
+            linear2: linear(ff, d, vb.pp("linear2"))?,
+        })
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.linear2.forward(&self.linear1.forward(x)?.gelu_erf()?)
+    }
+}
+
+/// torch `nn.TransformerEncoderLayer(norm_first=False, activation="gelu")`.
+pub struct EncoderLayer {
+    self_attn: Attention,
+    ff: FeedForward,
+    norm1: LayerNorm,
+    norm2: LayerNorm,
+}
+
+impl EncoderLayer {
+    pub fn load(d: usize, heads: usize, ff: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            self_attn: Attention::load(d, heads, vb.pp("self_attn"))?,
+            ff: FeedForward::load(d, ff, &vb)?,
+            norm1: LayerNorm::load(d, vb.pp("norm1"))?,
+            norm2: LayerNorm::load(d, vb.pp("norm2"))?,
+        })
+    }
+
+    pub fn forward(&self, x: &Tensor, mask: &Tensor) -> Result<Tensor> {
+        let x = self
+            .norm1
+            .forward(&(x + self.self_attn.forward(x, x, Some(mask))?)?)?;
+        self.norm2.forward(&(&x + self.ff.forward(&x)?)?)
+    }
+}
+
+/// torch `nn.TransformerDecoderLayer(norm_first=False, activation="gelu")`, no masks.
+pub struct DecoderLayer {
+    self_attn: Attention,
+    cross_attn: Attention,
+    ff: FeedForward,
+    norm1: LayerNorm,
+    norm2: LayerNorm,
+    norm3: LayerNorm,
+}
+
+impl DecoderLayer {
+    pub fn load(d: usize, heads: usize, ff: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            self_attn: Attention::load(d, heads, vb.pp("self_attn"))?,
+            cross_attn: Attention::load(d, heads, vb.pp("cross_attn"))?,
+            ff: FeedForward::load(d, ff, &vb)?,
+            norm1: LayerNorm::load(d, vb.pp("norm1"))?,
+            norm2: LayerNorm::load(d, vb.pp("norm2"))?,
+            norm3: LayerNorm::load(d, vb.pp("norm3"))?,
+        })
+    }
+
+    /// `x` (1 or b, t, d) queries; `mem` (b, 1, d) the single memory token. A batch of one
+    /// (the positional encodings of the first layer) is computed once and broadcast.
+    pub fn forward(&self, x: &Tensor, mem: &Tensor) -> Result<Tensor> {
+        let x = self
+            .norm1
+            .forward(&(x + self.self_attn.forward(x, x, None)?)?)?;
+        let ca = self.cross_attn.forward_single_memory(mem)?;
+        let x = self.norm2.forward(&x.broadcast_add(&ca)?)?;
+        self.norm3.forward(&(&x + self.ff.forward(&x)?)?)
+    }
+}
+
+/// Sinusoidal positional encoding (t, d): `pe[t, 2k] = sin(t / 10000^(2k/d))`, `pe[t, 2k+1] = cos(..)`.
+pub fn positional_encoding(t: usize, d: usize, device: &Device) -> Result<Tensor> {
+    let mut pe = vec![0f32; t * d];
+    for pos in 0..t {
+        for i in 0..d {
+            let k2 = (i - i % 2) as f64;
+            let angle = pos as f64 / 10000f64.powf(k2 / d as f64);
+            pe[pos * d + i] = if i % 2 == 0 { angle.sin() } else { angle.cos() } as f32;
+        }
+    }
+    Tensor::from_vec(pe, (t, d), device)
+}
+
+/// Key padding mask (b, 1, 1, t): 0 for the first `lengths[i]` steps, a large negative after.
+pub fn key_padding_mask(lengths: &[usize], t: usize, device: &Device) -> Result<Tensor> {
+    let m: Vec<f32> = lengths
+        .iter()
+        .flat_map(|&n| (0..t).map(move |j| if j < n { 0.0 } else { MASKED }))
+        .collect();
+    Tensor::from_vec(m, (lengths.len(), 1, 1, t), device)
+}
+
+/// Mean over the first `lengths[i]` steps of `x` (b, t, d) -> (b, d).
+pub fn masked_mean(x: &Tensor, lengths: &[usize]) -> Result<Tensor> {
+    let (b, t, _) = x.dims3()?;
+    let mut w = vec![0f32; b * t];
+    for (i, &n) in lengths.iter().enumerate() {
+        let n = n.clamp(1, t);
+        w[i * t..i * t + n].fill(1.0 / n as f32);
+    }
+    let w = Tensor::from_vec(w, (b, 1, t), x.device())?;
+    w.matmul(x)?.squeeze(1)
+}

@@ -1,0 +1,327 @@
+//! The training objectives of the three mixing methods, from one batch to gradients:
+//! MVAE subset ELBOs over PoE posteriors, MMVAE IWAE / DReG over K samples per expert, and the
+//! MoPoE ELBO with real mixture sampling. Reconstruction losses come from `loss`.
+
+use anyhow::Context;
+use candle_core::backprop::GradStore;
+use candle_core::{Tensor, Var};
+use mmvae_runtime::{Mixing, Modality};
+use serde::{Deserialize, Serialize};
+
+use crate::data::Batch;
+use crate::image::to_chw_unit;
+use crate::loss::{gaussian_recon, token_ce, Recon};
+use crate::mixing::{log_standard_normal, nonempty_subsets, product_of_experts, Gaussian};
+use crate::model::MultimodalVae;
+use crate::noise::Noise;
+
+/// Which subset ELBOs MVAE trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MvaeSubsets {
+    /// Wu & Goodman 2018: the joint ELBO plus one ELBO per single modality.
+    Original,
+    /// Every non-empty subset (the authors' code).
+    All,
+}
+
+/// MMVAE's importance-weighted objective.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MmvaeObjective {
+    Iwae,
+    /// Doubly reparameterised gradients (Tucker et al. 2019).
+    Dreg,
+}
+
+/// The options of the objectives.
+#[derive(Debug, Clone, Copy)]
+pub struct ObjectiveConfig {
+    pub recon: Recon,
+    /// Weight of the KL term (MVAE, MoPoE).
+    pub beta: f64,
+    pub mvae_subsets: MvaeSubsets,
+    pub mmvae_objective: MmvaeObjective,
+    /// Importance samples per expert (MMVAE).
+    pub k: usize,
+}
+
+/// One evaluated objective: the scalar to minimise and the named parts (batch means).
+pub struct Evaluated {
+    pub loss: Tensor,
+    pub parts: Vec<(&'static str, Tensor)>,
+    /// DReG's second pass: the decoder input leaf, the detached weights per row and the
+    /// reparameterised samples that carry the encoder gradient.
+    dreg: Option<(Var, Tensor, Tensor)>,
+}
+
+impl Evaluated {
+    /// Gradients of the objective with respect to every variable it depends on.
+    pub fn gradients(&self) -> anyhow::Result<GradStore> {
+        let mut grads = self.loss.backward()?;
+        if let Some((leaf, weights, z)) = &self.dreg {
+            // g = dL/dz already holds one factor w~; the encoder path needs w~^2 (DReG).
+            let g = grads
+                .get(leaf.as_tensor())
+                .context("DReG: the decoders did not reach the latent sample")?
+                .detach();
+            let surrogate = (g.broadcast_mul(weights)? * z)?.sum_all()?;
+            grads.extend(surrogate.backward()?)?;
+        }
+        Ok(grads)
+    }
+}
+
+/// Per-row reconstruction loss of modality `m` from latents `z` (reps * b, Z): the batch's
+/// targets are repeated `reps` times along the rows.
+pub fn recon_nll(
+    model: &MultimodalVae,
+    m: Modality,
+    z: &Tensor,
+    batch: &Batch,
+    reps: usize,
+    kind: Recon,
+) -> anyhow::Result<Tensor> {
+    let rep = |t: &Tensor| -> candle_core::Result<Tensor> {
+        let t = t.unsqueeze(0)?;
+        let mut dims = vec![reps];
+        dims.extend(std::iter::repeat_n(1, t.rank() - 1));
+        t.repeat(dims)?.flatten_to(1)
+    };
+    Ok(match m {
+        Modality::Image => {
+            let target = to_chw_unit(batch.images.as_ref().context("batch has no images")?)?;
+            gaussian_recon(&rep(&target)?, &model.decode_image(z)?, kind)?
+        }
+        Modality::Trajectory => {
+            let target = batch.traj.as_ref().context("batch has no trajectories")?;
+            gaussian_recon(&rep(target)?, &model.decode_trajectory(z)?, kind)?
+        }
+        Modality::Language => {
+            let tokens = batch.tokens.as_ref().context("batch has no tokens")?;
+            let lengths: Vec<usize> = batch.tok_len.repeat(reps);
+            token_ce(&model.decode_language(z)?, &rep(tokens)?, &lengths)?
+        }
+    })
+}
+
+fn part_name(m: Modality) -> &'static str {
+    match m {
+        Modality::Image => "image",
+        Modality::Trajectory => "trajectory",
+        Modality::Language => "language",
+    }
+}
+
+/// Evaluate the configured objective of `model.cfg.mixing` on a batch.
+pub fn evaluate(
+    model: &MultimodalVae,
+    batch: &Batch,
+    cfg: &ObjectiveConfig,
+    noise: &mut Noise,
+) -> anyhow::Result<Evaluated> {
+    let experts = model.experts(&batch.inputs())?;
+    match model.cfg.mixing {
+        Mixing::Mvae => mvae(model, batch, cfg, &experts, noise),
+        Mixing::Mopoe => mopoe(model, batch, cfg, &experts, noise),
+        Mixing::Mmvae => mmvae(model, batch, cfg, &experts, noise),
+    }
+}
+
+/// Sum over the configured subsets S of ELBO(S) = recon of S's modalities under z ~ PoE(S, prior)
+/// + beta * KL. Each modality's decoder runs once on the latents of every subset holding it.
+fn mvae(
+    model: &MultimodalVae,
+    batch: &Batch,
+    cfg: &ObjectiveConfig,
+    experts: &[(Modality, Gaussian)],
+    noise: &mut Noise,
+) -> anyhow::Result<Evaluated> {
+    let n = experts.len();
+    let subsets: Vec<Vec<usize>> = match cfg.mvae_subsets {
+        MvaeSubsets::All => nonempty_subsets(n),
+        MvaeSubsets::Original => std::iter::once((0..n).collect())
+            .chain((0..n).map(|i| vec![i]))
+            .collect(),
+    };
+    let (b, zdim) = experts[0].1.mu.dims2()?;
+    let dev = model.device();
+    let mut zs = Vec::with_capacity(subsets.len());
+    let mut kl = Tensor::zeros(b, candle_core::DType::F32, dev)?;
+    for s in &subsets {
+        let q = product_of_experts(&s.iter().map(|&i| &experts[i].1).collect::<Vec<_>>(), true)?;
+        zs.push(q.sample(&noise.normal((b, zdim), dev)?)?);
+        kl = (kl + q.kl_to_standard()?)?;
+    }
+    let mut total = (&kl * cfg.beta)?;
+    let mut parts = Vec::with_capacity(n + 1);
+    for (i, (m, _)) in experts.iter().enumerate() {
+        let holding: Vec<usize> = (0..subsets.len())
+            .filter(|&k| subsets[k].contains(&i))
+            .collect();
+        let z = Tensor::cat(&holding.iter().map(|&k| &zs[k]).collect::<Vec<_>>(), 0)?;
+        let decoded_rows = recon_nll_chunked(model, *m, &z, batch, holding.len(), cfg.recon)?;
+        parts.push((part_name(*m), decoded_rows.mean_all()?));
+        total = (total + decoded_rows)?;
+    }
+    parts.push(("kl", kl.mean_all()?));
+    Ok(Evaluated {
+        loss: total.mean_all()?,
+        parts,
+        dreg: None,
+    })
+}
+
+/// Reconstruction of `chunks` stacked batches, each its own sigma-VAE batch: summed per row (b,).
+fn recon_nll_chunked(
+    model: &MultimodalVae,
+    m: Modality,
+    z: &Tensor,
+    batch: &Batch,
+    chunks: usize,
+    kind: Recon,
+) -> anyhow::Result<Tensor> {
+    let b = batch.len();
+    // Decode all chunks at once, then score each chunk separately.
+    let per_row = match (m, kind) {
+        (Modality::Language, _) | (_, Recon::Mse) => {
+            recon_nll(model, m, z, batch, chunks, kind)?.reshape((chunks, b))?
+        }
+        (_, Recon::Sigma) => {
+            let pred = match m {
+                Modality::Image => model.decode_image(z)?,
+                _ => model.decode_trajectory(z)?,
+            };
+            let target = match m {
+                Modality::Image => to_chw_unit(batch.images.as_ref().context("no images")?)?,
+                _ => batch.traj.clone().context("no trajectories")?,
+            };
+            let rows = (0..chunks)
+                .map(|c| gaussian_recon(&target, &pred.narrow(0, c * b, b)?, kind))
+                .collect::<candle_core::Result<Vec<_>>>()?;
+            Tensor::stack(&rows, 0)?
+        }
+    };
+    Ok(per_row.sum(0)?)
+}
+
+/// ELBO under the uniform mixture of the PoEs of every non-empty subset: each row draws its
+/// component, then z from it; KL is the mean of the components' KLs (Jensen's upper bound).
+fn mopoe(
+    model: &MultimodalVae,
+    batch: &Batch,
+    cfg: &ObjectiveConfig,
+    experts: &[(Modality, Gaussian)],
+    noise: &mut Noise,
+) -> anyhow::Result<Evaluated> {
+    let subsets = nonempty_subsets(experts.len());
+    let (b, zdim) = experts[0].1.mu.dims2()?;
+    let dev = model.device();
+    let comps = subsets
+        .iter()
+        .map(|s| product_of_experts(&s.iter().map(|&i| &experts[i].1).collect::<Vec<_>>(), false))
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    let mut onehot = vec![0f32; subsets.len() * b];
+    for row in 0..b {
+        onehot[noise.below(subsets.len()) * b + row] = 1.0;
+    }
+    let onehot = Tensor::from_vec(onehot, (subsets.len(), b, 1), dev)?;
+    let pick = |f: &dyn Fn(&Gaussian) -> Tensor| -> candle_core::Result<Tensor> {
+        let all = Tensor::stack(&comps.iter().map(f).collect::<Vec<_>>(), 0)?;
+        all.broadcast_mul(&onehot)?.sum(0)
+    };
+    let chosen = Gaussian {
+        mu: pick(&|g| g.mu.clone())?,
+        logvar: pick(&|g| g.logvar.clone())?,
+    };
+    let z = chosen.sample(&noise.normal((b, zdim), dev)?)?;
+    let kls = comps
+        .iter()
+        .map(|c| c.kl_to_standard())
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    let kl = Tensor::stack(&kls, 0)?.mean(0)?;
+    let mut total = (&kl * cfg.beta)?;
+    let mut parts = Vec::with_capacity(experts.len() + 1);
+    for (m, _) in experts {
+        let rows = recon_nll(model, *m, &z, batch, 1, cfg.recon)?;
+        parts.push((part_name(*m), rows.mean_all()?));
+        total = (total + rows)?;
+    }
+    parts.push(("kl", kl.mean_all()?));
+    Ok(Evaluated {
+        loss: total.mean_all()?,
+        parts,
+        dreg: None,
+    })
+}
+
+/// Stratified IWAE over the mixture of experts: for each expert m, K samples z ~ q_m and
+/// log w = log p(x|z) + log p(z) - log (1/M sum_m' q_m'(z)); loss = -mean_m logmeanexp_k log w.
+/// DReG stops the gradient of the posterior parameters in log q, weights the decoder gradient
+/// by the detached normalised weights w~ and the encoder (reparameterisation) path by w~^2.
+fn mmvae(
+    model: &MultimodalVae,
+    batch: &Batch,
+    cfg: &ObjectiveConfig,
+    experts: &[(Modality, Gaussian)],
+    noise: &mut Noise,
+) -> anyhow::Result<Evaluated> {
+    let (b, zdim) = experts[0].1.mu.dims2()?;
+    let (nm, k) = (experts.len(), cfg.k);
+    let dev = model.device();
+    let dreg = cfg.mmvae_objective == MmvaeObjective::Dreg;
+    let samples = experts
+        .iter()
+        .map(|(_, q)| q.sample(&noise.normal((k, b, zdim), dev)?))
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    let z = Tensor::stack(&samples, 0)?; // (M, K, b, Z)
+    let leaf = dreg.then(|| Var::from_tensor(&z.detach())).transpose()?;
+    let z_in = leaf.as_ref().map_or(z.clone(), |v| v.as_tensor().clone());
+    let rows = z_in.reshape((nm * k * b, zdim))?;
+    let mut log_px = Tensor::zeros((nm * k * b,), candle_core::DType::F32, dev)?;
+    let mut parts = Vec::with_capacity(nm + 1);
+    for (m, _) in experts {
+        let nll = recon_nll(model, *m, &rows, batch, nm * k, cfg.recon)?;
+        parts.push((part_name(*m), nll.mean_all()?));
+        log_px = (log_px - nll)?;
+    }
+    let log_px = log_px.reshape((nm, k, b))?;
+    let log_q = Tensor::stack(
+        &experts
+            .iter()
+            .map(|(_, q)| if dreg { q.detach() } else { q.clone() }.log_density(&z_in))
+            .collect::<candle_core::Result<Vec<_>>>()?,
+        0,
+    )?
+    .log_sum_exp(0)?;
+    let log_q = (log_q - (nm as f64).ln())?;
+    let log_w = ((log_px + log_standard_normal(&z_in)?)? - log_q)?; // (M, K, b)
+    let bound = ((log_w.log_sum_exp(1)? - (k as f64).ln())?.mean_all()?).neg()?;
+    parts.push(("iwae", bound.clone()));
+    if !dreg {
+        return Ok(Evaluated {
+            loss: bound,
+            parts,
+            dreg: None,
+        });
+    }
+    let w = crate::nn::softmax_last(&log_w.transpose(1, 2)?)?
+        .transpose(1, 2)?
+        .detach();
+    let loss = ((&w * &log_w)?.sum_all()? * (-1.0 / (nm * b) as f64))?;
+    let w_rows = w.unsqueeze(3)?; // (M, K, b, 1), broadcast over Z
+    let leaf = leaf.context("DReG leaf")?;
+    Ok(Evaluated {
+        loss,
+        parts,
+        dreg: Some((leaf, w_rows, z)),
+    })
+}
+
+/// The named parts as plain numbers, for logging.
+pub fn part_values(e: &Evaluated) -> anyhow::Result<Vec<(&'static str, f32)>> {
+    e.parts
+        .iter()
+        .map(|(n, t)| Ok((*n, t.to_dtype(candle_core::DType::F32)?.to_scalar::<f32>()?)))
+        .collect()
+}

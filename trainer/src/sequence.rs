@@ -1,0 +1,141 @@
+//! Transformer encoders and decoders for the sequence modalities (trajectory, language):
+//! masked encoder + mean pool into a Gaussian, and the ACTOR-style decoder whose queries are
+//! positional encodings and whose memory is `latent_proj(z)` as one token.
+
+use candle_core::{Result, Tensor};
+use candle_nn::{embedding, linear, Embedding, Linear, Module, VarBuilder};
+
+use crate::mixing::Gaussian;
+use crate::nn::{key_padding_mask, masked_mean, positional_encoding, DecoderLayer, EncoderLayer};
+
+/// Sizes shared by both sequence modalities.
+#[derive(Debug, Clone, Copy)]
+pub struct SeqDims {
+    pub max_len: usize,
+    pub d_model: usize,
+    pub heads: usize,
+    pub ff: usize,
+    pub enc_layers: usize,
+    pub dec_layers: usize,
+}
+
+impl From<&mmvae_runtime::TrajectoryConfig> for SeqDims {
+    fn from(c: &mmvae_runtime::TrajectoryConfig) -> Self {
+        Self {
+            max_len: c.max_len,
+            d_model: c.d_model,
+            heads: c.heads,
+            ff: c.ff,
+            enc_layers: c.enc_layers,
+            dec_layers: c.dec_layers,
+        }
+    }
+}
+
+impl From<&mmvae_runtime::LanguageConfig> for SeqDims {
+    fn from(c: &mmvae_runtime::LanguageConfig) -> Self {
+        Self {
+            max_len: c.max_len,
+            d_model: c.d_model,
+            heads: c.heads,
+            ff: c.ff,
+            enc_layers: c.enc_layers,
+            dec_layers: c.dec_layers,
+        }
+    }
+}
+
+/// How a sequence encoder turns its input into (b, t, d) vectors.
+pub enum SeqInput {
+    /// Trajectory steps (b, t, dim) f32, already normalised.
+    Linear(Linear),
+    /// Token ids (b, t) u32.
+    Embed(Embedding),
+}
+
+pub struct SeqEncoder {
+    input: SeqInput,
+    layers: Vec<EncoderLayer>,
+    mu: Linear,
+    logvar: Linear,
+    pe: Tensor, // (max_len, d)
+}
+
+impl SeqEncoder {
+    /// `vocab = None` for a trajectory of `dim` values per step, `Some(v)` for tokens.
+    pub fn load(
+        dims: SeqDims,
+        step_dim: usize,
+        vocab: Option<usize>,
+        latent: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        let d = dims.d_model;
+        let input = match vocab {
+            None => SeqInput::Linear(linear(step_dim, d, vb.pp("input"))?),
+            Some(v) => SeqInput::Embed(embedding(v, d, vb.pp("embed"))?),
+        };
+        let layers = (0..dims.enc_layers)
+            .map(|i| EncoderLayer::load(d, dims.heads, dims.ff, vb.pp(format!("layers.{i}"))))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            input,
+            layers,
+            mu: linear(d, latent, vb.pp("mu"))?,
+            logvar: linear(d, latent, vb.pp("logvar"))?,
+            pe: positional_encoding(dims.max_len, d, vb.device())?,
+        })
+    }
+
+    /// `x` (b, t, ..) with true lengths -> the posterior (b, latent).
+    pub fn forward(&self, x: &Tensor, lengths: &[usize]) -> Result<Gaussian> {
+        let t = x.dim(1)?;
+        let h = match &self.input {
+            SeqInput::Linear(l) => l.forward(x)?,
+            SeqInput::Embed(e) => e.forward(x)?,
+        };
+        let mut h = h.broadcast_add(&self.pe.narrow(0, 0, t)?)?;
+        let mask = key_padding_mask(lengths, t, x.device())?;
+        for layer in &self.layers {
+            h = layer.forward(&h, &mask)?;
+        }
+        let pooled = masked_mean(&h, lengths)?;
+        Ok(Gaussian {
+            mu: self.mu.forward(&pooled)?,
+            logvar: self.logvar.forward(&pooled)?,
+        })
+    }
+}
+
+pub struct SeqDecoder {
+    latent_proj: Linear,
+    layers: Vec<DecoderLayer>,
+    output: Linear,
+    queries: Tensor, // (1, max_len, d): the positional encodings
+}
+
+impl SeqDecoder {
+    pub fn load(dims: SeqDims, out_dim: usize, latent: usize, vb: VarBuilder) -> Result<Self> {
+        let d = dims.d_model;
+        let layers = (0..dims.dec_layers)
+            .map(|i| DecoderLayer::load(d, dims.heads, dims.ff, vb.pp(format!("layers.{i}"))))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            latent_proj: linear(latent, d, vb.pp("latent_proj"))?,
+            layers,
+            output: linear(d, out_dim, vb.pp("output"))?,
+            queries: positional_encoding(dims.max_len, d, vb.device())?.unsqueeze(0)?,
+        })
+    }
+
+    /// z (b, latent) -> (b, max_len, out_dim): normalised steps or logits. The config has at
+    /// least one layer, whose cross-attention gives the queries their batch axis.
+    pub fn forward(&self, z: &Tensor) -> Result<Tensor> {
+        let mem = self.latent_proj.forward(z)?.unsqueeze(1)?;
+        let mut x = self.queries.clone();
+        for layer in &self.layers {
+            x = layer.forward(&x, &mem)?;
+        }
+        self.output.forward(&x)
+    }
+}

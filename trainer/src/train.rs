@@ -1,0 +1,309 @@
+//! The training loop: seeded initialisation, epochs of shuffled mini-batches, validation,
+//! metrics CSV and loss-curve PNG, and an atomic checkpoint per epoch that `--resume` continues.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use candle_core::{DType, Device};
+use candle_nn::{VarBuilder, VarMap};
+use indicatif::{ProgressBar, ProgressStyle};
+use mmvae_runtime::{ModelConfig, CONFIG_KEY};
+use serde::{Deserialize, Serialize};
+
+use crate::config::TrainConfig;
+use crate::data::{trajectory_error, Tensors};
+use crate::export::write_tensors;
+use crate::model::MultimodalVae;
+use crate::noise::Noise;
+use crate::objective::{evaluate, part_values};
+use crate::optim::Adam;
+
+/// Checkpoint, metrics and plot file names inside a run folder.
+pub const CHECKPOINT: &str = "checkpoint.safetensors";
+pub const METRICS: &str = "metrics.csv";
+pub const LOSS_PNG: &str = "loss.png";
+/// Metadata key of the trainer state inside a checkpoint.
+const STATE_KEY: &str = "mmvae.trainer";
+/// Noise stream of validation (the same draws every epoch, so epochs compare).
+const VAL_STREAM: u64 = 1 << 40;
+/// Validation rows used for the trajectory error.
+const TRAJ_ERR_ROWS: usize = 256;
+
+/// One epoch's numbers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochMetrics {
+    pub epoch: usize,
+    pub train_loss: f64,
+    pub val_loss: f64,
+    /// Mean per-batch parts of the training objective (per-modality reconstruction, kl / iwae).
+    pub parts: Vec<(String, f64)>,
+    /// Mean x, y, z error (m) of image (+ instruction) -> trajectory on validation rows.
+    pub val_traj_err_m: Option<f64>,
+    pub samples_per_s: f64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct State {
+    train: TrainConfig,
+    adam_t: u64,
+    history: Vec<EpochMetrics>,
+}
+
+pub struct Trainer {
+    pub model: MultimodalVae,
+    pub varmap: VarMap,
+    pub train: TrainConfig,
+    pub opt: Adam,
+    pub history: Vec<EpochMetrics>,
+}
+
+fn sorted_vars(varmap: &VarMap) -> Vec<(String, candle_core::Var)> {
+    let data = varmap.data().lock().expect("VarMap lock");
+    let mut v: Vec<_> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+impl Trainer {
+    /// A fresh model with seeded weights.
+    pub fn new(cfg: &ModelConfig, train: &TrainConfig, device: &Device) -> anyhow::Result<Self> {
+        let varmap = VarMap::new();
+        let model = MultimodalVae::new(cfg, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+        crate::init::seeded_init(&varmap, train.seed)?;
+        let opt = Adam::new(
+            sorted_vars(&varmap),
+            train.lr,
+            train.weight_decay,
+            train.amsgrad,
+        )?;
+        Ok(Self {
+            model,
+            varmap,
+            train: train.clone(),
+            opt,
+            history: Vec::new(),
+        })
+    }
+
+    /// One pass over `train_idx` in a seeded order; returns (mean loss, mean parts).
+    pub fn train_epoch(
+        &mut self,
+        data: &Tensors,
+        train_idx: &[usize],
+        pb: &ProgressBar,
+    ) -> anyhow::Result<(f64, Vec<(String, f64)>)> {
+        let epoch = self.history.len();
+        let mut noise = Noise::new(self.train.seed, epoch as u64 + 1);
+        let mut order = train_idx.to_vec();
+        noise.shuffle(&mut order);
+        let obj = self.train.objective();
+        let (mut loss_sum, mut parts_sum, mut batches) =
+            (0f64, Vec::<(String, f64)>::new(), 0usize);
+        for chunk in order.chunks(self.train.batch_size) {
+            let batch = data.batch(chunk)?;
+            let e = evaluate(&self.model, &batch, &obj, &mut noise)?;
+            let grads = e.gradients()?;
+            self.opt.step(&grads)?;
+            let loss = e.loss.to_scalar::<f32>()? as f64;
+            if !loss.is_finite() {
+                bail!("epoch {epoch}: the loss became {loss}");
+            }
+            let parts = part_values(&e)?;
+            if parts_sum.is_empty() {
+                parts_sum = parts.iter().map(|(n, _)| (n.to_string(), 0.0)).collect();
+            }
+            let mut msg = format!("loss {loss:.3}");
+            for ((_, s), (n, v)) in parts_sum.iter_mut().zip(&parts) {
+                *s += *v as f64;
+                let _ = write!(msg, " {n} {v:.3}");
+            }
+            loss_sum += loss;
+            batches += 1;
+            pb.set_message(msg);
+            pb.inc(chunk.len() as u64);
+        }
+        let n = batches.max(1) as f64;
+        Ok((
+            loss_sum / n,
+            parts_sum.into_iter().map(|(k, v)| (k, v / n)).collect(),
+        ))
+    }
+
+    /// Validation loss (fixed noise) and, where the model maps images to trajectories, the
+    /// trajectory error of `generate` on up to `TRAJ_ERR_ROWS` rows.
+    pub fn validate(
+        &self,
+        data: &Tensors,
+        val_idx: &[usize],
+    ) -> anyhow::Result<(f64, Option<f64>)> {
+        if val_idx.is_empty() {
+            return Ok((f64::NAN, None));
+        }
+        let mut noise = Noise::new(self.train.seed, VAL_STREAM);
+        let obj = self.train.objective();
+        let (mut sum, mut batches) = (0f64, 0usize);
+        for chunk in val_idx.chunks(self.train.batch_size) {
+            let e = evaluate(&self.model, &data.batch(chunk)?, &obj, &mut noise)?;
+            sum += e.loss.to_scalar::<f32>()? as f64;
+            batches += 1;
+        }
+        let rows = &val_idx[..val_idx.len().min(TRAJ_ERR_ROWS)];
+        Ok((sum / batches as f64, self.trajectory_error(data, rows)?))
+    }
+
+    /// Mean x, y, z error (m) of image (+ instruction) -> trajectory on `rows`.
+    pub fn trajectory_error(&self, data: &Tensors, rows: &[usize]) -> anyhow::Result<Option<f64>> {
+        let b = data.batch(rows)?;
+        let (Some(images), Some(truth)) = (&b.images, &b.traj_raw) else {
+            return Ok(None);
+        };
+        let pred = self.model.generate(images, b.tokens.as_ref(), &b.tok_len)?;
+        Ok(Some(trajectory_error(&pred, truth, &b.traj_len)?))
+    }
+
+    /// Write the model, the optimiser state and the history to `path` atomically.
+    pub fn save_checkpoint(&self, path: &Path) -> anyhow::Result<()> {
+        let mut tensors = Vec::new();
+        for (name, var) in sorted_vars(&self.varmap) {
+            let [m, v, vmax] = &self.opt.state[&name];
+            tensors.push((format!("model.{name}"), var.as_tensor().clone()));
+            tensors.push((format!("adam.m.{name}"), m.clone()));
+            tensors.push((format!("adam.v.{name}"), v.clone()));
+            tensors.push((format!("adam.vmax.{name}"), vmax.clone()));
+        }
+        let state = State {
+            train: self.train.clone(),
+            adam_t: self.opt.t,
+            history: self.history.clone(),
+        };
+        let meta = HashMap::from([
+            (CONFIG_KEY.to_string(), self.model.cfg.to_json()),
+            (STATE_KEY.to_string(), serde_json::to_string(&state)?),
+        ]);
+        write_tensors(path, &tensors, meta)
+    }
+
+    /// Rebuild a trainer from a checkpoint written by `save_checkpoint`.
+    pub fn load_checkpoint(path: &Path, device: &Device) -> anyhow::Result<Self> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)?;
+        let meta = header
+            .metadata()
+            .clone()
+            .context("checkpoint has no metadata")?;
+        let get = |k: &str| {
+            meta.get(k)
+                .with_context(|| format!("checkpoint has no `{k}`"))
+        };
+        let cfg = ModelConfig::from_json(get(CONFIG_KEY)?).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let state: State = serde_json::from_str(get(STATE_KEY)?)?;
+        let mut t = Self::new(&cfg, &state.train, device)?;
+        let mut stored = candle_core::safetensors::load_buffer(&bytes, device)?;
+        let mut take = |k: String| {
+            stored
+                .remove(&k)
+                .with_context(|| format!("checkpoint lacks `{k}`"))
+        };
+        for (name, var) in sorted_vars(&t.varmap) {
+            var.set(&take(format!("model.{name}"))?)?;
+            let s = [
+                take(format!("adam.m.{name}"))?,
+                take(format!("adam.v.{name}"))?,
+                take(format!("adam.vmax.{name}"))?,
+            ];
+            t.opt.state.insert(name, s);
+        }
+        t.opt.t = state.adam_t;
+        t.history = state.history;
+        Ok(t)
+    }
+}
+
+/// Write the metrics CSV from the whole history (so a resumed run keeps one consistent file).
+pub fn write_metrics(path: &Path, history: &[EpochMetrics]) -> anyhow::Result<()> {
+    let mut out = String::from("epoch,train_loss,val_loss,val_traj_err_m,samples_per_s");
+    if let Some(first) = history.first() {
+        for (n, _) in &first.parts {
+            let _ = write!(out, ",train_{n}");
+        }
+    }
+    out.push('\n');
+    for h in history {
+        let err = h
+            .val_traj_err_m
+            .map_or(String::new(), |e| format!("{e:.6}"));
+        let _ = write!(
+            out,
+            "{},{:.6},{:.6},{err},{:.1}",
+            h.epoch, h.train_loss, h.val_loss, h.samples_per_s
+        );
+        for (_, v) in &h.parts {
+            let _ = write!(out, ",{v:.6}");
+        }
+        out.push('\n');
+    }
+    mmvae_sim::atomic::write_atomic(path, out.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// Train for the configured epochs (continuing a resumed trainer), writing the checkpoint,
+/// metrics and plot into `out` after every epoch.
+pub fn fit(
+    t: &mut Trainer,
+    data: &Tensors,
+    train_idx: &[usize],
+    val_idx: &[usize],
+    out: &Path,
+) -> anyhow::Result<()> {
+    let style = ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} {msg}")?
+        .progress_chars("=> ");
+    while t.history.len() < t.train.epochs {
+        let epoch = t.history.len();
+        let pb = ProgressBar::new(train_idx.len() as u64)
+            .with_style(style.clone())
+            .with_prefix(format!("{}/{}", epoch + 1, t.train.epochs));
+        let start = Instant::now();
+        let (train_loss, parts) = t.train_epoch(data, train_idx, &pb)?;
+        let samples_per_s = train_idx.len() as f64 / start.elapsed().as_secs_f64();
+        let (val_loss, val_traj_err_m) = t.validate(data, val_idx)?;
+        pb.finish_with_message(format!(
+            "train {train_loss:.3} val {val_loss:.3} traj err {} ({samples_per_s:.0} samples/s)",
+            val_traj_err_m.map_or("-".into(), |e| format!("{:.2} cm", e * 100.0))
+        ));
+        t.history.push(EpochMetrics {
+            epoch,
+            train_loss,
+            val_loss,
+            parts,
+            val_traj_err_m,
+            samples_per_s,
+        });
+        t.save_checkpoint(&out.join(CHECKPOINT))?;
+        write_metrics(&out.join(METRICS), &t.history)?;
+        let tr: Vec<f64> = t.history.iter().map(|h| h.train_loss).collect();
+        let va: Vec<f64> = t.history.iter().map(|h| h.val_loss).collect();
+        crate::plot::loss_curve(&out.join(LOSS_PNG), &tr, &va)?;
+    }
+    Ok(())
+}
+
+/// A fresh trainer for `run` on a dataset: the seeded split, the trajectory statistics of the
+/// training rows, the model config they complete, and the stacked tensors.
+pub fn start(
+    run: &crate::config::RunConfig,
+    meta: &mmvae_sim::dataset::DatasetMeta,
+    samples: &[mmvae_sim::dataset::Sample],
+    device: &Device,
+) -> anyhow::Result<(Trainer, Tensors, Vec<usize>, Vec<usize>)> {
+    let (train_idx, val_idx) =
+        crate::data::split(samples.len(), run.train.val_fraction, run.train.seed);
+    let (mean, std) = crate::data::trajectory_stats(samples, &train_idx);
+    let cfg = run.model_config(meta, &mean, &std)?;
+    crate::data::check_fits(&cfg, samples)?;
+    let trainer = Trainer::new(&cfg, &run.train, device)?;
+    let data = Tensors::new(samples, &trainer.model, device)?;
+    Ok((trainer, data, train_idx, val_idx))
+}

@@ -1,0 +1,163 @@
+//! The candle model's variables are exactly `tensor_specs(cfg)` (names and shapes) for both
+//! presets and the tiny fixture; an exported file holds exactly those tensors and the config,
+//! and reloading it gives bit-identical outputs.
+
+mod common;
+
+use std::collections::BTreeSet;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use mmvae_runtime::{tensor_specs, ModelConfig, CONFIG_KEY};
+use mmvae_trainer::data::Tensors;
+use mmvae_trainer::export::export;
+use mmvae_trainer::model::MultimodalVae;
+use mmvae_trainer::train::Trainer;
+
+fn var_set(varmap: &VarMap) -> BTreeSet<(String, Vec<usize>)> {
+    let data = varmap.data().lock().unwrap();
+    data.iter()
+        .map(|(k, v)| (k.clone(), v.dims().to_vec()))
+        .collect()
+}
+
+fn spec_set(cfg: &ModelConfig) -> BTreeSet<(String, Vec<usize>)> {
+    tensor_specs(cfg)
+        .into_iter()
+        .map(|s| (s.name, s.shape))
+        .collect()
+}
+
+fn check_names(cfg: &ModelConfig) {
+    let varmap = VarMap::new();
+    MultimodalVae::new(
+        cfg,
+        VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu),
+    )
+    .unwrap();
+    let (got, want) = (var_set(&varmap), spec_set(cfg));
+    assert_eq!(
+        got.difference(&want).collect::<Vec<_>>(),
+        Vec::<&(String, Vec<usize>)>::new(),
+        "extra variables"
+    );
+    assert_eq!(
+        want.difference(&got).collect::<Vec<_>>(),
+        Vec::<&(String, Vec<usize>)>::new(),
+        "missing variables"
+    );
+}
+
+#[test]
+fn varmap_names_equal_tensor_specs_for_presets_and_fixture() {
+    let stats = ([0.0; 4], [1.0; 4]);
+    for name in ["paper", "cpu-small"] {
+        let cfg = common::preset(name)
+            .model_config(&common::meta(1, 64, 100), &stats.0, &stats.1)
+            .unwrap();
+        check_names(&cfg);
+    }
+    for (coord, head) in [(true, "spatial_softmax"), (false, "flatten")] {
+        let run =
+            mmvae_trainer::config::RunConfig::parse(&common::tiny_toml("mopoe", coord, head, ""))
+                .unwrap();
+        let cfg = run
+            .model_config(
+                &common::meta(1, common::SIZE, common::T),
+                &stats.0,
+                &stats.1,
+            )
+            .unwrap();
+        check_names(&cfg);
+    }
+}
+
+#[test]
+fn export_holds_exactly_the_specs_and_reloads_to_identical_outputs() {
+    let samples = common::samples(6);
+    let meta = common::meta(6, common::SIZE, common::T);
+    let (t, data, _, _) =
+        mmvae_trainer::train::start(&common::tiny_run("mmvae"), &meta, &samples, &Device::Cpu)
+            .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model.safetensors");
+    export(&t.varmap, &t.model.cfg, &path).unwrap();
+
+    let bytes = std::fs::read(&path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let got: BTreeSet<(String, Vec<usize>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(n, v)| {
+            assert_eq!(v.dtype(), safetensors::Dtype::F32, "{n}");
+            (n, v.shape().to_vec())
+        })
+        .collect();
+    assert_eq!(got, spec_set(&t.model.cfg));
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let meta_map = header.metadata().clone().unwrap();
+    assert_eq!(meta_map.len(), 1);
+    assert_eq!(
+        ModelConfig::from_json(&meta_map[CONFIG_KEY]).unwrap(),
+        t.model.cfg
+    );
+
+    let loaded = MultimodalVae::load(&path).unwrap();
+    let b = data.batch(&[0, 1, 2, 3, 4, 5]).unwrap();
+    let (images, tokens, traj) = (
+        b.images.as_ref().unwrap(),
+        b.tokens.as_ref().unwrap(),
+        b.traj_raw.as_ref().unwrap(),
+    );
+    let flat = |x: Tensor| {
+        x.flatten_all()
+            .unwrap()
+            .to_dtype(DType::F32)
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()
+    };
+    let a = flat(t.model.generate(images, Some(tokens), &b.tok_len).unwrap());
+    let c = flat(loaded.generate(images, Some(tokens), &b.tok_len).unwrap());
+    assert_eq!(a, c);
+    let a = flat(t.model.caption(traj, &b.traj_len, images).unwrap());
+    let c = flat(loaded.caption(traj, &b.traj_len, images).unwrap());
+    assert_eq!(a, c);
+    let (mu_a, var_a) = t
+        .model
+        .encode(Some(images), Some((traj, &b.traj_len)), None)
+        .unwrap();
+    let (mu_c, var_c) = loaded
+        .encode(Some(images), Some((traj, &b.traj_len)), None)
+        .unwrap();
+    assert_eq!(flat(mu_a), flat(mu_c));
+    assert_eq!(flat(var_a), flat(var_c));
+    let _ = Tensors::new(&samples, &loaded, &Device::Cpu).unwrap();
+}
+
+#[test]
+fn a_file_with_a_foreign_tensor_is_refused_by_name() {
+    let samples = common::samples(4);
+    let meta = common::meta(4, common::SIZE, common::T);
+    let t = Trainer::new(
+        &common::tiny_run("mvae")
+            .model_config(&meta, &[0.0; 4], &[1.0; 4])
+            .unwrap(),
+        &common::tiny_run("mvae").train,
+        &Device::Cpu,
+    )
+    .unwrap();
+    let _ = samples;
+    t.varmap
+        .get(
+            3,
+            "stray.weight",
+            candle_nn::init::ZERO,
+            DType::F32,
+            &Device::Cpu,
+        )
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let err = export(&t.varmap, &t.model.cfg, &dir.path().join("m.safetensors")).unwrap_err();
+    assert!(err.to_string().contains("stray.weight"), "{err}");
+}
