@@ -168,12 +168,13 @@ impl Tensors {
     }
 }
 
-/// Seeded shuffle of `0..n`; the first `val_fraction` (at least one when n > 1) is validation.
+/// Seeded shuffle of `0..n`; the first `val_fraction` is validation (at least one row when the
+/// fraction is positive, never all of them).
 pub fn split(n: usize, val_fraction: f64, seed: u64) -> (Vec<usize>, Vec<usize>) {
     let mut idx: Vec<usize> = (0..n).collect();
     Noise::new(seed, 0).shuffle(&mut idx);
-    let n_val =
-        ((n as f64 * val_fraction).round() as usize).clamp(usize::from(n > 1), n.saturating_sub(1));
+    let wanted = (n as f64 * val_fraction).round() as usize;
+    let n_val = wanted.max(usize::from(val_fraction > 0.0 && n > 1)).min(n.saturating_sub(1));
     let train = idx.split_off(n_val);
     (train, idx)
 }

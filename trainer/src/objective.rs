@@ -305,9 +305,7 @@ fn mmvae(
             dreg: None,
         });
     }
-    let w = crate::nn::softmax_last(&log_w.transpose(1, 2)?)?
-        .transpose(1, 2)?
-        .detach();
+    let w = importance_weights(&log_w)?;
     let loss = ((&w * &log_w)?.sum_all()? * (-1.0 / (nm * b) as f64))?;
     let w_rows = w.unsqueeze(3)?; // (M, K, b, 1), broadcast over Z
     let leaf = leaf.context("DReG leaf")?;
@@ -316,6 +314,13 @@ fn mmvae(
         parts,
         dreg: Some((leaf, w_rows, z)),
     })
+}
+
+/// DReG's normalised importance weights: softmax of log w (M, K, b) over the K samples,
+/// detached from the graph.
+pub fn importance_weights(log_w: &Tensor) -> candle_core::Result<Tensor> {
+    let w = crate::nn::softmax_last(&log_w.transpose(1, 2)?.contiguous()?)?;
+    Ok(w.transpose(1, 2)?.contiguous()?.detach())
 }
 
 /// The named parts as plain numbers, for logging.
