@@ -174,7 +174,9 @@ pub fn split(n: usize, val_fraction: f64, seed: u64) -> (Vec<usize>, Vec<usize>)
     let mut idx: Vec<usize> = (0..n).collect();
     Noise::new(seed, 0).shuffle(&mut idx);
     let wanted = (n as f64 * val_fraction).round() as usize;
-    let n_val = wanted.max(usize::from(val_fraction > 0.0 && n > 1)).min(n.saturating_sub(1));
+    let n_val = wanted
+        .max(usize::from(val_fraction > 0.0 && n > 1))
+        .min(n.saturating_sub(1));
     let train = idx.split_off(n_val);
     (train, idx)
 }

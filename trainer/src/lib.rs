@@ -6,6 +6,7 @@
 //!   training objectives (MVAE subsets, MMVAE IWAE / DReG, MoPoE).
 //! - [`data`], [`noise`], [`init`], [`optim`], [`train`], [`plot`]: the training pipeline.
 //! - [`config`]: TOML run configs; [`export`]: model files of docs/model-format.md.
+//! - [`synthetic`]: a small synthetic dataset for tests and benches.
 
 pub mod config;
 pub mod data;
@@ -21,4 +22,5 @@ pub mod objective;
 pub mod optim;
 pub mod plot;
 pub mod sequence;
+pub mod synthetic;
 pub mod train;

@@ -17,34 +17,62 @@ fn vec(t: &Tensor) -> Vec<f32> {
 fn close(a: &[f32], b: &[f64], tol: f64) {
     assert_eq!(a.len(), b.len());
     for (i, (x, y)) in a.iter().zip(b).enumerate() {
-        assert!((*x as f64 - y).abs() <= tol * (1.0 + y.abs()), "index {i}: {x} vs {y}");
+        assert!(
+            (*x as f64 - y).abs() <= tol * (1.0 + y.abs()),
+            "index {i}: {x} vs {y}"
+        );
     }
 }
 
 fn gauss(mu: &[f32], var: &[f32]) -> Gaussian {
     let lv: Vec<f32> = var.iter().map(|v| v.ln()).collect();
-    Gaussian { mu: t1(mu), logvar: t1(&lv) }
+    Gaussian {
+        mu: t1(mu),
+        logvar: t1(&lv),
+    }
 }
 
 #[test]
 fn poe_with_prior_equals_the_closed_form() {
-    let (a, b) = (gauss(&[1.0, -2.0, 0.5], &[0.5, 2.0, 1e-3]), gauss(&[3.0, 1.0, -0.5], &[1.5, 0.25, 4.0]));
+    let (a, b) = (
+        gauss(&[1.0, -2.0, 0.5], &[0.5, 2.0, 1e-3]),
+        gauss(&[3.0, 1.0, -0.5], &[1.5, 0.25, 4.0]),
+    );
     let q = product_of_experts(&[&a, &b], true).unwrap();
-    let (ma, va, mb, vb) = ([1.0, -2.0, 0.5], [0.5, 2.0, 1e-3], [3.0, 1.0, -0.5], [1.5, 0.25, 4.0]);
+    let (ma, va, mb, vb) = (
+        [1.0, -2.0, 0.5],
+        [0.5, 2.0, 1e-3],
+        [3.0, 1.0, -0.5],
+        [1.5, 0.25, 4.0],
+    );
     let prec: Vec<f64> = (0..3).map(|i| 1.0 + 1.0 / va[i] + 1.0 / vb[i]).collect();
-    let mu: Vec<f64> = (0..3).map(|i| (ma[i] / va[i] + mb[i] / vb[i]) / prec[i]).collect();
+    let mu: Vec<f64> = (0..3)
+        .map(|i| (ma[i] / va[i] + mb[i] / vb[i]) / prec[i])
+        .collect();
     close(&vec(&q.mu), &mu, 1e-5);
-    close(&vec(&q.var().unwrap()), &prec.iter().map(|p| 1.0 / p).collect::<Vec<_>>(), 1e-5);
+    close(
+        &vec(&q.var().unwrap()),
+        &prec.iter().map(|p| 1.0 / p).collect::<Vec<_>>(),
+        1e-5,
+    );
     // Without the prior expert: the product of the two alone.
     let q = product_of_experts(&[&a, &b], false).unwrap();
-    let mu: Vec<f64> = (0..3).map(|i| (ma[i] / va[i] + mb[i] / vb[i]) / (1.0 / va[i] + 1.0 / vb[i])).collect();
+    let mu: Vec<f64> = (0..3)
+        .map(|i| (ma[i] / va[i] + mb[i] / vb[i]) / (1.0 / va[i] + 1.0 / vb[i]))
+        .collect();
     close(&vec(&q.mu), &mu, 1e-5);
 }
 
 #[test]
 fn poe_stays_finite_for_extreme_log_variances() {
-    let a = Gaussian { mu: t1(&[1.0, 2.0]), logvar: t1(&[-120.0, 120.0]) };
-    let b = Gaussian { mu: t1(&[-1.0, 5.0]), logvar: t1(&[-119.0, 100.0]) };
+    let a = Gaussian {
+        mu: t1(&[1.0, 2.0]),
+        logvar: t1(&[-120.0, 120.0]),
+    };
+    let b = Gaussian {
+        mu: t1(&[-1.0, 5.0]),
+        logvar: t1(&[-119.0, 100.0]),
+    };
     let q = product_of_experts(&[&a, &b], true).unwrap();
     let (mu, lv) = (vec(&q.mu), vec(&q.logvar));
     assert!(mu.iter().chain(&lv).all(|v| v.is_finite()), "{mu:?} {lv:?}");
@@ -59,7 +87,10 @@ fn kl_and_log_density_match_hand_values() {
     // 0.5 * ((2 + 0.25 - 1 - ln 2) + (0.5 + 1 - 1 + ln 2)) = 0.875
     close(&vec(&q.kl_to_standard().unwrap()), &[0.875], 1e-6);
     let z = t1(&[1.5, 0.0]);
-    let want = -0.5 * ((1.0f64 / 2.0 + 2f64.ln()) + (1.0 / 0.5 + 0.5f64.ln()) + 2.0 * (2.0 * std::f64::consts::PI).ln());
+    let want = -0.5
+        * ((1.0f64 / 2.0 + 2f64.ln())
+            + (1.0 / 0.5 + 0.5f64.ln())
+            + 2.0 * (2.0 * std::f64::consts::PI).ln());
     close(&vec(&q.log_density(&z).unwrap()), &[want], 1e-6);
 }
 
@@ -83,17 +114,26 @@ fn sigma_vae_by_hand(x: &[f64], m: &[f64], rows: usize) -> (Vec<f64>, Vec<f64>) 
     let c = 0.5 * (2.0 * std::f64::consts::PI).ln();
     let per_row = x.len() / rows;
     let loss = (0..rows)
-        .map(|r| d[r * per_row..(r + 1) * per_row].iter().map(|v| 0.5 * v * v / s2 + log_sigma + c).sum())
+        .map(|r| {
+            d[r * per_row..(r + 1) * per_row]
+                .iter()
+                .map(|v| 0.5 * v * v / s2 + log_sigma + c)
+                .sum()
+        })
         .collect();
     let sig = 1.0 / (1.0 + (-(raw + 6.0)).exp());
     let dl_dlogsigma = n - d.iter().map(|v| v * v).sum::<f64>() / s2;
-    let grad = d.iter().map(|di| -di / s2 + dl_dlogsigma * sig * 0.5 / mse * (-2.0 * di / n)).collect();
+    let grad = d
+        .iter()
+        .map(|di| -di / s2 + dl_dlogsigma * sig * 0.5 / mse * (-2.0 * di / n))
+        .collect();
     (loss, grad)
 }
 
 fn check_sigma_vae(x: &[f32], m: &[f32]) -> Vec<f32> {
     let xt = Tensor::from_slice(x, (2, x.len() / 2), &Device::Cpu).unwrap();
-    let mv = Var::from_tensor(&Tensor::from_slice(m, (2, m.len() / 2), &Device::Cpu).unwrap()).unwrap();
+    let mv =
+        Var::from_tensor(&Tensor::from_slice(m, (2, m.len() / 2), &Device::Cpu).unwrap()).unwrap();
     let rows = gaussian_recon(&xt, mv.as_tensor(), Recon::Sigma).unwrap();
     let grad = rows.sum_all().unwrap().backward().unwrap();
     let g = vec(grad.get(mv.as_tensor()).unwrap());
@@ -118,7 +158,10 @@ fn sigma_vae_value_and_gradient_match_a_hand_computation() {
         (2.0 * (-6.0 + (raw + 6.0).exp().ln_1p())).exp()
     };
     let fixed_sigma = 1e-3 / s2;
-    assert!((full[0] - fixed_sigma).abs() > 0.1 * fixed_sigma.abs(), "{full:?} vs {fixed_sigma}");
+    assert!(
+        (full[0] - fixed_sigma).abs() > 0.1 * fixed_sigma.abs(),
+        "{full:?} vs {fixed_sigma}"
+    );
     assert!((g[0] as f64 - fixed_sigma).abs() > 0.1 * fixed_sigma.abs());
 }
 
@@ -126,19 +169,28 @@ fn sigma_vae_value_and_gradient_match_a_hand_computation() {
 fn mse_is_the_row_sum_of_squares() {
     let x = Tensor::from_slice(&[1f32, 2.0, 3.0, 4.0], (2, 2), &Device::Cpu).unwrap();
     let m = Tensor::from_slice(&[0f32, 2.0, 1.0, 1.0], (2, 2), &Device::Cpu).unwrap();
-    close(&vec(&gaussian_recon(&x, &m, Recon::Mse).unwrap()), &[1.0, 13.0], 1e-6);
+    close(
+        &vec(&gaussian_recon(&x, &m, Recon::Mse).unwrap()),
+        &[1.0, 13.0],
+        1e-6,
+    );
 }
 
 #[test]
 fn cross_entropy_counts_the_words_and_one_end_token() {
     // Uniform logits over 3 words: every counted position costs ln 3.
     let logits = Tensor::zeros((3, 4, 3), candle_core::DType::F32, &Device::Cpu).unwrap();
-    let tokens = Tensor::from_slice(&[1u32, 2, 0, 0, 1, 0, 0, 0, 1, 2, 1, 2], (3, 4), &Device::Cpu).unwrap();
+    let tokens = Tensor::from_slice(
+        &[1u32, 2, 0, 0, 1, 0, 0, 0, 1, 2, 1, 2],
+        (3, 4),
+        &Device::Cpu,
+    )
+    .unwrap();
     let ce = token_ce(&logits, &tokens, &[2, 1, 4]).unwrap();
     let l3 = 3f64.ln();
     close(&vec(&ce), &[3.0 * l3, 2.0 * l3, 4.0 * l3], 1e-5);
     // The class axis is the vocabulary: a confident right word costs ~0.
-    let mut v = vec![0f32; 3 * 4 * 3];
+    let mut v = [0f32; 12];
     for (i, &tok) in [1usize, 2, 0, 0].iter().enumerate() {
         v[i * 3 + tok] = 30.0;
     }
@@ -150,8 +202,14 @@ fn cross_entropy_counts_the_words_and_one_end_token() {
 #[test]
 fn dreg_weights_sum_to_one_over_samples_and_carry_no_gradient() {
     let log_w = Var::from_tensor(
-        &Tensor::from_slice(&[-3f32, 0.5, 2.0, -1.0, 7.0, 7.0, 1.0, -50.0, 0.0, 0.0, 3.0, 3.0], (2, 3, 2), &Device::Cpu)
-            .unwrap(),
+        &Tensor::from_slice(
+            &[
+                -3f32, 0.5, 2.0, -1.0, 7.0, 7.0, 1.0, -50.0, 0.0, 0.0, 3.0, 3.0,
+            ],
+            (2, 3, 2),
+            &Device::Cpu,
+        )
+        .unwrap(),
     )
     .unwrap();
     let w = importance_weights(log_w.as_tensor()).unwrap();
@@ -164,5 +222,8 @@ fn dreg_weights_sum_to_one_over_samples_and_carry_no_gradient() {
     close(&w0, &e.map(|v| v / z), 1e-6);
     let loss = (&w * 2.0).unwrap().sum_all().unwrap();
     let grads = loss.backward().unwrap();
-    assert!(grads.get(log_w.as_tensor()).is_none(), "the weights must be detached");
+    assert!(
+        grads.get(log_w.as_tensor()).is_none(),
+        "the weights must be detached"
+    );
 }

@@ -1,91 +1,133 @@
-//! Each mixing method overfits 32 samples of the synthetic dataset: image + instruction ->
-//! trajectory error falls under a bound. The default run is short; the `#[ignore]`d one trains
-//! to the 1 cm of issue 4 (run with `cargo test -p mmvae-trainer --test overfit -- --ignored`).
+//! Each mixing method overfits 32 samples of the synthetic dataset: the image + instruction ->
+//! trajectory error (posterior mean, metres) falls. The default tests are short and check that
+//! the map is being learnt; the `#[ignore]`d ones train up to the 1 cm of issue 4:
+//! `cargo test -p mmvae-trainer --test overfit -- --ignored --nocapture`.
 
 mod common;
 
-use candle_core::{Device, Tensor};
+use candle_core::Device;
 use indicatif::ProgressBar;
+use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::data::split;
-use mmvae_trainer::train::start;
+use mmvae_trainer::train::{start, EpochMetrics};
 
-/// Train `mixing` on 32 samples (no validation) for `epochs`; returns the error (m) per epoch.
-fn overfit(mixing: &str, epochs: usize, extra: impl Fn(&mut mmvae_trainer::config::TrainConfig)) -> Vec<f64> {
+/// The tiny config, or a wider one (16-channel convolutions, latent 16, d_model 32).
+fn config(mixing: &str, wide: bool) -> RunConfig {
+    let mut t = common::tiny_toml(mixing, true, "spatial_softmax", "");
+    if wide {
+        for (a, b) in [
+            ("latent_dim = 8", "latent_dim = 16"),
+            ("out = 8, kernel = 4", "out = 16, kernel = 4"),
+            ("out = 8, kernel = 3", "out = 16, kernel = 3"),
+            ("enc_hidden = 32", "enc_hidden = 64"),
+            ("d_model = 16", "d_model = 32"),
+            ("ff = 32", "ff = 64"),
+        ] {
+            t = t.replace(a, b);
+        }
+    }
+    RunConfig::parse(&t).unwrap()
+}
+
+/// Train on 32 samples (no validation, batches of 8) until the error is under `bound_m` or
+/// `max_epochs` pass; returns the error (m) after each epoch.
+fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<f64> {
     let samples = common::samples(32);
     let meta = common::meta(32, common::SIZE, common::T);
-    let mut run = match std::env::var("HEAD") {
-        Ok(h) => mmvae_trainer::config::RunConfig::parse(&common::tiny_toml(mixing, true, &h, "")).unwrap(),
-        Err(_) => common::tiny_run(mixing),
-    };
     run.train.val_fraction = 0.0;
     run.train.batch_size = 8;
-    run.train.epochs = epochs;
-    extra(&mut run.train);
+    run.train.lr = lr;
+    run.train.epochs = max_epochs;
     let (mut t, data, train_idx, _) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
     assert_eq!(train_idx.len(), 32);
     let all: Vec<usize> = (0..32).collect();
     let mut errs = Vec::new();
-    for _ in 0..epochs {
-        let (_l, parts) = t.train_epoch(&data, &train_idx, &ProgressBar::hidden()).unwrap();
-        if std::env::var("DIAG").is_ok() && t.history.len() % 20 == 0 {
-            eprintln!("{parts:?}");
-        }
-        t.history.push(mmvae_trainer::train::EpochMetrics {
-            epoch: t.history.len(),
-            train_loss: 0.0,
-            val_loss: 0.0,
-            parts: Vec::new(),
-            val_traj_err_m: None,
+    while errs.last().is_none_or(|&e| e >= bound_m) && errs.len() < max_epochs {
+        let (train_loss, parts) = t
+            .train_epoch(&data, &train_idx, &ProgressBar::hidden())
+            .unwrap();
+        let err = t.trajectory_error(&data, &all).unwrap().unwrap();
+        t.history.push(EpochMetrics {
+            epoch: errs.len(),
+            train_loss,
+            val_loss: f64::NAN,
+            parts,
+            val_traj_err_m: Some(err),
             samples_per_s: 0.0,
         });
-        errs.push(t.trajectory_error(&data, &all).unwrap().unwrap());
+        errs.push(err);
     }
-    if std::env::var("DIAG").is_ok() {
-        let b = data.batch(&all).unwrap();
-        let traj = b.traj_raw.as_ref().unwrap();
-        let m = &t.model;
-        for (name, (mu, var)) in [
-            ("traj", m.encode(None, Some((traj, &b.traj_len)), None).unwrap()),
-            ("image", m.encode(b.images.as_ref(), None, None).unwrap()),
-            ("lang", m.encode(None, None, Some((b.tokens.as_ref().unwrap(), &b.tok_len))).unwrap()),
-        ] {
-            let pred = m.decode_trajectory(&mu).unwrap();
-            let pred = (pred.broadcast_mul(&Tensor::from_slice(&m.cfg.trajectory.as_ref().unwrap().std, (1, 1, 4), &Device::Cpu).unwrap()).unwrap()
-                .broadcast_add(&Tensor::from_slice(&m.cfg.trajectory.as_ref().unwrap().mean, (1, 1, 4), &Device::Cpu).unwrap())).unwrap();
-            let e = mmvae_trainer::data::trajectory_error(&pred, traj, &b.traj_len).unwrap();
-            eprintln!("{name}: err {:.2} cm, mean var {:.4}", e * 100.0, var.mean_all().unwrap().to_scalar::<f32>().unwrap());
-        }
-    }
+    let cm: Vec<f64> = errs
+        .iter()
+        .step_by(10)
+        .map(|e| (e * 1000.0).round() / 10.0)
+        .collect();
+    eprintln!(
+        "{:?}: error (cm) every 10 epochs {cm:?}, last {:.2} cm after {} epochs",
+        run.model["mixing"],
+        errs[errs.len() - 1] * 100.0,
+        errs.len()
+    );
     errs
 }
 
-fn check(mixing: &str, epochs: usize, bound_m: f64, extra: impl Fn(&mut mmvae_trainer::config::TrainConfig)) {
-    let errs = overfit(mixing, epochs, extra);
-    eprintln!("{mixing}: error (cm) per epoch {:?}", errs.iter().map(|e| (e * 1000.0).round() / 10.0).collect::<Vec<_>>());
+/// Short run: the error must fall well below where it started.
+fn learns(mixing: &str) {
+    let errs = overfit(config(mixing, false), 1e-2, 40, 0.0);
     let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
-    assert!(best < bound_m, "{mixing}: best error {best} m, wanted < {bound_m}");
+    assert!(
+        best < 0.7 * errs[0] && best < 0.085,
+        "{mixing}: first {} m, best {best} m",
+        errs[0]
+    );
+}
+
+#[test]
+fn mvae_learns_image_and_instruction_to_trajectory() {
+    learns("mvae");
+}
+
+#[test]
+fn mmvae_learns_image_and_instruction_to_trajectory() {
+    learns("mmvae");
+}
+
+#[test]
+fn mopoe_learns_image_and_instruction_to_trajectory() {
+    learns("mopoe");
+}
+
+/// Long run: under 1 cm within `MAX_EPOCHS` (default 1000) epochs.
+fn overfits(mixing: &str) {
+    let max = std::env::var("MAX_EPOCHS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1000);
+    let errs = overfit(config(mixing, true), 3e-3, max, 0.01);
+    assert!(
+        errs[errs.len() - 1] < 0.01,
+        "{mixing}: {} m after {} epochs",
+        errs[errs.len() - 1],
+        errs.len()
+    );
 }
 
 #[test]
 #[ignore]
-fn probe() {
-    let e = std::env::var("EPOCHS").map(|v| v.parse().unwrap()).unwrap_or(50);
-    let m = std::env::var("MIXING").unwrap_or("mvae".into());
-    let env = |k: &str| std::env::var(k).ok();
-    check(&m, e, 1.0, |t| {
-        if let Some(b) = env("BATCH") {
-            t.batch_size = b.parse().unwrap();
-        }
-        if let Some(lr) = env("LR") {
-            t.lr = lr.parse().unwrap();
-        }
-        if env("ALL").is_some() {
-            t.mvae_subsets = mmvae_trainer::objective::MvaeSubsets::All;
-        }
-        if let Some(beta) = env("BETA") {
-            t.beta = beta.parse().unwrap();
-        }
-    });
+fn mvae_overfits_32_samples_under_1cm() {
+    overfits("mvae");
+}
+
+#[test]
+#[ignore]
+fn mmvae_overfits_32_samples_under_1cm() {
+    overfits("mmvae");
+}
+
+#[test]
+#[ignore]
+fn mopoe_overfits_32_samples_under_1cm() {
+    overfits("mopoe");
 }
 
 #[test]

@@ -1,88 +1,22 @@
-//! Shared fixtures: a tiny synthetic dataset whose trajectory depends on a red square's position
-//! in the image and on the instruction, a tiny model config, and helpers.
+//! Shared fixtures: the synthetic dataset at 16 pixels and 8 steps, a tiny model config.
 #![allow(dead_code)]
 
 use std::path::Path;
 
-use mmvae_sim::dataset::{
-    shard_file_name, write_shard, DatasetMeta, Sample, ShardInfo, GENERATOR_VERSION,
-};
-use mmvae_sim::scene::{ObjectKind, Placement, Scene, Task};
-use mmvae_sim::settings::SimSettings;
+use mmvae_sim::dataset::{shard_file_name, write_shard, DatasetMeta, Sample, ShardInfo};
 use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::synthetic;
 
 pub const SIZE: usize = 16;
 pub const T: usize = 8;
 pub const L: usize = 4;
 
-pub fn vocab() -> Vec<String> {
-    [
-        "<pad>", "move", "left", "right", "lift", "reach", "the", "lemon", "apple", "soap",
-    ]
-    .map(String::from)
-    .to_vec()
-}
-
 pub fn meta(count: usize, image_size: usize, t: usize) -> DatasetMeta {
-    DatasetMeta {
-        generator_version: GENERATOR_VERSION,
-        preset: "lift-1random".into(),
-        seed: 7,
-        count,
-        discarded: 0,
-        shard_size: 64,
-        shards: Vec::new(),
-        vocab: vocab(),
-        image_size,
-        max_traj_len: t,
-        max_sentence_len: L,
-        sim: SimSettings::default(),
-    }
-}
-
-/// Sample `i`: a 4x4 red square at a pseudo-random cell; "reach the apple" descends onto it in
-/// 6 steps, "lift" also rises in 8.
-pub fn sample(i: usize) -> Sample {
-    let px = (i * 7 + 3) % 13;
-    let py = (i * 5 + 1) % 13;
-    let lift = i.is_multiple_of(2);
-    let mut image = vec![128u8; SIZE * SIZE * 3];
-    for r in py..py + 4 {
-        for c in px..px + 4 {
-            image[(r * SIZE + c) * 3..(r * SIZE + c) * 3 + 3].copy_from_slice(&[255, 0, 0]);
-        }
-    }
-    let (x, y) = (0.24 * px as f32 / 12.0, -0.12 + 0.24 * py as f32 / 12.0);
-    let mut trajectory: Vec<[f32; 4]> = (1..=3)
-        .map(|s| [x * s as f32 / 3.0, y * s as f32 / 3.0, 0.25, 1.0])
-        .collect();
-    trajectory.push([x, y, 0.14, 1.0]);
-    trajectory.push([x, y, 0.03, 1.0]);
-    trajectory.push([x, y, 0.03, -1.0]);
-    if lift {
-        trajectory.push([x, y, 0.13, -1.0]);
-        trajectory.push([x, y, 0.23, -1.0]);
-    }
-    Sample {
-        image,
-        trajectory,
-        tokens: if lift { vec![4] } else { vec![5, 6, 8] },
-        scene: Scene {
-            seed: i as u64,
-            task: if lift { Task::Lift } else { Task::Reach },
-            objects: vec![Placement {
-                kind: ObjectKind::Apple,
-                pose: [x, y, 0.03, 0.0, 0.0, 0.0, 1.0],
-            }],
-            target: 0,
-            drawer: None,
-            robot_base: [-0.6, 0.0, 0.0],
-        },
-    }
+    synthetic::meta(count, image_size, t)
 }
 
 pub fn samples(n: usize) -> Vec<Sample> {
-    (0..n).map(sample).collect()
+    synthetic::samples(n, SIZE, T)
 }
 
 /// Write `samples` as a dataset folder.

@@ -1,0 +1,73 @@
+//! Training throughput (samples/s) of each mixing method at the `cpu-small` and `paper` sizes,
+//! on synthetic 64x64 images with 100-step trajectories. Timed over BENCH_STEPS optimiser steps
+//! (default 3) of BENCH_BATCH samples (default 32) after one warm-up step; BENCH_PRESETS picks
+//! presets (default "cpu-small,paper").
+
+use std::path::Path;
+use std::time::Instant;
+
+use candle_core::Device;
+use mmvae_runtime::Mixing;
+use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::noise::Noise;
+use mmvae_trainer::objective::evaluate;
+use mmvae_trainer::synthetic;
+
+fn env_or(key: &str, default: usize) -> usize {
+    std::env::var(key)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn main() -> anyhow::Result<()> {
+    let (steps, batch) = (env_or("BENCH_STEPS", 3), env_or("BENCH_BATCH", 32));
+    let presets = std::env::var("BENCH_PRESETS").unwrap_or("cpu-small,paper".into());
+    let device = if cfg!(feature = "cuda") {
+        Device::cuda_if_available(0)?
+    } else {
+        Device::Cpu
+    };
+    let samples = synthetic::samples(batch, 64, 100);
+    let meta = synthetic::meta(batch, 64, 100);
+    let idx: Vec<usize> = (0..batch).collect();
+    println!("device {device:?}, batch {batch}, {steps} timed steps");
+    for preset in presets.split(',') {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("configs")
+            .join(format!("{preset}.toml"));
+        let mut run = RunConfig::from_file(&path)?;
+        run.train.val_fraction = 0.0;
+        for mixing in [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe] {
+            let name = serde_json::to_string(&mixing)?;
+            run.model
+                .insert("mixing".into(), name.trim_matches('"').into());
+            let (mut t, data, _, _) = mmvae_trainer::train::start(&run, &meta, &samples, &device)?;
+            let b = data.batch(&idx)?;
+            let obj = t.train.objective();
+            let mut noise = Noise::new(0, 0);
+            let mut step = |t: &mut mmvae_trainer::train::Trainer| -> anyhow::Result<()> {
+                let g = evaluate(&t.model, &b, &obj, &mut noise)?.gradients()?;
+                t.opt.step(&g)?;
+                Ok(())
+            };
+            step(&mut t)?;
+            let start = Instant::now();
+            for _ in 0..steps {
+                step(&mut t)?;
+            }
+            let secs = start.elapsed().as_secs_f64();
+            println!(
+                "{preset:>9} {name:>8}: {:8.1} samples/s ({:.0} ms/step{})",
+                (steps * batch) as f64 / secs,
+                secs * 1000.0 / steps as f64,
+                if mixing == Mixing::Mmvae {
+                    format!(", K = {}", obj.k)
+                } else {
+                    String::new()
+                }
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,177 @@
+//! The training loop's files and determinism: a resumed run equals an uninterrupted one, the
+//! metrics CSV and loss PNG are written, and `mmvae train / export / infer` work end to end.
+
+mod common;
+
+use std::process::Command;
+
+use candle_core::Device;
+use mmvae_trainer::train::{fit, start, Trainer, CHECKPOINT, LOSS_PNG, METRICS};
+
+fn weights(t: &Trainer) -> Vec<Vec<f32>> {
+    mmvae_trainer::export::model_tensors(&t.varmap, &t.model.cfg)
+        .unwrap()
+        .into_iter()
+        .map(|(_, v)| v.flatten_all().unwrap().to_vec1().unwrap())
+        .collect()
+}
+
+#[test]
+fn resumed_training_equals_uninterrupted_training() {
+    let samples = common::samples(20);
+    let meta = common::meta(20, common::SIZE, common::T);
+    let mut run = common::tiny_run("mvae");
+    run.train.epochs = 2;
+    let (mut a, data, tr, va) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
+    let dir_a = tempfile::tempdir().unwrap();
+    fit(&mut a, &data, &tr, &va, dir_a.path()).unwrap();
+
+    run.train.epochs = 1;
+    let (mut b, data, tr, va) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
+    let dir_b = tempfile::tempdir().unwrap();
+    fit(&mut b, &data, &tr, &va, dir_b.path()).unwrap();
+    let mut b = Trainer::load_checkpoint(&dir_b.path().join(CHECKPOINT), &Device::Cpu).unwrap();
+    assert_eq!(b.history.len(), 1);
+    b.train.epochs = 2;
+    fit(&mut b, &data, &tr, &va, dir_b.path()).unwrap();
+
+    assert_eq!(weights(&a), weights(&b));
+    // The history passes through JSON in the checkpoint: compare at f32 precision.
+    let strip = |t: &Trainer| {
+        t.history
+            .iter()
+            .map(|h| {
+                (
+                    h.train_loss as f32,
+                    h.val_loss as f32,
+                    h.val_traj_err_m.map(|e| e as f32),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(strip(&a), strip(&b));
+
+    let csv = std::fs::read_to_string(dir_b.path().join(METRICS)).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 3, "{csv}");
+    assert!(
+        lines[0].starts_with("epoch,train_loss,val_loss,val_traj_err_m,samples_per_s,train_image"),
+        "{csv}"
+    );
+    let png = std::fs::read(dir_b.path().join(LOSS_PNG)).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn a_missing_checkpoint_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let err = Trainer::load_checkpoint(&dir.path().join(CHECKPOINT), &Device::Cpu)
+        .err()
+        .unwrap();
+    assert!(
+        format!("{err:#}").contains("checkpoint.safetensors"),
+        "{err:#}"
+    );
+}
+
+#[test]
+fn bad_train_options_are_named() {
+    let text = common::tiny_toml("mvae", false, "flatten", "")
+        .replace("batch_size = 16", "batch_size = 0");
+    let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
+    assert!(err.to_string().contains("batch_size"), "{err}");
+    let text = common::tiny_toml("mvae", false, "flatten", "")
+        .replace("recon = \"sigma\"", "recon = \"l1\"");
+    assert!(mmvae_trainer::config::RunConfig::parse(&text).is_err());
+}
+
+#[test]
+fn cli_trains_exports_and_infers() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    std::fs::create_dir(&data).unwrap();
+    common::write_dataset(&data, &common::samples(12));
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(
+        &config,
+        common::tiny_toml("mopoe", true, "spatial_softmax", "").replace("epochs = 2", "epochs = 1"),
+    )
+    .unwrap();
+    let run_dir = dir.path().join("run");
+    let exe = env!("CARGO_BIN_EXE_mmvae");
+    let ok = |args: &[&std::ffi::OsStr]| {
+        let out = Command::new(exe).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    ok(&[
+        "train".as_ref(),
+        "--config".as_ref(),
+        config.as_os_str(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--out".as_ref(),
+        run_dir.as_os_str(),
+    ]);
+    ok(&[
+        "train".as_ref(),
+        "--config".as_ref(),
+        config.as_os_str(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--out".as_ref(),
+        run_dir.as_os_str(),
+        "--resume".as_ref(),
+    ]);
+    let model = dir.path().join("model.safetensors");
+    ok(&[
+        "export".as_ref(),
+        run_dir.as_os_str(),
+        "-o".as_ref(),
+        model.as_os_str(),
+    ]);
+    let out = ok(&[
+        "infer".as_ref(),
+        "--model".as_ref(),
+        model.as_os_str(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--count".as_ref(),
+        "4".as_ref(),
+    ]);
+    assert!(
+        out.contains("mean x,y,z error") && out.contains("/4 exact"),
+        "{out}"
+    );
+    // A config that does not fit the dataset is refused with the field named.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        std::fs::read_to_string(&config)
+            .unwrap()
+            .replace("heads = 2", "heads = 3"),
+    )
+    .unwrap();
+    let out = Command::new(exe)
+        .args([
+            "train".as_ref(),
+            "--config".as_ref(),
+            bad.as_os_str(),
+            "--data".as_ref(),
+            data.as_os_str(),
+            "--out".as_ref(),
+            dir.path().join("r2").as_os_str(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("heads"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
