@@ -35,7 +35,9 @@ pub struct MultimodalVae {
 }
 
 impl MultimodalVae {
-    /// Build (or, from a VarMap, create) every block; `cfg` must be valid.
+    /// Build (or, from a VarMap, create) every block; `cfg` must be valid. Variables that a
+    /// VarMap creates get candle's unseeded initial values: `train::Trainer::new` overwrites them
+    /// with `init::seeded_init`.
     pub fn new(cfg: &ModelConfig, vb: VarBuilder) -> candle_core::Result<Self> {
         let z = cfg.latent_dim;
         let img = cfg

@@ -305,10 +305,22 @@ fn mmvae(
             dreg: None,
         });
     }
-    let w = importance_weights(&log_w)?;
-    let loss = ((&w * &log_w)?.sum_all()? * (-1.0 / (nm * b) as f64))?;
+    dreg_surrogate(&log_w, leaf.context("DReG leaf")?, z, parts)
+}
+
+/// DReG from log w (M, K, b) computed on the detached `leaf` copy of the samples `z`
+/// (M, K, b, Z): the first pass minimises `-mean_{m,b} sum_k w~ log w` (decoder gradient
+/// `w~ d log w`), the second pushes the leaf's gradient, times w~ again, into the encoders.
+fn dreg_surrogate(
+    log_w: &Tensor,
+    leaf: Var,
+    z: Tensor,
+    parts: Vec<(&'static str, Tensor)>,
+) -> anyhow::Result<Evaluated> {
+    let (nm, _, b) = log_w.dims3()?;
+    let w = importance_weights(log_w)?;
+    let loss = ((&w * log_w)?.sum_all()? * (-1.0 / (nm * b) as f64))?;
     let w_rows = w.unsqueeze(3)?; // (M, K, b, 1), broadcast over Z
-    let leaf = leaf.context("DReG leaf")?;
     Ok(Evaluated {
         loss,
         parts,
@@ -329,4 +341,48 @@ pub fn part_values(e: &Evaluated) -> anyhow::Result<Vec<(&'static str, f32)>> {
         .iter()
         .map(|(n, t)| Ok((*n, t.to_dtype(candle_core::DType::F32)?.to_scalar::<f32>()?)))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    /// One expert, K = 3, one row, one latent: z_k = mu + eps_k, log w_k = -(z_k - a)^2.
+    /// DReG: dL/da = -sum w~ d(log w)/da = -2 sum w~ (z - a); dL/dmu = -sum w~^2 d(log w)/dz
+    /// = 2 sum w~^2 (z - a).
+    #[test]
+    fn dreg_gradients_weigh_decoder_by_w_and_encoder_by_w_squared() {
+        let dev = Device::Cpu;
+        let (mu0, a0, eps) = (0.3f64, 1.0f64, [-1.0f64, 0.5, 2.0]);
+        let mu = Var::new(&[mu0 as f32], &dev).unwrap();
+        let a = Var::new(&[a0 as f32], &dev).unwrap();
+        let eps_t = Tensor::new(&[-1.0f32, 0.5, 2.0], &dev).unwrap();
+        let z = eps_t
+            .broadcast_add(mu.as_tensor())
+            .unwrap()
+            .reshape((1, 3, 1, 1))
+            .unwrap();
+        let leaf = Var::from_tensor(&z.detach()).unwrap();
+        let d = leaf.as_tensor().broadcast_sub(a.as_tensor()).unwrap();
+        let log_w = d.sqr().unwrap().neg().unwrap().squeeze(3).unwrap(); // (1, 3, 1)
+        let e = dreg_surrogate(&log_w, leaf, z, Vec::new()).unwrap();
+        let grads = e.gradients().unwrap();
+        let zs: Vec<f64> = eps.iter().map(|e| mu0 + e).collect();
+        let lw: Vec<f64> = zs.iter().map(|z| -(z - a0).powi(2)).collect();
+        let norm: f64 = lw.iter().map(|v| v.exp()).sum();
+        let w: Vec<f64> = lw.iter().map(|v| v.exp() / norm).collect();
+        let want_a: f64 = -2.0 * (0..3).map(|k| w[k] * (zs[k] - a0)).sum::<f64>();
+        let want_mu: f64 = 2.0 * (0..3).map(|k| w[k] * w[k] * (zs[k] - a0)).sum::<f64>();
+        let got = |v: &Var| grads.get(v.as_tensor()).unwrap().to_vec1::<f32>().unwrap()[0] as f64;
+        assert!((got(&a) - want_a).abs() < 1e-5, "{} vs {want_a}", got(&a));
+        assert!(
+            (got(&mu) - want_mu).abs() < 1e-5,
+            "{} vs {want_mu}",
+            got(&mu)
+        );
+        // The IWAE gradient of mu would be sum w~ (..): DReG's differs.
+        let iwae_mu: f64 = 2.0 * (0..3).map(|k| w[k] * (zs[k] - a0)).sum::<f64>();
+        assert!((want_mu - iwae_mu).abs() > 1e-3);
+    }
 }
