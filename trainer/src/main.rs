@@ -23,12 +23,21 @@ enum Command {
     FormatVersion,
     /// Generate a dataset of demonstrations, or describe one.
     Data(cli::data::DataArgs),
+    /// Train a model on a dataset into a run folder.
+    Train(cli::train::TrainArgs),
+    /// Export a run folder's checkpoint as a model file.
+    Export(cli::export::ExportArgs),
+    /// Run the candle model on dataset samples.
+    Infer(cli::infer::InferArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Some(Command::FormatVersion) => println!("{}", mmvae_runtime::FORMAT_VERSION),
         Some(Command::Data(a)) => cli::data::run(&a)?,
+        Some(Command::Train(a)) => cli::train::run(&a)?,
+        Some(Command::Export(a)) => cli::export::run(&a)?,
+        Some(Command::Infer(a)) => cli::infer::run(&a)?,
         None => println!(
             "mmvae {}: run `mmvae --help` for the commands",
             env!("CARGO_PKG_VERSION")

@@ -1,2 +1,5 @@
 //! The command groups of the `mmvae` binary, one module each.
 pub mod data;
+pub mod export;
+pub mod infer;
+pub mod train;

@@ -1,0 +1,138 @@
+//! Each mixing method overfits 32 samples of the synthetic dataset: the image + instruction ->
+//! trajectory error (posterior mean, metres) falls. The default tests are short and check that
+//! the map is being learnt; the `#[ignore]`d ones train up to the 1 cm of issue 4:
+//! `cargo test -p mmvae-trainer --test overfit -- --ignored --nocapture`.
+
+mod common;
+
+use candle_core::Device;
+use indicatif::ProgressBar;
+use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::data::split;
+use mmvae_trainer::train::{start, EpochMetrics};
+
+/// The tiny config, or a wider one (16-channel convolutions, latent 16, d_model 32).
+fn config(mixing: &str, wide: bool) -> RunConfig {
+    let mut t = common::tiny_toml(mixing, true, "spatial_softmax", "");
+    if wide {
+        for (a, b) in [
+            ("latent_dim = 8", "latent_dim = 16"),
+            ("out = 8, kernel = 4", "out = 16, kernel = 4"),
+            ("out = 8, kernel = 3", "out = 16, kernel = 3"),
+            ("enc_hidden = 32", "enc_hidden = 64"),
+            ("d_model = 16", "d_model = 32"),
+            ("ff = 32", "ff = 64"),
+        ] {
+            t = t.replace(a, b);
+        }
+    }
+    RunConfig::parse(&t).unwrap()
+}
+
+/// Train on 32 samples (no validation, batches of 8) until the error is under `bound_m` or
+/// `max_epochs` pass; returns the error (m) after each epoch.
+fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<f64> {
+    let samples = common::samples(32);
+    let meta = common::meta(32, common::SIZE, common::T);
+    run.train.val_fraction = 0.0;
+    run.train.batch_size = 8;
+    run.train.lr = lr;
+    run.train.epochs = max_epochs;
+    let (mut t, data, train_idx, _) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
+    assert_eq!(train_idx.len(), 32);
+    let all: Vec<usize> = (0..32).collect();
+    let mut errs = Vec::new();
+    while errs.last().is_none_or(|&e| e >= bound_m) && errs.len() < max_epochs {
+        let (train_loss, parts) = t
+            .train_epoch(&data, &train_idx, &ProgressBar::hidden())
+            .unwrap();
+        let err = t.trajectory_error(&data, &all).unwrap().unwrap();
+        t.history.push(EpochMetrics {
+            epoch: errs.len(),
+            train_loss,
+            val_loss: f64::NAN,
+            parts,
+            val_traj_err_m: Some(err),
+            samples_per_s: 0.0,
+        });
+        errs.push(err);
+    }
+    let cm: Vec<f64> = errs
+        .iter()
+        .step_by(10)
+        .map(|e| (e * 1000.0).round() / 10.0)
+        .collect();
+    eprintln!(
+        "{:?}: error (cm) every 10 epochs {cm:?}, last {:.2} cm after {} epochs",
+        run.model["mixing"],
+        errs[errs.len() - 1] * 100.0,
+        errs.len()
+    );
+    errs
+}
+
+/// Short run: the error must fall well below where it started.
+fn learns(mixing: &str) {
+    let errs = overfit(config(mixing, false), 1e-2, 40, 0.0);
+    let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(
+        best < 0.7 * errs[0] && best < 0.085,
+        "{mixing}: first {} m, best {best} m",
+        errs[0]
+    );
+}
+
+#[test]
+fn mvae_learns_image_and_instruction_to_trajectory() {
+    learns("mvae");
+}
+
+#[test]
+fn mmvae_learns_image_and_instruction_to_trajectory() {
+    learns("mmvae");
+}
+
+#[test]
+fn mopoe_learns_image_and_instruction_to_trajectory() {
+    learns("mopoe");
+}
+
+/// Long run: under 1 cm within `MAX_EPOCHS` (default 1000) epochs.
+fn overfits(mixing: &str) {
+    let max = std::env::var("MAX_EPOCHS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1000);
+    let errs = overfit(config(mixing, true), 3e-3, max, 0.01);
+    assert!(
+        errs[errs.len() - 1] < 0.01,
+        "{mixing}: {} m after {} epochs",
+        errs[errs.len() - 1],
+        errs.len()
+    );
+}
+
+#[test]
+#[ignore]
+fn mvae_overfits_32_samples_under_1cm() {
+    overfits("mvae");
+}
+
+#[test]
+#[ignore]
+fn mmvae_overfits_32_samples_under_1cm() {
+    overfits("mmvae");
+}
+
+#[test]
+#[ignore]
+fn mopoe_overfits_32_samples_under_1cm() {
+    overfits("mopoe");
+}
+
+#[test]
+fn split_without_validation_keeps_every_row() {
+    assert_eq!(split(32, 0.0, 1).0.len(), 32);
+    let (tr, va) = split(100, 0.1, 1);
+    assert_eq!((tr.len(), va.len()), (90, 10));
+}
