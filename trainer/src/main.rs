@@ -27,6 +27,8 @@ enum Command {
     Train(cli::train::TrainArgs),
     /// Export a run folder's checkpoint as a model file.
     Export(cli::export::ExportArgs),
+    /// Closed-loop accuracy of a model file on unseen scenes, through the runtime and the simulator.
+    Eval(cli::eval::EvalArgs),
     /// Run the candle model on dataset samples.
     Infer(cli::infer::InferArgs),
 }
@@ -37,6 +39,7 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Data(a)) => cli::data::run(&a)?,
         Some(Command::Train(a)) => cli::train::run(&a)?,
         Some(Command::Export(a)) => cli::export::run(&a)?,
+        Some(Command::Eval(a)) => cli::eval::run(&a)?,
         Some(Command::Infer(a)) => cli::infer::run(&a)?,
         None => println!(
             "mmvae {}: run `mmvae --help` for the commands",

@@ -1,5 +1,6 @@
 //! The command groups of the `mmvae` binary, one module each.
 pub mod data;
+pub mod eval;
 pub mod export;
 pub mod infer;
 pub mod train;
