@@ -108,6 +108,17 @@ pub fn evaluate(
     steps: usize,
     on_trial: impl Fn() + Sync,
 ) -> anyhow::Result<Report> {
+    if let Some(lang) = &model.config().language {
+        anyhow::ensure!(
+            lang.vocab
+                .iter()
+                .map(String::as_str)
+                .eq(mmvae_sim::language::VOCAB),
+            "the model's vocabulary {:?} is not the simulator's {:?}",
+            lang.vocab,
+            mmvae_sim::language::VOCAB
+        );
+    }
     let per_trial = (0..trials)
         .into_par_iter()
         .map_init(

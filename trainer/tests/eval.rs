@@ -1,0 +1,61 @@
+//! Closed-loop evaluation: reports are consistent with their trials, deterministic for a seed,
+//! and refuse a model whose vocabulary is not the simulator's.
+
+use mmvae_runtime::{synth, Model, ModelConfig};
+use mmvae_sim::presets::Preset;
+use mmvae_trainer::eval::evaluate;
+
+fn config(vocab: &str) -> ModelConfig {
+    ModelConfig::from_json(&format!(
+        r#"{{"format_version": "1.0", "mixing": "mvae", "latent_dim": 8,
+  "image": {{"size": 64, "channels": 3, "coord_conv": true,
+    "enc_convs": [{{"out": 4, "kernel": 4, "stride": 2, "padding": 1}}, {{"out": 4, "kernel": 4, "stride": 2, "padding": 1}}],
+    "enc_head": "spatial_softmax", "enc_hidden": 8, "dec_hidden": [32], "dec_channels": 2, "dec_size": 4,
+    "dec_convs": [{{"out": 2, "kernel": 4, "stride": 2, "padding": 1}}, {{"out": 2, "kernel": 4, "stride": 2, "padding": 1}},
+                  {{"out": 2, "kernel": 4, "stride": 2, "padding": 1}}, {{"out": 3, "kernel": 4, "stride": 2, "padding": 1}}]}},
+  "trajectory": {{"max_len": 12, "dim": 4, "d_model": 8, "heads": 2, "ff": 16, "enc_layers": 1, "dec_layers": 1,
+    "mean": [0.1, 0.0, 0.1, 0.0], "std": [0.1, 0.1, 0.05, 1.0]}},
+  "language": {{"vocab": {vocab}, "max_len": 4, "d_model": 8, "heads": 2, "ff": 16, "enc_layers": 1, "dec_layers": 1}}}}"#
+    ))
+    .unwrap()
+}
+
+const SIM_VOCAB: &str =
+    r#"["<pad>", "move", "left", "right", "lift", "reach", "the", "lemon", "apple", "soap"]"#;
+
+#[test]
+fn report_agrees_with_its_trials_and_repeats_for_a_seed() {
+    let model = Model::from_safetensors(&synth::random_model_bytes(&config(SIM_VOCAB), 5)).unwrap();
+    let preset = Preset::from_name("lift-1distractor").unwrap();
+    let calls = std::sync::atomic::AtomicUsize::new(0);
+    let report = evaluate(&model, &preset, 4, 3, 20, || {
+        calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    })
+    .unwrap();
+    assert_eq!(calls.into_inner(), 4);
+    assert_eq!(report.per_trial.len(), 4);
+    let paper = report.per_trial.iter().filter(|t| t.verdict.paper).count() as f64 / 4.0;
+    assert_eq!(report.accuracy_paper, paper);
+    assert!(report.per_trial.iter().all(|t| t.caption_correct.is_some()));
+    // The reach curve is a cumulative fraction: non-decreasing in the threshold.
+    assert!(report.reach_curve.windows(2).all(|w| w[0].1 <= w[1].1));
+    // Distinct test scenes, and the same ones again for the same seed.
+    let seeds: std::collections::HashSet<u64> =
+        report.per_trial.iter().map(|t| t.scene_seed).collect();
+    assert_eq!(seeds.len(), 4);
+    let again = evaluate(&model, &preset, 4, 3, 20, || {}).unwrap();
+    assert_eq!(
+        serde_json::to_string(&again).unwrap(),
+        serde_json::to_string(&report).unwrap()
+    );
+}
+
+#[test]
+fn foreign_vocabulary_is_refused() {
+    let vocab =
+        r#"["<pad>", "move", "left", "right", "lift", "reach", "the", "lemon", "apple", "pear"]"#;
+    let model = Model::from_safetensors(&synth::random_model_bytes(&config(vocab), 5)).unwrap();
+    let preset = Preset::from_name("reach-1distractor").unwrap();
+    let err = evaluate(&model, &preset, 1, 1, 5, || {}).unwrap_err();
+    assert!(err.to_string().contains("pear"), "{err}");
+}
