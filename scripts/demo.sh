@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The main job, end to end at small scale: generate demonstrations in the Rapier simulator,
+# train the cpu-small MVAE with the sigma-VAE loss (candle), export the model file, and
+# evaluate it closed-loop (runtime generates, simulator executes and judges).
+#
+# Usage: scripts/demo.sh [OUT_DIR]   (environment: PRESET, N, EPOCHS, TRIALS)
+# Re-running resumes: finished dataset shards and the training checkpoint are kept.
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+out=${1:-$root/runs/demo}
+preset=${PRESET:-reach-fixed}
+n=${N:-300}
+epochs=${EPOCHS:-3}
+trials=${TRIALS:-50}
+
+# The dev profile optimises the numeric dependencies (see Cargo.toml) and shares the test build.
+cargo build -p mmvae-trainer --bin mmvae
+mmvae=${CARGO_TARGET_DIR:-$root/target}/debug/mmvae
+mkdir -p "$out"
+
+"$mmvae" data gen --preset "$preset" --n "$n" --seed 1 --out "$out/data"
+sed "s/^epochs = .*/epochs = $epochs/" "$root/trainer/configs/cpu-small.toml" > "$out/cpu-small.toml"
+resume=()
+[ -f "$out/run/checkpoint.safetensors" ] && resume=(--resume)
+"$mmvae" train --config "$out/cpu-small.toml" --data "$out/data" --out "$out/run" "${resume[@]}"
+"$mmvae" export "$out/run" -o "$out/model.safetensors"
+"$mmvae" eval "$out/model.safetensors" --preset "$preset" --trials "$trials" --seed 2 --out "$out/eval"
