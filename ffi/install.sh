@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
-# Build libmmvae in release mode and install it into PREFIX:
+# Build libmmvae (release by default) and install it into PREFIX:
 #   PREFIX/include/mmvae.h, PREFIX/lib/libmmvae.{so,a}, PREFIX/lib/pkgconfig/mmvae.pc,
 #   PREFIX/lib/cmake/mmvae/ (find_package(mmvae) -> target mmvae::mmvae).
-# Usage: ffi/install.sh PREFIX
+# Usage: ffi/install.sh PREFIX     (MMVAE_PROFILE=dev installs the dev-profile build instead)
 set -euo pipefail
 prefix=${1:?usage: ffi/install.sh PREFIX}
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
-cargo build --release -p mmvae-ffi
-target=${CARGO_TARGET_DIR:-$root/target}/release
+profile=${MMVAE_PROFILE:-release}
+cargo build --profile "$profile" -p mmvae-ffi
+dir=$profile
+[ "$profile" = dev ] && dir=debug
+target=${CARGO_TARGET_DIR:-$root/target}/$dir
 version=$(sed -n 's/^#define MMVAE_VERSION "\(.*\)"/\1/p' include/mmvae.h)
 
 mkdir -p "$prefix/include" "$prefix/lib/pkgconfig" "$prefix/lib/cmake/mmvae"
