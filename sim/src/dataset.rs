@@ -138,6 +138,10 @@ impl DatasetMeta {
                 "image_size and max_traj_len must be positive".into(),
             ));
         }
+        if let Err(message) = self.sim.check() {
+            let field = message.split(':').next().unwrap_or("sim").to_string();
+            return Err(bad(&field, message));
+        }
         if let Some(s) = self
             .shards
             .iter()

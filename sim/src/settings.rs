@@ -29,3 +29,38 @@ impl Default for SimSettings {
         }
     }
 }
+
+impl SimSettings {
+    /// Refuse settings the simulator cannot run, naming the field.
+    pub fn check(&self) -> Result<(), String> {
+        let bad = |field: &str, why: &str| Err(format!("sim.{field}: {why}"));
+        if !(50..=10_000).contains(&self.physics_hz) {
+            return bad("physics_hz", "must be within 50..=10000");
+        }
+        if self.substeps == 0 {
+            return bad("substeps", "must be at least 1");
+        }
+        if !(self.max_step_m > 0.0 && self.max_step_m <= 0.5) {
+            return bad("max_step_m", "must be within (0, 0.5] metres");
+        }
+        if !(16..=1024).contains(&self.render_size) {
+            return bad("render_size", "must be within 16..=1024 pixels");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_pass_and_bad_fields_are_named() {
+        assert!(SimSettings::default().check().is_ok());
+        let zero = SimSettings {
+            substeps: 0,
+            ..SimSettings::default()
+        };
+        assert!(zero.check().unwrap_err().contains("sim.substeps"));
+    }
+}
