@@ -46,6 +46,8 @@ pub enum GenerateError {
     Io(String, std::io::Error),
     #[error("sim.grasp_assist: no grasp assist exists; grasps hold by friction only")]
     GraspAssist,
+    #[error("{0}")]
+    Settings(String),
 }
 
 /// Drop the scene's objects and let them settle; the scene with their resting poses.
@@ -188,6 +190,7 @@ pub fn generate_with(
     if settings.grasp_assist {
         return Err(GenerateError::GraspAssist);
     }
+    settings.check().map_err(GenerateError::Settings)?;
     let shard_size = opts.shard_size.unwrap_or(SHARD_SIZE).max(1);
     std::fs::create_dir_all(out_dir)
         .map_err(|e| GenerateError::Io(out_dir.display().to_string(), e))?;

@@ -44,6 +44,8 @@ pub struct ArmJoint {
 /// A prismatic finger joint: origin in the hand frame, axis, travel.
 #[derive(Debug, Clone)]
 pub struct FingerJoint {
+    /// The finger's link name.
+    pub link: String,
     pub origin: Isometry3<f64>,
     pub axis: Unit<Vector3<f64>>,
     pub upper: f64,
@@ -137,6 +139,7 @@ impl Chain {
             .map(|j| {
                 expect(j, urdf_rs::JointType::Prismatic, "prismatic")?;
                 Ok(FingerJoint {
+                    link: j.child.link.clone(),
                     origin: origin_iso(&j.origin),
                     axis: axis_of(j),
                     upper: j.limit.upper,

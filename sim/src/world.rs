@@ -240,7 +240,6 @@ pub fn panda(
         arm_look,
     );
     let hand_pose = base * poses[ARM_DOF] * chain.hand;
-    let names = ["panda_leftfinger", "panda_rightfinger"];
     let finger_look = (
         Material::Finger,
         groups(G_FINGER, G_OBJECT | G_TABLE | G_CABINET | G_DRAWER),
@@ -259,7 +258,7 @@ pub fn panda(
         attach_link(
             physics,
             body,
-            urdf_link(chain, names[k]),
+            urdf_link(chain, &f.link),
             &Isometry3::identity(),
             finger_look,
         );

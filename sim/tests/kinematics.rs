@@ -1,7 +1,7 @@
 //! The URDF chain against Franka's published modified-DH table, and IK accuracy.
 
 use mmvae_sim::kinematics::{Chain, IkOptions, ARM_DOF, GRASP_OFFSET, NEUTRAL};
-use nalgebra::{Isometry3, Matrix4, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Matrix4, Translation3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::FRAC_PI_2;
@@ -46,12 +46,14 @@ fn urdf_forward_kinematics_matches_franka_dh() {
             rng.random_range(chain.joints[i].lower..chain.joints[i].upper)
         }));
     }
+    let mut worst: f64 = 0.0;
     for q in &configs {
         let flange = dh_flange(q);
         // The grasp point lies GRASP_OFFSET along the flange's z axis.
         let want = flange * nalgebra::Vector4::new(0.0, 0.0, GRASP_OFFSET, 1.0);
         let got = chain.forward(q).translation.vector;
         let err = (got - want.xyz()).norm();
+        worst = worst.max(err);
         assert!(err < 1e-3, "q {q:?}: URDF {got:?} vs DH {want:?}, {err} m");
         // Orientation too: the flange z axis must agree.
         let z_dh = flange.fixed_view::<3, 1>(0, 2).into_owned();
@@ -96,5 +98,4 @@ fn ik_reaches_random_reachable_targets_within_5mm() {
         assert!((got - p.vector).norm() < 5e-3);
     }
     eprintln!("IK worst position error over 20 targets: {worst:e} m");
-    let _ = UnitQuaternion::<f64>::identity();
 }
