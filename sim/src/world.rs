@@ -602,10 +602,18 @@ impl World {
 
     /// One 25 Hz control step toward the absolute target (x, y, z, gripper): move at most
     /// `max_step_m` per axis, solve IK with the gripper down, track it for `substeps` physics
-    /// steps. Returns the measured grasp point afterwards.
+    /// steps. Returns the measured grasp point afterwards. A gripper value above 0 opens, any
+    /// other (NaN included) closes.
     pub fn control_step(&mut self, target: [f32; 4]) -> [f32; 3] {
         let lim = self.settings.max_step_m as f64;
         let goal = Vector3::new(target[0] as f64, target[1] as f64, target[2] as f64);
+        // A non-finite target (a diverged model) holds the commanded point instead of poisoning
+        // the physics.
+        let goal = if goal.iter().all(|v| v.is_finite()) {
+            goal
+        } else {
+            self.ee_cmd
+        };
         let step = (goal - self.ee_cmd).map(|d| d.clamp(-lim, lim));
         self.ee_cmd += step;
         let local =

@@ -114,3 +114,15 @@ fn dataset_bytes_match_the_recorded_fingerprint() {
 }
 
 const GOLDEN: u64 = 0x0e27_65b7_38bc_9a5f;
+
+#[test]
+fn replaying_garbage_fails_without_panicking() {
+    let preset = Preset::from_name("reach-random").unwrap();
+    let scene = mmvae_sim::test_scene(&preset, 0, 0);
+    let far = [[5.0, -5.0, 3.0, 1.0]; 10];
+    let nan = [[f32::NAN, 0.0, f32::INFINITY, f32::NAN]; 10];
+    for traj in [&far[..], &nan[..], &[][..]] {
+        let v = mmvae_sim::replay::replay(&scene, traj, 10);
+        assert!(!v.paper && !v.code, "{traj:?}: {v:?}");
+    }
+}
