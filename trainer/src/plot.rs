@@ -48,8 +48,19 @@ fn draw(
         .margin(20)
         .build_cartesian_2d(0f64..(n - 1) as f64, lo..hi)
         .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    // Axes as plain lines (labels would need fonts): bottom at the lowest loss, left at epoch 0.
+    let (x1, corner) = ((n - 1) as f64, (0.0, lo));
+    for axis in [[corner, (x1, lo)], [corner, (0.0, hi)]] {
+        chart
+            .draw_series(LineSeries::new(axis, BLACK.stroke_width(1)))
+            .map_err(|e| anyhow::anyhow!("plot: {e}"))?;
+    }
     for (series, colour) in [(train, BLUE), (val, RED)] {
-        let points = series.iter().enumerate().map(|(i, &v)| (i as f64, v));
+        let points = series
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.is_finite())
+            .map(|(i, &v)| (i as f64, v));
         chart
             .draw_series(LineSeries::new(points, colour.stroke_width(2)))
             .map_err(|e| anyhow::anyhow!("plot: {e}"))?;

@@ -56,6 +56,9 @@ fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<
             samples_per_s: 0.0,
         });
         errs.push(err);
+        if errs.len() % 50 == 0 {
+            eprintln!("epoch {}: {:.2} cm", errs.len(), err * 100.0);
+        }
     }
     let cm: Vec<f64> = errs
         .iter()
