@@ -3,7 +3,6 @@
 
 use anyhow::{bail, Context};
 use candle_core::{Device, Tensor};
-use mmvae_runtime::ModelConfig;
 use mmvae_sim::dataset::{Sample, STEP_DIM};
 
 use crate::model::{Inputs, MultimodalVae};
@@ -222,15 +221,4 @@ pub fn trajectory_error(pred: &Tensor, truth: &Tensor, lengths: &[usize]) -> any
         }
     }
     Ok(sum / count.max(1) as f64)
-}
-
-/// Check that `cfg` can be trained on `samples` (the modalities the config names must exist).
-pub fn check_fits(cfg: &ModelConfig, samples: &[Sample]) -> anyhow::Result<()> {
-    if samples.is_empty() {
-        bail!("the dataset has no samples");
-    }
-    if cfg.language.is_some() && samples.iter().any(|s| s.tokens.is_empty()) {
-        bail!("the model has language but a sample has no instruction");
-    }
-    Ok(())
 }

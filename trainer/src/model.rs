@@ -109,7 +109,8 @@ impl MultimodalVae {
         Ok(traj.broadcast_sub(m)?.broadcast_div(s)?)
     }
 
-    fn denormalise(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+    /// What the trajectory decoder gives (b, T, dim) -> metres.
+    pub fn denormalise(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         match (&self.traj_mean, &self.traj_std) {
             (Some(m), Some(s)) => x.broadcast_mul(s)?.broadcast_add(m),
             _ => Ok(x.clone()),

@@ -298,11 +298,13 @@ pub fn start(
     samples: &[mmvae_sim::dataset::Sample],
     device: &Device,
 ) -> anyhow::Result<(Trainer, Tensors, Vec<usize>, Vec<usize>)> {
+    if samples.is_empty() {
+        bail!("the dataset has no samples");
+    }
     let (train_idx, val_idx) =
         crate::data::split(samples.len(), run.train.val_fraction, run.train.seed);
     let (mean, std) = crate::data::trajectory_stats(samples, &train_idx);
     let cfg = run.model_config(meta, &mean, &std)?;
-    crate::data::check_fits(&cfg, samples)?;
     let trainer = Trainer::new(&cfg, &run.train, device)?;
     let data = Tensors::new(samples, &trainer.model, device)?;
     Ok((trainer, data, train_idx, val_idx))

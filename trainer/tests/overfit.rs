@@ -8,7 +8,7 @@ mod common;
 use candle_core::Device;
 use indicatif::ProgressBar;
 use mmvae_trainer::config::RunConfig;
-use mmvae_trainer::data::split;
+use mmvae_trainer::data::{split, trajectory_error};
 use mmvae_trainer::train::{start, EpochMetrics};
 
 /// The tiny config, or a wider one (16-channel convolutions, latent 16, d_model 32).
@@ -60,6 +60,13 @@ fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<
             eprintln!("epoch {}: {:.2} cm", errs.len(), err * 100.0);
         }
     }
+    // The image expert alone (MMVAE's mixture mean also averages in the instruction's expert).
+    let b = data.batch(&all).unwrap();
+    let (mean, _) = t.model.encode(b.images.as_ref(), None, None).unwrap();
+    let pred = t.model.decode_trajectory(&mean).unwrap();
+    let raw = t.model.denormalise(&pred).unwrap();
+    let image_only = trajectory_error(&raw, b.traj_raw.as_ref().unwrap(), &b.traj_len).unwrap();
+    eprintln!("image alone -> trajectory: {:.2} cm", image_only * 100.0);
     let cm: Vec<f64> = errs
         .iter()
         .step_by(10)
@@ -100,13 +107,19 @@ fn mopoe_learns_image_and_instruction_to_trajectory() {
     learns("mopoe");
 }
 
-/// Long run: under 1 cm within `MAX_EPOCHS` (default 1000) epochs.
-fn overfits(mixing: &str) {
-    let max = std::env::var("MAX_EPOCHS")
+fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
+    std::env::var(key)
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(1000);
-    let errs = overfit(config(mixing, true), 3e-3, max, 0.01);
+        .unwrap_or(default)
+}
+
+/// Long run: under 1 cm within `MAX_EPOCHS` (default 1000) epochs; `BETA` and `LR` override
+/// the KL weight (default 1) and the learning rate (default 3e-3).
+fn overfits(mixing: &str) {
+    let mut run = config(mixing, true);
+    run.train.beta = env_or("BETA", 1.0);
+    let errs = overfit(run, env_or("LR", 3e-3), env_or("MAX_EPOCHS", 1000), 0.01);
     assert!(
         errs[errs.len() - 1] < 0.01,
         "{mixing}: {} m after {} epochs",

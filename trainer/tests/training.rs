@@ -175,3 +175,20 @@ fn cli_trains_exports_and_infers() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn a_sample_that_does_not_fit_the_model_is_named() {
+    let meta = common::meta(6, common::SIZE, common::T);
+    let mut samples = common::samples(6);
+    samples[3].tokens.clear();
+    let err = start(&common::tiny_run("mvae"), &meta, &samples, &Device::Cpu)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("sample 3"), "{err}");
+    let mut samples = common::samples(6);
+    samples[4].tokens = vec![42];
+    let err = start(&common::tiny_run("mvae"), &meta, &samples, &Device::Cpu)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("sample 4"), "{err}");
+}
