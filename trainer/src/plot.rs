@@ -67,6 +67,13 @@ fn draw(
         .margin(20)
         .build_cartesian_2d(xs.0..xs.1, ys.0..ys.1)
         .map_err(|e| err(&e))?;
+    // Axes as plain lines (labels would need fonts), through the lower-left corner.
+    let corner = (xs.0, ys.0);
+    for axis in [[corner, (xs.1, ys.0)], [corner, (xs.0, ys.1)]] {
+        chart
+            .draw_series(LineSeries::new(axis, BLACK.stroke_width(1)))
+            .map_err(|e| err(&e))?;
+    }
     for (points, colour) in series {
         let finite = points.iter().copied().filter(|p| p.1.is_finite());
         chart
