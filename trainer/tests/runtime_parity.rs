@@ -69,15 +69,25 @@ fn check(mixing: &str, head: &str) {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model.safetensors");
     std::fs::write(&path, &bytes).unwrap();
-    let candle = MultimodalVae::load(&path).unwrap();
-    let model = Model::from_safetensors(&bytes).unwrap();
+    compare(&path, &batch(7), &format!("{mixing}/{head}"));
+}
+
+/// Candle and the runtime on the model file at `path`, for every sample of `x`.
+fn compare(path: &std::path::Path, x: &Batch, label: &str) {
+    let candle = MultimodalVae::load(path).unwrap();
+    let model = Model::from_safetensors(&std::fs::read(path).unwrap()).unwrap();
     let mut session = Session::new(&model).unwrap();
-    let x = batch(7);
+    let cfg = model.config();
+    let (s, t) = (
+        cfg.image.as_ref().unwrap().size,
+        cfg.trajectory.as_ref().unwrap().max_len,
+    );
+    let (l, z) = (cfg.language.as_ref().unwrap().max_len, cfg.latent_dim);
+    let (img_len, traj_len) = (s * s * 3, t * 4);
     let dev = Device::Cpu;
-    let images = Tensor::from_slice(&x.images, (B, 16, 16, 3), &dev).unwrap();
-    let tokens = Tensor::from_slice(&x.tokens, (B, 4), &dev).unwrap();
-    let traj = Tensor::from_slice(&x.traj, (B, 10, 4), &dev).unwrap();
-    let label = format!("{mixing}/{head}");
+    let images = Tensor::from_slice(&x.images, (B, s, s, 3), &dev).unwrap();
+    let tokens = Tensor::from_slice(&x.tokens, (B, l), &dev).unwrap();
+    let traj = Tensor::from_slice(&x.traj, (B, t, 4), &dev).unwrap();
 
     let want = candle
         .generate(&images, Some(&tokens), &x.token_lens)
@@ -101,52 +111,95 @@ fn check(mixing: &str, head: &str) {
         .unwrap();
 
     for i in 0..B {
-        let image = &x.images[i * 768..(i + 1) * 768];
-        let toks = &x.tokens[i * 4..i * 4 + x.token_lens[i]];
-        let steps = &x.traj[i * 40..i * 40 + x.traj_lens[i] * 4];
-        let mut out = [0f32; 40];
+        let image = &x.images[i * img_len..(i + 1) * img_len];
+        let toks = &x.tokens[i * l..i * l + x.token_lens[i]];
+        let steps = &x.traj[i * traj_len..i * traj_len + x.traj_lens[i] * 4];
+        let mut out = vec![0f32; traj_len];
+        let opts = GenerateOptions::default();
         let n = session
-            .generate(&model, image, toks, &mut out, &GenerateOptions::default())
+            .generate(&model, image, toks, &mut out, &opts)
             .unwrap();
-        assert_eq!(n, 10);
+        assert_eq!(n, t);
+        let want_i = &want[i * traj_len..(i + 1) * traj_len];
         close_enough(
             &format!("{label} generate[{i}]"),
             &out,
-            &want[i * 40..(i + 1) * 40],
+            want_i,
             Tolerance::Close,
         )
         .unwrap();
 
-        let (mut mu, mut var) = ([0f32; 8], [0f32; 8]);
+        let (mut mu, mut var) = (vec![0f32; z], vec![0f32; z]);
         let inputs = Inputs {
             image: Some(image),
             trajectory: Some((steps, x.traj_lens[i])),
             tokens: Some(toks),
         };
         session.encode(&model, &inputs, &mut mu, &mut var).unwrap();
+        let (mu_i, var_i) = (&mu_want[i * z..(i + 1) * z], &var_want[i * z..(i + 1) * z]);
         close_enough(
             &format!("{label} encode mu[{i}]"),
             &mu,
-            &mu_want[i * 8..(i + 1) * 8],
+            mu_i,
             Tolerance::Close,
         )
         .unwrap();
         close_enough(
             &format!("{label} encode var[{i}]"),
             &var,
-            &var_want[i * 8..(i + 1) * 8],
+            var_i,
             Tolerance::Close,
         )
         .unwrap();
 
-        let mut words = [0u32; 4];
+        let mut words = vec![0u32; l];
         let n = session
             .caption(&model, steps, x.traj_lens[i], image, &mut words)
             .unwrap();
-        let row = &captions[i * 4..(i + 1) * 4];
-        let expected = row.iter().position(|&t| t == 0).unwrap_or(4);
+        let row = &captions[i * l..(i + 1) * l];
+        let expected = row.iter().position(|&t| t == 0).unwrap_or(l);
         assert_eq!(&words[..n], &row[..expected], "{label} caption[{i}]");
     }
+}
+
+/// The shipped trained model on simulator scenes: rendered images, their instructions, and the
+/// expert's demonstrations (held at their last step up to the model's length).
+#[test]
+fn runtime_matches_candle_on_the_shipped_trained_model() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../models/reach-fixed.safetensors"
+    );
+    let path = std::path::Path::new(path);
+    let model = Model::from_path(path).unwrap();
+    let t = model.config().trajectory.as_ref().unwrap().max_len;
+    let preset = mmvae_sim::presets::Preset::from_name("reach-1distractor").unwrap();
+    let settings = mmvae_sim::settings::SimSettings::default();
+    let mut x = Batch {
+        images: vec![],
+        tokens: vec![],
+        token_lens: vec![],
+        traj: vec![],
+        traj_lens: vec![],
+    };
+    for i in 0..B {
+        let scene = mmvae_sim::test_scene(&preset, 11, i);
+        x.images.extend(mmvae_sim::render(&scene));
+        let tokens = mmvae_sim::instruction_tokens(&scene);
+        x.token_lens.push(tokens.len());
+        x.tokens
+            .extend(tokens.iter().copied().chain(std::iter::repeat(0)).take(4));
+        let demo = mmvae_sim::expert::demonstrate(&scene, &settings).trajectory;
+        let last = *demo.last().unwrap();
+        x.traj_lens.push(demo.len().min(t));
+        x.traj.extend(
+            demo.into_iter()
+                .chain(std::iter::repeat(last))
+                .take(t)
+                .flatten(),
+        );
+    }
+    compare(path, &x, "shipped reach-fixed");
 }
 
 #[test]
