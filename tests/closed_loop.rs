@@ -10,8 +10,8 @@ const MODEL: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/models/reach-fixed.safetensors"
 );
-/// Measured on these 50 scenes: see docs/results.md. The floor leaves a margin below it.
-const FLOOR_PAPER: f64 = 0.80;
+/// Measured on these 50 scenes: 100 % (docs/results.md); the floor leaves a margin.
+const FLOOR_PAPER: f64 = 0.90;
 
 #[test]
 fn shipped_model_reaches_in_simulation() {

@@ -148,14 +148,10 @@ fn c_control_loop_equals_rust_runtime_bit_for_bit() {
             "--bits",
         ],
     );
-    let c_bits: Vec<u32> = out
-        .lines()
-        .filter(|l| l.len() == 35 && l.split(' ').all(|w| w.len() == 8))
-        .flat_map(|l| {
-            l.split(' ')
-                .map(|w| u32::from_str_radix(w, 16).unwrap())
-                .collect::<Vec<_>>()
-        })
+    let c_bits: Vec<u32> = parse_bits(&out)
+        .iter()
+        .flatten()
+        .map(|v| v.to_bits())
         .collect();
 
     let model = Model::from_safetensors(&std::fs::read(&f.model).unwrap()).unwrap();
@@ -226,4 +222,46 @@ fn static_library_links_and_runs() {
         ],
     );
     assert!(out.contains("generate"), "{out}");
+}
+
+/// Trajectory steps from the control loop's `--bits` output.
+fn parse_bits(out: &str) -> Vec<[f32; 4]> {
+    out.lines()
+        .filter(|l| l.len() == 35 && l.split(' ').all(|w| w.len() == 8))
+        .map(|l| {
+            let v: Vec<f32> = l
+                .split(' ')
+                .map(|w| f32::from_bits(u32::from_str_radix(w, 16).unwrap()))
+                .collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect()
+}
+
+#[test]
+fn shipped_model_through_the_c_abi_succeeds_in_simulation() {
+    let dir = tempfile::tempdir().unwrap();
+    let exe = dir.path().join("control_loop");
+    compile(
+        "gcc",
+        "-std=c11",
+        &["examples/c/control_loop.c"],
+        &exe,
+        &[],
+        false,
+    );
+    let model = format!("{ROOT}/models/reach-fixed.safetensors");
+    let preset = mmvae_sim::presets::Preset::from_name("reach-fixed").unwrap();
+    for i in 0..3 {
+        let scene = mmvae_sim::test_scene(&preset, 31, i);
+        let image = dir.path().join(format!("scene{i}.rgb"));
+        std::fs::write(&image, mmvae_sim::render(&scene)).unwrap();
+        let words = mmvae_sim::language::instruction(&scene).join(" ");
+        let out = run(
+            &exe,
+            &[&model, image.to_str().unwrap(), &words, "--fast", "--bits"],
+        );
+        let verdict = mmvae_sim::replay::replay(&scene, &parse_bits(&out), 70);
+        assert!(verdict.paper && verdict.code, "scene {i}: {verdict:?}");
+    }
 }
