@@ -13,9 +13,27 @@ const CONFIG: &str = include_str!("fixture_config.json");
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 
 /// target/<profile>, where cargo put libmmvae.so and libmmvae.a for this test run.
+///
+/// `cargo test` builds no cdylib or staticlib for integration tests, so the first caller builds
+/// them with the same cargo and profile (the dependencies are already built: seconds).
 fn lib_dir() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    exe.parent().and_then(Path::parent).unwrap().to_path_buf()
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let exe = std::env::current_exe().unwrap();
+            let dir = exe.parent().and_then(Path::parent).unwrap().to_path_buf();
+            let mut cargo = Command::new(env!("CARGO"));
+            cargo.args(["build", "-p", "mmvae-ffi"]).current_dir(ROOT);
+            if dir.ends_with("release") {
+                cargo.arg("--release");
+            }
+            assert!(
+                cargo.status().unwrap().success(),
+                "building libmmvae failed"
+            );
+            dir
+        })
+        .clone()
 }
 
 /// A model file with small seeded random weights.
