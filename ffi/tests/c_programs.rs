@@ -72,6 +72,18 @@ fn compile(
     assert!(status.success(), "{compiler} failed on {sources:?}");
 }
 
+/// The control-loop example built into `dir`, linked against the shared or the static library.
+fn control_loop(dir: &Path, static_lib: bool) -> PathBuf {
+    let exe = dir.join(if static_lib {
+        "control_loop_static"
+    } else {
+        "control_loop"
+    });
+    let sources = ["examples/c/control_loop.c"];
+    compile("gcc", "-std=c11", &sources, &exe, &[], static_lib);
+    exe
+}
+
 fn run(exe: &Path, args: &[&str]) -> String {
     let out = Command::new(exe)
         .args(args)
@@ -147,15 +159,7 @@ fn c_error_paths_pass_under_asan_and_ubsan() {
 #[test]
 fn c_control_loop_equals_rust_runtime_bit_for_bit() {
     let f = fixture();
-    let exe = f.dir.path().join("control_loop");
-    compile(
-        "gcc",
-        "-std=c11",
-        &["examples/c/control_loop.c"],
-        &exe,
-        &[],
-        false,
-    );
+    let exe = control_loop(f.dir.path(), false);
     let out = run(
         &exe,
         &[
@@ -221,15 +225,7 @@ fn cpp_raii_wrapper_example_runs() {
 #[test]
 fn static_library_links_and_runs() {
     let f = fixture();
-    let exe = f.dir.path().join("control_loop_static");
-    compile(
-        "gcc",
-        "-std=c11",
-        &["examples/c/control_loop.c"],
-        &exe,
-        &[],
-        true,
-    );
+    let exe = control_loop(f.dir.path(), true);
     let out = run(
         &exe,
         &[
@@ -259,15 +255,7 @@ fn parse_bits(out: &str) -> Vec<[f32; 4]> {
 #[test]
 fn shipped_model_through_the_c_abi_succeeds_in_simulation() {
     let dir = tempfile::tempdir().unwrap();
-    let exe = dir.path().join("control_loop");
-    compile(
-        "gcc",
-        "-std=c11",
-        &["examples/c/control_loop.c"],
-        &exe,
-        &[],
-        false,
-    );
+    let exe = control_loop(dir.path(), false);
     let model = format!("{ROOT}/models/reach-fixed.safetensors");
     let preset = mmvae_sim::presets::Preset::from_name("reach-fixed").unwrap();
     for i in 0..3 {
