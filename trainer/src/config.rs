@@ -111,16 +111,22 @@ impl RunConfig {
 
     /// The model config: `[model]` plus what the dataset decides (sequence lengths, the
     /// vocabulary, the trajectory statistics). Language is dropped for a dataset without it.
+    /// `steps` is the longest demonstration: the decoder generates that many steps, not the
+    /// dataset's storage cap `meta.max_traj_len` (reach demonstrations take 8 of its 100).
     pub fn model_config(
         &self,
         meta: &DatasetMeta,
+        steps: usize,
         mean: &[f32],
         std: &[f32],
     ) -> anyhow::Result<ModelConfig> {
         let mut m = self.model.clone();
         m.insert("format_version".into(), FORMAT_VERSION.into());
         if let Some(toml::Value::Table(t)) = m.get_mut("trajectory") {
-            t.insert("max_len".into(), (meta.max_traj_len as i64).into());
+            t.insert(
+                "max_len".into(),
+                (steps.min(meta.max_traj_len) as i64).into(),
+            );
             t.insert("dim".into(), (STEP_DIM as i64).into());
             t.insert(
                 "mean".into(),

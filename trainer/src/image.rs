@@ -2,12 +2,10 @@
 //! (linears + transposed convolutions, sigmoid), as docs/model-format.md describes them.
 
 use candle_core::{DType, Device, Result, Tensor, D};
-use candle_nn::{
-    conv2d, conv_transpose2d, linear, Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig,
-    Linear, Module, VarBuilder,
-};
+use candle_nn::{linear, Linear, Module, VarBuilder};
 use mmvae_runtime::{ImageConfig, ImageHead};
 
+use crate::conv::{Conv, ConvTranspose};
 use crate::mixing::Gaussian;
 
 /// `n` values evenly spaced over [-1, 1] (0 for a single value).
@@ -26,7 +24,7 @@ pub fn to_chw_unit(images: &Tensor) -> Result<Tensor> {
 }
 
 pub struct ImageEncoder {
-    convs: Vec<Conv2d>,
+    convs: Vec<Conv>,
     fc: Linear,
     mu: Linear,
     logvar: Linear,
@@ -40,18 +38,7 @@ impl ImageEncoder {
         let mut convs = Vec::with_capacity(c.enc_convs.len());
         let mut inp = c.in_channels();
         for (i, s) in c.enc_convs.iter().enumerate() {
-            let cfg = Conv2dConfig {
-                padding: s.padding,
-                stride: s.stride,
-                ..Default::default()
-            };
-            convs.push(conv2d(
-                inp,
-                s.out,
-                s.kernel,
-                cfg,
-                vb.pp(format!("convs.{i}")),
-            )?);
+            convs.push(Conv::load(inp, s, vb.pp(format!("convs.{i}")))?);
             inp = s.out;
         }
         let device = vb.device();
@@ -121,7 +108,7 @@ fn cell_grid(s: usize, device: &Device) -> Result<(Tensor, Tensor)> {
 
 pub struct ImageDecoder {
     fcs: Vec<Linear>,
-    deconvs: Vec<ConvTranspose2d>,
+    deconvs: Vec<ConvTranspose>,
     map: (usize, usize), // (dec_channels, dec_size)
 }
 
@@ -136,13 +123,7 @@ impl ImageDecoder {
         let mut deconvs = Vec::with_capacity(c.dec_convs.len());
         let mut inp = c.dec_channels;
         for (j, s) in c.dec_convs.iter().enumerate() {
-            let cfg = ConvTranspose2dConfig {
-                padding: s.padding,
-                stride: s.stride,
-                ..Default::default()
-            };
-            let vbj = vb.pp(format!("deconvs.{j}"));
-            deconvs.push(conv_transpose2d(inp, s.out, s.kernel, cfg, vbj)?);
+            deconvs.push(ConvTranspose::load(inp, s, vb.pp(format!("deconvs.{j}")))?);
             inp = s.out;
         }
         Ok(Self {

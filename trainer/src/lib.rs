@@ -1,6 +1,6 @@
 //! mmvae-trainer: candle models, losses and the training loop that export mmvae model files.
 //!
-//! - [`nn`]: transformer blocks; [`image`], [`sequence`]: per-modality encoders and decoders.
+//! - [`nn`]: transformer blocks; [`conv`]: convolutions as unfold + GEMM; [`image`], [`sequence`]: per-modality encoders and decoders.
 //! - [`model`]: the multimodal VAE and its inference API; [`mixing`]: PoE, mixtures, KL.
 //! - [`loss`]: MSE, sigma-VAE and masked cross-entropy; [`objective`]: the three methods'
 //!   training objectives (MVAE subsets, MMVAE IWAE / DReG, MoPoE).
@@ -10,6 +10,7 @@
 //! - [`synthetic`]: a small synthetic dataset for tests and benches.
 
 pub mod config;
+pub mod conv;
 pub mod data;
 pub mod eval;
 pub mod export;

@@ -291,7 +291,8 @@ pub fn fit(
 }
 
 /// A fresh trainer for `run` on a dataset: the seeded split, the trajectory statistics of the
-/// training rows, the model config they complete, and the stacked tensors.
+/// training rows, the model config they complete (trajectories as long as the longest
+/// demonstration), and the stacked tensors.
 pub fn start(
     run: &crate::config::RunConfig,
     meta: &mmvae_sim::dataset::DatasetMeta,
@@ -304,7 +305,12 @@ pub fn start(
     let (train_idx, val_idx) =
         crate::data::split(samples.len(), run.train.val_fraction, run.train.seed);
     let (mean, std) = crate::data::trajectory_stats(samples, &train_idx);
-    let cfg = run.model_config(meta, &mean, &std)?;
+    let steps = samples
+        .iter()
+        .map(|s| s.trajectory.len())
+        .max()
+        .unwrap_or(1);
+    let cfg = run.model_config(meta, steps.max(1), &mean, &std)?;
     let trainer = Trainer::new(&cfg, &run.train, device)?;
     let data = Tensors::new(samples, &trainer.model, device)?;
     Ok((trainer, data, train_idx, val_idx))

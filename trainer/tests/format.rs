@@ -53,7 +53,7 @@ fn varmap_names_equal_tensor_specs_for_presets_and_fixture() {
     let stats = ([0.0; 4], [1.0; 4]);
     for name in ["paper", "cpu-small"] {
         let cfg = common::preset(name)
-            .model_config(&common::meta(1, 64, 100), &stats.0, &stats.1)
+            .model_config(&common::meta(1, 64, 100), 100, &stats.0, &stats.1)
             .unwrap();
         check_names(&cfg);
     }
@@ -64,6 +64,7 @@ fn varmap_names_equal_tensor_specs_for_presets_and_fixture() {
         let cfg = run
             .model_config(
                 &common::meta(1, common::SIZE, common::T),
+                common::T,
                 &stats.0,
                 &stats.1,
             )
@@ -141,7 +142,7 @@ fn a_file_with_a_foreign_tensor_is_refused_by_name() {
     let meta = common::meta(4, common::SIZE, common::T);
     let t = Trainer::new(
         &common::tiny_run("mvae")
-            .model_config(&meta, &[0.0; 4], &[1.0; 4])
+            .model_config(&meta, common::T, &[0.0; 4], &[1.0; 4])
             .unwrap(),
         &common::tiny_run("mvae").train,
         &Device::Cpu,
@@ -160,4 +161,19 @@ fn a_file_with_a_foreign_tensor_is_refused_by_name() {
     let dir = tempfile::tempdir().unwrap();
     let err = export(&t.varmap, &t.model.cfg, &dir.path().join("m.safetensors")).unwrap_err();
     assert!(err.to_string().contains("stray.weight"), "{err}");
+}
+
+#[test]
+fn the_decoder_generates_as_many_steps_as_the_longest_demonstration() {
+    // The dataset stores up to 100 steps; the synthetic demonstrations take 6 or 8.
+    let samples = common::samples(4);
+    let longest = samples.iter().map(|s| s.trajectory.len()).max().unwrap();
+    let meta = common::meta(4, common::SIZE, 100);
+    let (t, data, _, _) =
+        mmvae_trainer::train::start(&common::tiny_run("mvae"), &meta, &samples, &Device::Cpu)
+            .unwrap();
+    let traj = t.model.cfg.trajectory.as_ref().unwrap();
+    assert_eq!((longest, traj.max_len), (8, 8));
+    let b = data.batch(&[0, 1]).unwrap();
+    assert_eq!(b.traj.unwrap().dims()[1], 8);
 }
