@@ -89,7 +89,7 @@ impl TrainConfig {
 }
 
 /// A whole config file.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunConfig {
     pub model: toml::Table,

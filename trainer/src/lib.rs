@@ -6,13 +6,15 @@
 //!   training objectives (MVAE subsets, MMVAE IWAE / DReG, MoPoE).
 //! - [`data`], [`noise`], [`init`], [`optim`], [`train`], [`plot`]: the training pipeline.
 //! - [`config`]: TOML run configs; [`export`]: model files of docs/model-format.md.
-//! - [`eval`]: closed-loop evaluation of a model file in the simulator.
+//! - [`eval`]: closed-loop evaluation of a model file in the simulator; [`experiment`]: the
+//!   grid of runs and the paper-layout tables.
 //! - [`synthetic`]: a small synthetic dataset for tests and benches.
 
 pub mod config;
 pub mod conv;
 pub mod data;
 pub mod eval;
+pub mod experiment;
 pub mod export;
 pub mod image;
 pub mod init;

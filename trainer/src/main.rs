@@ -1,4 +1,4 @@
-//! The `mmvae` command line: generate data, train, export, evaluate.
+//! The `mmvae` command line: generate data, train, export, evaluate, run experiment grids.
 //!
 //! Each command group lives in its own module under `cli/`; this file only dispatches.
 
@@ -29,6 +29,8 @@ enum Command {
     Export(cli::export::ExportArgs),
     /// Closed-loop accuracy of a model file on unseen scenes, through the runtime and the simulator.
     Eval(cli::eval::EvalArgs),
+    /// Train and evaluate a grid of presets x mixings x losses; write the paper-layout tables.
+    Experiment(cli::experiment::ExperimentArgs),
     /// Run the candle model on dataset samples.
     Infer(cli::infer::InferArgs),
 }
@@ -40,6 +42,7 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Train(a)) => cli::train::run(&a)?,
         Some(Command::Export(a)) => cli::export::run(&a)?,
         Some(Command::Eval(a)) => cli::eval::run(&a)?,
+        Some(Command::Experiment(a)) => cli::experiment::run(&a)?,
         Some(Command::Infer(a)) => cli::infer::run(&a)?,
         None => println!(
             "mmvae {}: run `mmvae --help` for the commands",

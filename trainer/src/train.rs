@@ -25,6 +25,8 @@ use crate::optim::Adam;
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
 pub const METRICS: &str = "metrics.csv";
 pub const LOSS_PNG: &str = "loss.png";
+/// The model file of the epoch with the lowest validation trajectory error so far.
+pub const BEST: &str = "best.safetensors";
 /// Metadata key of the trainer state inside a checkpoint.
 const STATE_KEY: &str = "mmvae.trainer";
 /// Noise stream of validation (the same draws every epoch, so epochs compare).
@@ -250,7 +252,9 @@ pub fn write_metrics(path: &Path, history: &[EpochMetrics]) -> anyhow::Result<()
 }
 
 /// Train for the configured epochs (continuing a resumed trainer), writing the checkpoint,
-/// metrics and plot into `out` after every epoch.
+/// metrics and plot into `out` after every epoch, and the model file `BEST` whenever the
+/// validation trajectory error (image + instruction -> trajectory) is the lowest so far: the
+/// total loss keeps falling after that error has turned up (the image term dominates it).
 pub fn fit(
     t: &mut Trainer,
     data: &Tensors,
@@ -273,6 +277,14 @@ pub fn fit(
             "train {train_loss:.3} val {val_loss:.3} traj err {} ({samples_per_s:.0} samples/s)",
             val_traj_err_m.map_or("-".into(), |e| format!("{:.2} cm", e * 100.0))
         ));
+        let best = t
+            .history
+            .iter()
+            .filter_map(|h| h.val_traj_err_m)
+            .fold(f64::INFINITY, f64::min);
+        if val_traj_err_m.is_some_and(|e| e < best) {
+            crate::export::export(&t.varmap, &t.model.cfg, &out.join(BEST))?;
+        }
         t.history.push(EpochMetrics {
             epoch,
             train_loss,

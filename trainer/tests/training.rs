@@ -6,7 +6,7 @@ mod common;
 use std::process::Command;
 
 use candle_core::Device;
-use mmvae_trainer::train::{fit, start, Trainer, CHECKPOINT, LOSS_PNG, METRICS};
+use mmvae_trainer::train::{fit, start, Trainer, BEST, CHECKPOINT, LOSS_PNG, METRICS};
 
 fn weights(t: &Trainer) -> Vec<Vec<f32>> {
     mmvae_trainer::export::model_tensors(&t.varmap, &t.model.cfg)
@@ -60,6 +60,37 @@ fn resumed_training_equals_uninterrupted_training() {
     );
     let png = std::fs::read(dir_b.path().join(LOSS_PNG)).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn the_best_model_file_is_the_epoch_with_the_lowest_validation_trajectory_error() {
+    let samples = common::samples(20);
+    let meta = common::meta(20, common::SIZE, common::T);
+    let mut run = common::tiny_run("mvae");
+    run.train.epochs = 1;
+    let (mut t, data, tr, va) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut exports = Vec::new();
+    for epochs in 1..=5 {
+        t.train.epochs = epochs;
+        fit(&mut t, &data, &tr, &va, dir.path()).unwrap();
+        let path = dir.path().join(format!("epoch-{epochs}.safetensors"));
+        mmvae_trainer::export::export(&t.varmap, &t.model.cfg, &path).unwrap();
+        exports.push(std::fs::read(path).unwrap());
+    }
+    let errs: Vec<f64> = t
+        .history
+        .iter()
+        .map(|h| h.val_traj_err_m.unwrap())
+        .collect();
+    let argmin = (0..errs.len())
+        .min_by(|&a, &b| errs[a].total_cmp(&errs[b]))
+        .unwrap();
+    let best = std::fs::read(dir.path().join(BEST)).unwrap();
+    assert!(
+        best == exports[argmin],
+        "best is not epoch {argmin} of {errs:?}"
+    );
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! The command groups of the `mmvae` binary, one module each.
 pub mod data;
 pub mod eval;
+pub mod experiment;
 pub mod export;
 pub mod infer;
 pub mod train;

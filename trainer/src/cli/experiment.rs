@@ -1,0 +1,107 @@
+//! `mmvae experiment GRID.toml`: generate each preset's dataset, then train, export and
+//! evaluate every cell of the grid, one folder per cell, and write the paper-layout tables.
+//! Re-running resumes: finished shards, checkpoints and evaluations are kept.
+
+use std::path::{Path, PathBuf};
+
+use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::eval::DEFAULT_STEPS;
+use mmvae_trainer::experiment::{mixing_name, tables, Cell, Grid, Outcome};
+use mmvae_trainer::train::{BEST, CHECKPOINT};
+
+use super::{data, eval, export, train};
+
+#[derive(clap::Args)]
+pub struct ExperimentArgs {
+    /// Grid file, e.g. trainer/configs/grid-cpu.toml.
+    pub grid: PathBuf,
+}
+
+const EVAL_JSON: &str = "eval/eval.json";
+
+fn outcome(grid: &Grid, c: &Cell) -> Option<Outcome> {
+    let text = std::fs::read_to_string(grid.cell_dir(c).join(EVAL_JSON)).ok()?;
+    Outcome::from_eval_json(&text).ok()
+}
+
+/// Train (or resume), export and evaluate one cell.
+fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
+    let dir = grid.cell_dir(c);
+    std::fs::create_dir_all(&dir)?;
+    let mut run = base.clone();
+    run.model
+        .insert("mixing".into(), mixing_name(c.mixing).into());
+    run.train.recon = c.recon;
+    run.train.epochs = grid.budget.epochs;
+    let config = dir.join("config.toml");
+    mmvae_sim::atomic::write_atomic(&config, toml::to_string(&run)?.as_bytes())?;
+    let run_dir = dir.join("run");
+    train::run(&train::TrainArgs {
+        config: Some(config),
+        data: grid.data_dir(&c.preset),
+        resume: run_dir.join(CHECKPOINT).exists(),
+        out: run_dir.clone(),
+    })?;
+    // The epoch with the lowest validation trajectory error, else the last one.
+    let model = dir.join("model.safetensors");
+    match std::fs::read(run_dir.join(BEST)) {
+        Ok(bytes) => mmvae_sim::atomic::write_atomic(&model, &bytes)?,
+        Err(_) => export::run(&export::ExportArgs {
+            run_dir,
+            output: model.clone(),
+        })?,
+    }
+    eval::run(&eval::EvalArgs {
+        model,
+        preset: c.preset.clone(),
+        trials: grid.budget.trials,
+        seed: grid.budget.eval_seed,
+        steps: DEFAULT_STEPS,
+        out: Some(dir.join("eval")),
+    })
+}
+
+fn write_tables(grid: &Grid, path: &Path) -> anyhow::Result<()> {
+    let b = &grid.budget;
+    let md = format!(
+        "# Experiment grid\n\nBudget per cell: {} demonstrations (data seed {}), {} epochs, {} unseen \
+         test scenes (seed {}), {} steps executed.\n{}",
+        b.demos,
+        b.data_seed,
+        b.epochs,
+        b.trials,
+        b.eval_seed,
+        DEFAULT_STEPS,
+        tables(grid, &|c| outcome(grid, c))
+    );
+    mmvae_sim::atomic::write_atomic(path, md.as_bytes())?;
+    Ok(())
+}
+
+pub fn run(a: &ExperimentArgs) -> anyhow::Result<()> {
+    let grid = Grid::from_file(&a.grid)?;
+    let base = RunConfig::from_file(&grid.base)?;
+    let table = grid.out.join("tables.md");
+    let cells = grid.cells();
+    for (i, c) in cells.iter().enumerate() {
+        let name = grid.cell_dir(c);
+        if outcome(&grid, c).is_some() {
+            eprintln!("[{}/{}] {}: done", i + 1, cells.len(), name.display());
+            continue;
+        }
+        eprintln!("[{}/{}] {}", i + 1, cells.len(), name.display());
+        data::run(&data::DataArgs {
+            command: data::DataCommand::Gen(data::GenArgs {
+                preset: c.preset.clone(),
+                n: grid.budget.demos,
+                seed: grid.budget.data_seed,
+                out: grid.data_dir(&c.preset),
+            }),
+        })?;
+        run_cell(&grid, &base, c)?;
+        write_tables(&grid, &table)?;
+    }
+    write_tables(&grid, &table)?;
+    eprintln!("wrote {}", table.display());
+    Ok(())
+}

@@ -1,0 +1,95 @@
+//! `mmvae experiment` end to end on a tiny grid: datasets from the simulator, training, export,
+//! closed-loop evaluation and the tables; a second run resumes and redoes nothing.
+
+mod common;
+
+use std::process::Command;
+
+fn mmvae(args: &[&str]) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_mmvae"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_tiny_grid_trains_evaluates_tabulates_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    // The tiny model with a decoder that grows 4 -> 64 pixels, the simulator's image size.
+    let base = common::tiny_toml("mvae", true, "spatial_softmax", "").replace(
+        "dec_convs = [{ out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 3, kernel = 4, stride = 2, padding = 1 }]",
+        "dec_convs = [{ out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 3, kernel = 4, stride = 2, padding = 1 }]",
+    );
+    assert!(base.contains("out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 8"));
+    std::fs::write(dir.path().join("base.toml"), base).unwrap();
+    let grid = dir.path().join("grid.toml");
+    std::fs::write(
+        &grid,
+        r#"
+base = "base.toml"
+out = "runs"
+presets = ["reach-fixed"]
+mixings = ["mvae", "mopoe"]
+recons = ["sigma"]
+[budget]
+demos = 12
+epochs = 1
+trials = 3
+data_seed = 1
+eval_seed = 7
+"#,
+    )
+    .unwrap();
+    let (ok, err) = mmvae(&["experiment", grid.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    let runs = dir.path().join("runs");
+    for cell in ["mvae-sigma", "mopoe-sigma"] {
+        let cell = runs.join("reach-fixed").join(cell);
+        for f in [
+            "config.toml",
+            "run/checkpoint.safetensors",
+            "model.safetensors",
+            "eval/eval.json",
+        ] {
+            assert!(cell.join(f).exists(), "{} missing", cell.join(f).display());
+        }
+        let config = std::fs::read_to_string(cell.join("config.toml")).unwrap();
+        assert!(config.contains("epochs = 1"), "{config}");
+    }
+    let tables = std::fs::read_to_string(runs.join("tables.md")).unwrap();
+    // Both cells have a number beside the paper's 100; no other row is printed.
+    for m in ["mvae", "mopoe"] {
+        let row = tables
+            .lines()
+            .find(|l| l.starts_with(&format!("| 1 fixed | {m} | **")))
+            .unwrap_or_else(|| panic!("no {m} row in\n{tables}"));
+        assert!(row.contains(" / 100 | - / 100 |"), "{row}");
+    }
+    assert!(!tables.contains("| 1 random |"), "{tables}");
+
+    let (ok, err) = mmvae(&["experiment", grid.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert_eq!(err.matches(": done").count(), 2, "{err}");
+    assert_eq!(
+        std::fs::read_to_string(runs.join("tables.md")).unwrap(),
+        tables
+    );
+}
+
+#[test]
+fn a_grid_with_an_unknown_preset_fails_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let grid = dir.path().join("grid.toml");
+    std::fs::write(
+        &grid,
+        "base = \"b.toml\"\nout = \"o\"\npresets = [\"reach-moon\"]\nmixings = [\"mvae\"]\nrecons = [\"sigma\"]\n[budget]\ndemos = 1\nepochs = 1\ntrials = 1\ndata_seed = 1\neval_seed = 2\n",
+    )
+    .unwrap();
+    let (ok, err) = mmvae(&["experiment", grid.to_str().unwrap()]);
+    assert!(!ok);
+    assert!(err.contains("reach-moon"), "{err}");
+}
