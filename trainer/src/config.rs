@@ -45,6 +45,9 @@ pub struct TrainConfig {
     #[serde(default = "default_beta")]
     pub beta: f64,
     pub mvae_subsets: MvaeSubsets,
+    /// MVAE: every subset ELBO reconstructs every modality (off: each its own, as Wu & Goodman).
+    #[serde(default)]
+    pub mvae_cross: bool,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert for MMVAE.
     #[serde(default = "default_k")]
@@ -57,6 +60,7 @@ impl TrainConfig {
             recon: self.recon,
             beta: self.beta,
             mvae_subsets: self.mvae_subsets,
+            mvae_cross: self.mvae_cross,
             mmvae_objective: self.mmvae_objective,
             k: self.k,
         }

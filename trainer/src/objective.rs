@@ -41,6 +41,9 @@ pub struct ObjectiveConfig {
     /// Weight of the KL term (MVAE, MoPoE).
     pub beta: f64,
     pub mvae_subsets: MvaeSubsets,
+    /// MVAE: every subset reconstructs every modality, so the image-only posterior is trained
+    /// to generate the trajectory, the path the robot uses.
+    pub mvae_cross: bool,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert (MMVAE).
     pub k: usize,
@@ -128,8 +131,9 @@ pub fn evaluate(
     }
 }
 
-/// Sum over the configured subsets S of ELBO(S) = recon of S's modalities under z ~ PoE(S, prior)
-/// + beta * KL. Each modality's decoder runs once on the latents of every subset holding it.
+/// Sum over the configured subsets S of ELBO(S) = recon of S's modalities (every modality with
+/// `mvae_cross`) under z ~ PoE(S, prior) + beta * KL. Each modality's decoder runs once on the
+/// latents of every subset it is reconstructed from.
 fn mvae(
     model: &MultimodalVae,
     batch: &Batch,
@@ -157,7 +161,7 @@ fn mvae(
     let mut parts = Vec::with_capacity(n + 1);
     for (i, (m, _)) in experts.iter().enumerate() {
         let holding: Vec<usize> = (0..subsets.len())
-            .filter(|&k| subsets[k].contains(&i))
+            .filter(|&k| cfg.mvae_cross || subsets[k].contains(&i))
             .collect();
         let z = Tensor::cat(&holding.iter().map(|&k| &zs[k]).collect::<Vec<_>>(), 0)?;
         let decoded_rows = recon_nll_chunked(model, *m, &z, batch, holding.len(), cfg.recon)?;

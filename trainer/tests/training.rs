@@ -223,3 +223,31 @@ fn a_sample_that_does_not_fit_the_model_is_named() {
         .unwrap();
     assert!(err.to_string().contains("sample 4"), "{err}");
 }
+
+#[test]
+fn mvae_cross_reconstructs_every_modality_from_every_subset() {
+    // Same weights, batch and noise: the subsets, their samples and the KL are the same; with
+    // `mvae_cross` the image and trajectory terms add the subsets that lack those modalities.
+    use mmvae_trainer::noise::Noise;
+    use mmvae_trainer::objective::evaluate;
+    let samples = common::samples(8);
+    let meta = common::meta(8, common::SIZE, common::T);
+    let mut run = common::tiny_run("mvae");
+    run.train.recon = mmvae_trainer::loss::Recon::Mse;
+    let (t, data, _, _) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
+    let batch = data.batch(&(0..8).collect::<Vec<_>>()).unwrap();
+    let parts = |cross: bool| {
+        let mut obj = t.train.objective();
+        obj.mvae_cross = cross;
+        let e = evaluate(&t.model, &batch, &obj, &mut Noise::new(5, 0)).unwrap();
+        e.parts
+            .iter()
+            .map(|(k, v)| (*k, v.to_scalar::<f32>().unwrap()))
+            .collect::<std::collections::HashMap<_, _>>()
+    };
+    let (own, cross) = (parts(false), parts(true));
+    assert_eq!(own["kl"], cross["kl"]);
+    for m in ["image", "trajectory", "language"] {
+        assert!(cross[m] > own[m], "{m}: {} vs {}", cross[m], own[m]);
+    }
+}
