@@ -13,6 +13,10 @@ use mmvae_trainer::noise::Noise;
 use mmvae_trainer::objective::evaluate;
 use mmvae_trainer::synthetic;
 
+// The allocator of the `mmvae` binary, so the figures are those of `mmvae train`.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn env_or(key: &str, default: usize) -> usize {
     std::env::var(key)
         .ok()

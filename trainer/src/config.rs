@@ -48,6 +48,9 @@ pub struct TrainConfig {
     /// MVAE: every subset ELBO reconstructs every modality (off: each its own, as Wu & Goodman).
     #[serde(default)]
     pub mvae_cross: bool,
+    /// Weigh the image's log-likelihood by trajectory values / image values (all mixings).
+    #[serde(default)]
+    pub rescale_image: bool,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert for MMVAE.
     #[serde(default = "default_k")]
@@ -61,6 +64,7 @@ impl TrainConfig {
             beta: self.beta,
             mvae_subsets: self.mvae_subsets,
             mvae_cross: self.mvae_cross,
+            rescale_image: self.rescale_image,
             mmvae_objective: self.mmvae_objective,
             k: self.k,
         }

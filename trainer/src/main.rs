@@ -4,6 +4,11 @@
 
 mod cli;
 
+// candle allocates a fresh buffer for every tensor op; glibc's malloc hands large ones back to
+// the kernel, and the page faults took ~20 % of a training step (measured with perf stat).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]

@@ -44,6 +44,8 @@ pub struct ObjectiveConfig {
     /// MVAE: every subset reconstructs every modality, so the image-only posterior is trained
     /// to generate the trajectory, the path the robot uses.
     pub mvae_cross: bool,
+    /// Scale the image's log-likelihood by (trajectory values / image values) per sample.
+    pub rescale_image: bool,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert (MMVAE).
     pub k: usize,
@@ -108,6 +110,19 @@ pub fn recon_nll(
     })
 }
 
+/// The weight of modality `m`'s log-likelihood in the objective. With `rescale_image` the image
+/// counts as much as a trajectory (MMVAE's code rescales its image likelihood to the sentence's
+/// size the same way): under the sigma-VAE loss its 12,288 values otherwise outweigh the 32-200
+/// trajectory values so far that the latent serves the pixels, not the robot.
+pub fn recon_weight(model: &MultimodalVae, m: Modality, cfg: &ObjectiveConfig) -> f64 {
+    match (&model.cfg.image, &model.cfg.trajectory) {
+        (Some(i), Some(t)) if cfg.rescale_image && m == Modality::Image => {
+            (t.max_len * t.dim) as f64 / (i.channels * i.size * i.size) as f64
+        }
+        _ => 1.0,
+    }
+}
+
 fn part_name(m: Modality) -> &'static str {
     match m {
         Modality::Image => "image",
@@ -166,7 +181,7 @@ fn mvae(
         let z = Tensor::cat(&holding.iter().map(|&k| &zs[k]).collect::<Vec<_>>(), 0)?;
         let decoded_rows = recon_nll_chunked(model, *m, &z, batch, holding.len(), cfg.recon)?;
         parts.push((part_name(*m), decoded_rows.mean_all()?));
-        total = (total + decoded_rows)?;
+        total = (total + (decoded_rows * recon_weight(model, *m, cfg))?)?;
     }
     parts.push(("kl", kl.mean_all()?));
     Ok(Evaluated {
@@ -249,7 +264,7 @@ fn mopoe(
     for (m, _) in experts {
         let rows = recon_nll(model, *m, &z, batch, 1, cfg.recon)?;
         parts.push((part_name(*m), rows.mean_all()?));
-        total = (total + rows)?;
+        total = (total + (rows * recon_weight(model, *m, cfg))?)?;
     }
     parts.push(("kl", kl.mean_all()?));
     Ok(Evaluated {
@@ -287,7 +302,7 @@ fn mmvae(
     for (m, _) in experts {
         let nll = recon_nll(model, *m, &rows, batch, nm * k, cfg.recon)?;
         parts.push((part_name(*m), nll.mean_all()?));
-        log_px = (log_px - nll)?;
+        log_px = (log_px - (nll * recon_weight(model, *m, cfg))?)?;
     }
     let log_px = log_px.reshape((nm, k, b))?;
     let log_q = Tensor::stack(

@@ -251,3 +251,44 @@ fn mvae_cross_reconstructs_every_modality_from_every_subset() {
         assert!(cross[m] > own[m], "{m}: {} vs {}", cross[m], own[m]);
     }
 }
+
+#[test]
+fn rescale_image_weighs_the_image_term_by_trajectory_over_image_values() {
+    use mmvae_runtime::Modality;
+    use mmvae_trainer::noise::Noise;
+    use mmvae_trainer::objective::{evaluate, recon_weight};
+    let samples = common::samples(8);
+    let meta = common::meta(8, common::SIZE, common::T);
+    for mixing in ["mvae", "mopoe"] {
+        let (t, data, _, _) =
+            start(&common::tiny_run(mixing), &meta, &samples, &Device::Cpu).unwrap();
+        let batch = data.batch(&(0..8).collect::<Vec<_>>()).unwrap();
+        let mut obj = t.train.objective();
+        let run = |obj: &mmvae_trainer::objective::ObjectiveConfig| {
+            let e = evaluate(&t.model, &batch, obj, &mut Noise::new(5, 0)).unwrap();
+            let image = e
+                .parts
+                .iter()
+                .find(|(k, _)| *k == "image")
+                .unwrap()
+                .1
+                .clone();
+            (
+                e.loss.to_scalar::<f32>().unwrap() as f64,
+                image.to_scalar::<f32>().unwrap() as f64,
+            )
+        };
+        let (plain, image) = run(&obj);
+        obj.rescale_image = true;
+        let w = recon_weight(&t.model, Modality::Image, &obj);
+        // 8 steps x 4 values over 3 x 16 x 16 pixels.
+        assert_eq!(w, 32.0 / 768.0);
+        assert_eq!(recon_weight(&t.model, Modality::Trajectory, &obj), 1.0);
+        let (scaled, _) = run(&obj);
+        let want = plain - (1.0 - w) * image;
+        assert!(
+            (scaled - want).abs() < 1e-3 * want.abs().max(1.0),
+            "{mixing}: {scaled} vs {want}"
+        );
+    }
+}
