@@ -44,6 +44,9 @@ pub struct TrainConfig {
     pub recon: Recon,
     #[serde(default = "default_beta")]
     pub beta: f64,
+    /// Epochs over which the KL weight ramps linearly from 0 to `beta`, step by step (0: none).
+    #[serde(default)]
+    pub kl_warmup_epochs: f64,
     pub mvae_subsets: MvaeSubsets,
     /// MVAE: every subset ELBO reconstructs every modality (off: each its own, as Wu & Goodman).
     #[serde(default)]
@@ -58,6 +61,14 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
+    /// The KL weight after `progress` epochs (fractional): the warm-up ramp, then `beta`.
+    pub fn beta_at(&self, progress: f64) -> f64 {
+        match self.kl_warmup_epochs {
+            w if w > 0.0 => self.beta * (progress / w).min(1.0),
+            _ => self.beta,
+        }
+    }
+
     pub fn objective(&self) -> ObjectiveConfig {
         ObjectiveConfig {
             recon: self.recon,
@@ -87,6 +98,10 @@ impl TrainConfig {
                 "train.val_fraction must be in [0, 1)",
             ),
             (self.beta >= 0.0, "train.beta must not be negative"),
+            (
+                self.kl_warmup_epochs >= 0.0 && self.kl_warmup_epochs.is_finite(),
+                "train.kl_warmup_epochs must not be negative",
+            ),
             (self.k > 0, "train.k must be positive"),
         ];
         match checks.iter().find(|(ok, _)| !ok) {

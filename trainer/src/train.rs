@@ -101,10 +101,14 @@ impl Trainer {
         let mut noise = Noise::new(self.train.seed, epoch as u64 + 1);
         let mut order = train_idx.to_vec();
         noise.shuffle(&mut order);
-        let obj = self.train.objective();
+        let mut obj = self.train.objective();
         let (mut loss_sum, mut parts_sum, mut batches) =
             (0f64, Vec::<(String, f64)>::new(), 0usize);
-        for chunk in order.chunks(self.train.batch_size) {
+        let per_epoch = order.len().div_ceil(self.train.batch_size).max(1);
+        for (i, chunk) in order.chunks(self.train.batch_size).enumerate() {
+            obj.beta = self
+                .train
+                .beta_at(epoch as f64 + i as f64 / per_epoch as f64);
             let batch = data.batch(chunk)?;
             let e = evaluate(&self.model, &batch, &obj, &mut noise)?;
             let grads = e.gradients()?;

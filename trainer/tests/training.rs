@@ -114,6 +114,25 @@ fn bad_train_options_are_named() {
     let text = common::tiny_toml("mvae", false, "flatten", "")
         .replace("recon = \"sigma\"", "recon = \"l1\"");
     assert!(mmvae_trainer::config::RunConfig::parse(&text).is_err());
+    let text = common::tiny_toml("mvae", false, "flatten", "kl_warmup_epochs = -1.0");
+    let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
+    assert!(err.to_string().contains("kl_warmup_epochs"), "{err}");
+}
+
+#[test]
+fn the_kl_weight_ramps_from_zero_to_beta_over_the_warmup() {
+    let text = common::tiny_toml(
+        "mvae",
+        false,
+        "flatten",
+        "beta = 0.5\nkl_warmup_epochs = 2.0",
+    );
+    let run = mmvae_trainer::config::RunConfig::parse(&text).unwrap();
+    let at = |p: f64| run.train.beta_at(p);
+    assert_eq!((at(0.0), at(1.0), at(2.0), at(7.5)), (0.0, 0.25, 0.5, 0.5));
+    let plain =
+        mmvae_trainer::config::RunConfig::parse(&common::tiny_toml("mvae", false, "flatten", ""));
+    assert_eq!(plain.unwrap().train.beta_at(0.0), 1.0);
 }
 
 #[test]
