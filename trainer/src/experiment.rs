@@ -33,6 +33,9 @@ pub struct Budget {
     pub demos: usize,
     /// Training epochs (the paper: 400).
     pub epochs: usize,
+    /// Training batch size (the base config's when absent): small data needs more steps.
+    #[serde(default)]
+    pub batch_size: Option<usize>,
     /// Unseen test scenes per run (the paper: 500).
     pub trials: usize,
     pub data_seed: u64,
@@ -305,6 +308,7 @@ mod tests {
             budget: Budget {
                 demos: 10,
                 epochs: 1,
+                batch_size: None,
                 trials: 2,
                 data_seed: 1,
                 eval_seed: 2,

@@ -38,6 +38,7 @@ recons = ["sigma"]
 [budget]
 demos = 12
 epochs = 1
+batch_size = 4
 trials = 3
 data_seed = 1
 eval_seed = 7
@@ -59,6 +60,7 @@ eval_seed = 7
         }
         let config = std::fs::read_to_string(cell.join("config.toml")).unwrap();
         assert!(config.contains("epochs = 1"), "{config}");
+        assert!(config.contains("batch_size = 4"), "{config}");
     }
     let tables = std::fs::read_to_string(runs.join("tables.md")).unwrap();
     // Both cells have a number beside the paper's 100; no other row is printed.

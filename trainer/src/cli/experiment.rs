@@ -33,6 +33,9 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
         .insert("mixing".into(), mixing_name(c.mixing).into());
     run.train.recon = c.recon;
     run.train.epochs = grid.budget.epochs;
+    if let Some(b) = grid.budget.batch_size {
+        run.train.batch_size = b;
+    }
     let config = dir.join("config.toml");
     mmvae_sim::atomic::write_atomic(&config, toml::to_string(&run)?.as_bytes())?;
     let run_dir = dir.join("run");
@@ -64,11 +67,14 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
 fn write_tables(grid: &Grid, path: &Path) -> anyhow::Result<()> {
     let b = &grid.budget;
     let md = format!(
-        "# Experiment grid\n\nBudget per cell: {} demonstrations (data seed {}), {} epochs, {} unseen \
-         test scenes (seed {}), {} steps executed.\n{}",
+        "# Experiment grid\n\nBudget per cell: {} demonstrations (data seed {}), {} epochs in \
+         batches of {}, {} unseen test scenes (seed {}), {} steps executed; each cell's model is \
+         its epoch with the lowest validation trajectory error.\n{}",
         b.demos,
         b.data_seed,
         b.epochs,
+        b.batch_size
+            .map_or("the base config's size".to_string(), |n| n.to_string()),
         b.trials,
         b.eval_seed,
         DEFAULT_STEPS,
