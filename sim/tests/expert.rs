@@ -1,53 +1,103 @@
-//! The scripted expert succeeds on seeded scenes of every task type, under both protocols.
+//! The scripted expert succeeds on at least 98 % of 200 seeded scenes of every task type, under
+//! both protocols: in CI one preset per task set (its hardest layout), and all 36 presets in an
+//! ignored test whose figures docs/sim.md records.
+
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use mmvae_sim::expert::demonstrate;
 use mmvae_sim::generate::settle;
 use mmvae_sim::presets::{Preset, Stream};
 use mmvae_sim::settings::SimSettings;
+use mmvae_sim::success::Distances;
 
-/// One preset per task type, in its hardest layout.
-const PRESETS: [&str; 7] = [
+/// One preset per task set of the issue, each in its hardest layout (two distractors, var3).
+const HARDEST: [&str; 9] = [
     "reach-2distractors",
-    "lift-2distractors",
     "left-2distractors",
     "right-2distractors",
+    "lift-2distractors",
+    "right-lift-2distractors",
+    "right-left-lift-2distractors",
     "reach-lift-var3",
     "reach-lift-insert-var3",
     "reach-lift-insert-close-var3",
 ];
 
-/// Run `n` scenes of each preset; fail below `min_rate` success on either protocol.
-fn check_expert(n: u64, min_rate: f64) {
+/// Success counts of one preset over its scenes.
+#[derive(Debug, Default)]
+struct Tally {
+    paper: u64,
+    code: u64,
+    longest: usize,
+    /// The first few scenes failing either protocol, with the distances behind the verdict.
+    failures: Vec<(u64, Distances)>,
+}
+
+/// Run scenes 0..n of `preset` (seed 2024, training stream) on every core, scenes dealt out
+/// through a shared counter; the tally does not depend on which thread ran which scene.
+fn run_scenes(preset: &Preset, n: u64) -> Tally {
     let settings = SimSettings::default();
-    for name in PRESETS {
-        let preset = Preset::from_name(name).unwrap();
-        let (mut paper, mut code, mut max_len, mut failures) = (0, 0, 0, Vec::new());
-        for i in 0..n {
-            let scene = settle(&preset.draw_scene(Stream::Train, 2024, i, 0), &settings);
-            let demo = demonstrate(&scene, &settings);
-            paper += demo.verdict.paper as u64;
-            code += demo.verdict.code as u64;
-            max_len = max_len.max(demo.trajectory.len());
-            if !(demo.verdict.paper && demo.verdict.code) && failures.len() < 3 {
-                failures.push((i, demo.verdict.distances));
-            }
+    let next = AtomicU64::new(0);
+    let threads = std::thread::available_parallelism().map_or(2, |t| t.get());
+    let mut results: Vec<_> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut out = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        if i >= n {
+                            return out;
+                        }
+                        let scene =
+                            settle(&preset.draw_scene(Stream::Train, 2024, i, 0), &settings);
+                        out.push((i, demonstrate(&scene, &settings)));
+                    }
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().expect("a scene worker panicked"))
+            .collect()
+    });
+    results.sort_by_key(|r| r.0);
+    let mut t = Tally::default();
+    for (i, demo) in results {
+        t.paper += demo.verdict.paper as u64;
+        t.code += demo.verdict.code as u64;
+        t.longest = t.longest.max(demo.trajectory.len());
+        if !(demo.verdict.paper && demo.verdict.code) && t.failures.len() < 3 {
+            t.failures.push((i, demo.verdict.distances));
         }
-        eprintln!("{name}: paper {paper}/{n}, code {code}/{n}, longest {max_len} steps");
-        let rate = paper.min(code) as f64 / n as f64;
-        assert!(
-            rate >= min_rate,
-            "{name}: success {rate}; first failures {failures:?}"
-        );
     }
+    t
+}
+
+/// Run `n` scenes of each named preset; print the figures, fail any below 98 % on either protocol.
+fn check_expert<'a>(names: impl IntoIterator<Item = &'a str>, n: u64) {
+    let mut low = Vec::new();
+    for name in names {
+        let t = run_scenes(&Preset::from_name(name).unwrap(), n);
+        eprintln!(
+            "{name}: paper {}/{n}, code {}/{n}, longest {} steps",
+            t.paper, t.code, t.longest
+        );
+        if (t.paper.min(t.code) as f64) < 0.98 * n as f64 {
+            low.push(format!("{name}: {t:?}"));
+        }
+    }
+    assert!(low.is_empty(), "below 98 %:\n{}", low.join("\n"));
 }
 
 #[test]
-fn expert_succeeds_on_20_scenes_per_task() {
-    check_expert(20, 0.95);
+fn expert_succeeds_on_200_scenes_of_every_task_set() {
+    check_expert(HARDEST, 200);
 }
 
 #[test]
-#[ignore = "200 scenes per task: about a minute optimised; run with --ignored"]
-fn expert_succeeds_on_200_scenes_per_task() {
-    check_expert(200, 0.98);
+#[ignore = "all 36 presets x 200 scenes: minutes; run with --ignored --nocapture"]
+fn expert_succeeds_on_200_scenes_of_every_preset() {
+    let all = Preset::all();
+    check_expert(all.iter().map(|p| p.name.as_str()), 200);
 }
