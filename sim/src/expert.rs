@@ -7,6 +7,7 @@ use crate::replay::Execution;
 use crate::scene::{Scene, Task};
 use crate::settings::SimSettings;
 use crate::success::Verdict;
+use crate::world::WorldOptions;
 
 /// Height of the approach above the object (SPEC §4).
 pub const APPROACH_Z: f32 = 0.25;
@@ -40,6 +41,8 @@ pub const CLOSE: f32 = -1.0;
 pub struct Demo {
     pub trajectory: Vec<[f32; 4]>,
     pub verdict: Verdict,
+    /// Largest distance of the measured grasp point from the commanded one after a step, m.
+    pub worst_tracking: f32,
 }
 
 struct Script {
@@ -70,7 +73,12 @@ impl Script {
 
 /// Run the expert on `scene` (already settled) and judge the result.
 pub fn demonstrate(scene: &Scene, settings: &SimSettings) -> Demo {
-    let ex = Execution::new(scene, settings);
+    demonstrate_with(scene, settings, &WorldOptions::default())
+}
+
+/// [`demonstrate`] in a world built with `opts` (the arm drive, grip, ...).
+pub fn demonstrate_with(scene: &Scene, settings: &SimSettings, opts: &WorldOptions) -> Demo {
+    let ex = Execution::with_options(scene, settings, opts);
     let o = ex.object();
     let drawer = ex.world.drawer_points();
     let opening = ex.world.drawer_opening().unwrap_or(0.0);
@@ -117,6 +125,7 @@ pub fn demonstrate(scene: &Scene, settings: &SimSettings) -> Demo {
     }
     Demo {
         trajectory: s.steps,
+        worst_tracking: s.ex.worst_tracking,
         verdict: s.ex.finish(),
     }
 }

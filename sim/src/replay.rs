@@ -16,12 +16,19 @@ pub struct Execution {
     target: usize,
     last_gripper: f32,
     rollout: Rollout,
+    /// Largest distance of the measured grasp point from the commanded one after a step, m.
+    pub worst_tracking: f32,
 }
 
 impl Execution {
     /// Build `scene`'s world and record its starting state.
     pub fn new(scene: &Scene, settings: &SimSettings) -> Self {
-        let world = World::new(scene, settings, &WorldOptions::default());
+        Self::with_options(scene, settings, &WorldOptions::default())
+    }
+
+    /// [`Execution::new`] with explicit world options (the arm drive, grip, ...).
+    pub fn with_options(scene: &Scene, settings: &SimSettings, opts: &WorldOptions) -> Self {
+        let world = World::new(scene, settings, opts);
         let target = scene.target;
         let o = world.object_pose(target);
         let rollout = Rollout {
@@ -35,6 +42,7 @@ impl Execution {
             target,
             last_gripper: 1.0,
             rollout,
+            worst_tracking: 0.0,
         }
     }
 
@@ -48,6 +56,7 @@ impl Execution {
     /// grasp point and the gripper command.
     pub fn step(&mut self, cmd: [f32; 4]) -> [f32; 4] {
         let e = self.world.control_step(cmd);
+        self.worst_tracking = self.worst_tracking.max(self.world.tracking_error());
         self.last_gripper = cmd[3];
         self.rollout.ee.push(e);
         let o = self.object();

@@ -1,16 +1,16 @@
 //! The Rapier world of one scene, built by one small function per mechanism (table, panda,
 //! object, cabinet), and its 25 Hz control step.
 //!
-//! The arm's links (from the URDF) are kinematic bodies posed every physics step by forward
-//! kinematics of the interpolated IK joint targets: an ideal joint position servo. (Rapier
-//! multibody position motors were tried first: at 500 Hz they lagged 1.7 cm at 1 m/s or
-//! oscillated by 2 cm, see docs/sim.md.) The fingers are dynamic bodies on prismatic impulse
+//! The arm (from the URDF) is driven one of two ways ([`ArmDrive`]): by default its links are
+//! kinematic bodies posed every physics step by forward kinematics of the interpolated IK joint
+//! targets (an ideal joint position servo); or it is a Rapier multibody whose joint motors track
+//! the same path, 3.5x slower (docs/sim.md). The fingers are dynamic bodies on prismatic impulse
 //! joints driven by force-based position motors, so grasps hold by friction only.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 
-use crate::kinematics::{origin_iso, Chain, IkOptions, ARM_DOF, NEUTRAL};
+use crate::kinematics::{origin_iso, ArmJoint, Chain, IkOptions, ARM_DOF, NEUTRAL};
 use crate::scene::{ObjectKind, Scene};
 use crate::settings::SimSettings;
 
@@ -62,9 +62,33 @@ pub(crate) fn groups(member: Group, filter: Group) -> InteractionGroups {
     InteractionGroups::new(member, filter, InteractionTestMode::And)
 }
 
+/// How the arm's joints follow the IK path.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ArmDrive {
+    /// Links are kinematic bodies placed by forward kinematics every physics step.
+    Kinematic,
+    /// Links are a multibody on the fixed `panda_link0`, weightless (the Panda's controller
+    /// compensates gravity), each joint's acceleration-based motor given the path's position
+    /// and velocity every physics step; torque uncapped (at the URDF efforts the expert's
+    /// 1 m/s steps lagged 8 cm, docs/sim.md).
+    Motors { stiffness: f32, damping: f32 },
+}
+
+impl ArmDrive {
+    /// The motor gains measured to track within 5 mm with grasps that hold (docs/sim.md):
+    /// softness 1/(dt^2 k + dt c) = 0.003 and position correction k / (dt k + c) = 190 /s at
+    /// 500 Hz. Stiffer motors made held objects burst out of the fingers; softer ones lag.
+    pub const MOTORS: ArmDrive = ArmDrive::Motors {
+        stiffness: 3e7,
+        damping: 1e5,
+    };
+}
+
 /// Physical constants of the world; defaults in the field docs.
 #[derive(Debug, Clone, Copy)]
 pub struct WorldOptions {
+    /// How the arm is driven (Kinematic: 3.5x faster than Motors, and what datasets use).
+    pub arm: ArmDrive,
     /// Grip force of each finger when closed on an object, N (20).
     pub grip_force: f32,
     /// Table friction (0.2, SPEC §4); objects and fingers use 1.0.
@@ -77,6 +101,7 @@ pub struct WorldOptions {
 impl Default for WorldOptions {
     fn default() -> Self {
         Self {
+            arm: ArmDrive::Kinematic,
             grip_force: 20.0,
             table_friction: 0.2,
             finger_extra_mass: 0.1,
@@ -123,6 +148,8 @@ fn x_onto(axis: &Vector3<f64>) -> Isometry3<f64> {
 pub struct RobotHandles {
     /// `panda_link0..=panda_link7`; link 7 also carries the hand's colliders.
     pub links: [RigidBodyHandle; ARM_DOF + 1],
+    /// The multibody joints of the arm under `ArmDrive::Motors`: joint `i` moves `links[i + 1]`.
+    pub arm_joints: Option<[MultibodyJointHandle; ARM_DOF]>,
     pub fingers: [RigidBodyHandle; 2],
     pub finger_joints: [ImpulseJointHandle; 2],
 }
@@ -217,10 +244,12 @@ pub fn panda(
         groups(G_ARM, G_OBJECT | G_CABINET | G_DRAWER),
     );
     let links: [RigidBodyHandle; ARM_DOF + 1] = std::array::from_fn(|i| {
-        let builder = if i == 0 {
-            RigidBodyBuilder::fixed()
-        } else {
-            RigidBodyBuilder::kinematic_position_based()
+        let builder = match (i, opts.arm) {
+            (0, _) => RigidBodyBuilder::fixed(),
+            (_, ArmDrive::Kinematic) => RigidBodyBuilder::kinematic_position_based(),
+            (_, ArmDrive::Motors { .. }) => RigidBodyBuilder::dynamic()
+                .gravity_scale(0.0)
+                .can_sleep(false),
         };
         let body = physics.insert_body(builder.pose(pose_f32(&(base * poses[i]))));
         attach_link(
@@ -239,6 +268,16 @@ pub fn panda(
         &chain.hand,
         arm_look,
     );
+    let arm_joints = match opts.arm {
+        ArmDrive::Kinematic => None,
+        ArmDrive::Motors { stiffness, damping } => Some(arm_multibody(
+            physics,
+            chain,
+            &links,
+            q,
+            (stiffness, damping),
+        )),
+    };
     let hand_pose = base * poses[ARM_DOF] * chain.hand;
     let finger_look = (
         Material::Finger,
@@ -282,9 +321,51 @@ pub fn panda(
     }
     RobotHandles {
         links,
+        arm_joints,
         fingers,
         finger_joints: finger_joints.try_into().expect("two fingers"),
     }
+}
+
+/// The arm's seven revolute multibody joints between `links`, motors holding `q` (stiffness,
+/// damping), multibody coordinates set to `q` where the links already are.
+fn arm_multibody(
+    physics: &mut PhysicsWorld,
+    chain: &Chain,
+    links: &[RigidBodyHandle; ARM_DOF + 1],
+    q: &[f64; ARM_DOF],
+    gains: (f32, f32),
+) -> [MultibodyJointHandle; ARM_DOF] {
+    let handles: [MultibodyJointHandle; ARM_DOF] = std::array::from_fn(|i| {
+        let joint = arm_joint(&chain.joints[i], q[i], gains);
+        physics
+            .multibody_joints
+            .insert(links[i], links[i + 1], joint, true)
+            .expect("the arm is a chain: no joint closes a loop")
+    });
+    let (mb, _) = physics
+        .multibody_joints
+        .get_mut(handles[0])
+        .expect("just inserted");
+    // The root pose comes from link 0; a first pass also settles the root's (fixed) type,
+    // hence the dof count, before the coordinates (which start at zero) are moved to `q`.
+    mb.forward_kinematics(&physics.bodies, true);
+    mb.apply_displacements(&q.map(|v| v as Real));
+    mb.forward_kinematics(&physics.bodies, true);
+    mb.update_rigid_bodies(&mut physics.bodies, true);
+    handles
+}
+
+/// Revolute arm joint `j` (its frame's x axis onto the URDF axis), its motor holding `q0`. No
+/// joint limits: the IK keeps the targets inside them.
+fn arm_joint(j: &ArmJoint, q0: f64, (stiffness, damping): (f32, f32)) -> GenericJoint {
+    let frame = x_onto(&j.axis);
+    GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+        .local_frame1(pose_f32(&(j.origin * frame)))
+        .local_frame2(pose_f32(&frame))
+        .motor_position(JointAxis::AngX, q0 as f32, stiffness, damping)
+        .contacts_enabled(false)
+        .build()
 }
 
 /// Damping of the finger motors, N s/m.
@@ -600,6 +681,40 @@ impl World {
         }
     }
 
+    /// Arm motor targets for the next physics step: where the joints should be now, and how
+    /// fast they should move.
+    fn drive_arm(&mut self, q: &[f64; ARM_DOF], qd: &[f64; ARM_DOF]) {
+        let (ArmDrive::Motors { stiffness, damping }, Some(joints)) =
+            (self.opts.arm, self.robot.arm_joints)
+        else {
+            return;
+        };
+        for (i, h) in joints.iter().enumerate() {
+            let (mb, id) = self
+                .physics
+                .multibody_joints
+                .get_mut(*h)
+                .expect("the arm's joints stay in the world");
+            let link = mb.link_mut(id).expect("a joint's own link");
+            link.joint.data.set_motor(
+                JointAxis::AngX,
+                q[i] as Real,
+                qd[i] as Real,
+                stiffness,
+                damping,
+            );
+        }
+    }
+
+    /// Distance from the measured grasp point to where the commanded joints put it, metres.
+    pub fn tracking_error(&self) -> f32 {
+        let want = (self.base * self.chain.forward(&self.q_cmd))
+            .translation
+            .vector;
+        let [x, y, z] = self.ee().map(f64::from);
+        (Vector3::new(x, y, z) - want).norm() as f32
+    }
+
     /// One 25 Hz control step toward the absolute target (x, y, z, gripper): move at most
     /// `max_step_m` per axis, solve IK with the gripper down, track it for `substeps` physics
     /// steps. Returns the measured grasp point afterwards. A gripper value above 0 opens, any
@@ -622,15 +737,27 @@ impl World {
             .chain
             .inverse(&local, &self.q_cmd, &IkOptions::default());
         self.set_fingers(target[3] > 0.0);
+        // The joints follow the straight joint-space path from the last solution to this one at
+        // constant speed: kinematic links are placed where it ends each physics step, motors
+        // get where it is now and its velocity.
         let n = self.settings.substeps.max(1);
-        for s in 1..=n {
-            let a = s as f64 / n as f64;
-            let q: [f64; ARM_DOF] =
-                std::array::from_fn(|i| self.q_cmd[i] + a * (sol.q[i] - self.q_cmd[i]));
-            self.set_arm(&q);
+        let from = self.q_cmd;
+        let at = |a: f64| -> [f64; ARM_DOF] {
+            std::array::from_fn(|i| from[i] + a * (sol.q[i] - from[i]))
+        };
+        let dt = self.physics.integration_parameters.dt as f64;
+        let qd: [f64; ARM_DOF] =
+            std::array::from_fn(|i| (sol.q[i] - self.q_cmd[i]) / (n as f64 * dt));
+        for s in 0..n {
+            match self.opts.arm {
+                ArmDrive::Kinematic => self.set_arm(&at((s + 1) as f64 / n as f64)),
+                ArmDrive::Motors { .. } => self.drive_arm(&at(s as f64 / n as f64), &qd),
+            }
             self.step_physics();
         }
         self.q_cmd = sol.q;
+        // Motors hold there until the next command (physics stepped directly, e.g. settling).
+        self.drive_arm(&sol.q, &[0.0; ARM_DOF]);
         self.ee()
     }
 

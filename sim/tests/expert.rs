@@ -1,14 +1,17 @@
 //! The scripted expert succeeds on at least 98 % of 200 seeded scenes of every task type, under
 //! both protocols: in CI one preset per task set (its hardest layout), and all 36 presets in an
-//! ignored test whose figures docs/sim.md records.
+//! ignored test whose figures docs/sim.md records. The same with the motor-driven multibody arm,
+//! which must also track the commanded grasp point within 5 mm: 20 scenes per task set in CI,
+//! 200 in an ignored test.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use mmvae_sim::expert::demonstrate;
+use mmvae_sim::expert::demonstrate_with;
 use mmvae_sim::generate::settle;
 use mmvae_sim::presets::{Preset, Stream};
 use mmvae_sim::settings::SimSettings;
 use mmvae_sim::success::Distances;
+use mmvae_sim::world::{ArmDrive, WorldOptions};
 
 /// One preset per task set of the issue, each in its hardest layout (two distractors, var3).
 const HARDEST: [&str; 9] = [
@@ -29,13 +32,15 @@ struct Tally {
     paper: u64,
     code: u64,
     longest: usize,
+    /// Largest distance of the measured grasp point from the commanded one, m.
+    worst_tracking: f32,
     /// The first few scenes failing either protocol, with the distances behind the verdict.
     failures: Vec<(u64, Distances)>,
 }
 
 /// Run scenes 0..n of `preset` (seed 2024, training stream) on every core, scenes dealt out
 /// through a shared counter; the tally does not depend on which thread ran which scene.
-fn run_scenes(preset: &Preset, n: u64) -> Tally {
+fn run_scenes(preset: &Preset, n: u64, opts: &WorldOptions) -> Tally {
     let settings = SimSettings::default();
     let next = AtomicU64::new(0);
     let threads = std::thread::available_parallelism().map_or(2, |t| t.get());
@@ -51,7 +56,7 @@ fn run_scenes(preset: &Preset, n: u64) -> Tally {
                         }
                         let scene =
                             settle(&preset.draw_scene(Stream::Train, 2024, i, 0), &settings);
-                        out.push((i, demonstrate(&scene, &settings)));
+                        out.push((i, demonstrate_with(&scene, &settings, opts)));
                     }
                 })
             })
@@ -67,6 +72,7 @@ fn run_scenes(preset: &Preset, n: u64) -> Tally {
         t.paper += demo.verdict.paper as u64;
         t.code += demo.verdict.code as u64;
         t.longest = t.longest.max(demo.trajectory.len());
+        t.worst_tracking = t.worst_tracking.max(demo.worst_tracking);
         if !(demo.verdict.paper && demo.verdict.code) && t.failures.len() < 3 {
             t.failures.push((i, demo.verdict.distances));
         }
@@ -74,30 +80,60 @@ fn run_scenes(preset: &Preset, n: u64) -> Tally {
     t
 }
 
-/// Run `n` scenes of each named preset; print the figures, fail any below 98 % on either protocol.
-fn check_expert<'a>(names: impl IntoIterator<Item = &'a str>, n: u64) {
-    let mut low = Vec::new();
+/// Largest tracking error of the arm allowed during the expert's motions, m.
+const MAX_TRACKING: f32 = 0.005;
+
+/// Run `n` scenes of each named preset with `arm`; print the figures, fail any below 98 % on
+/// either protocol or tracking worse than MAX_TRACKING.
+fn check_expert<'a>(names: impl IntoIterator<Item = &'a str>, n: u64, arm: ArmDrive) {
+    let opts = WorldOptions {
+        arm,
+        ..WorldOptions::default()
+    };
+    let mut bad = Vec::new();
     for name in names {
-        let t = run_scenes(&Preset::from_name(name).unwrap(), n);
+        let t = run_scenes(&Preset::from_name(name).unwrap(), n, &opts);
         eprintln!(
-            "{name}: paper {}/{n}, code {}/{n}, longest {} steps",
-            t.paper, t.code, t.longest
+            "{name}: paper {}/{n}, code {}/{n}, longest {} steps, worst tracking {:.2} mm",
+            t.paper,
+            t.code,
+            t.longest,
+            t.worst_tracking * 1e3
         );
-        if (t.paper.min(t.code) as f64) < 0.98 * n as f64 {
-            low.push(format!("{name}: {t:?}"));
+        if (t.paper.min(t.code) as f64) < 0.98 * n as f64 || t.worst_tracking > MAX_TRACKING {
+            bad.push(format!("{name}: {t:?}"));
         }
     }
-    assert!(low.is_empty(), "below 98 %:\n{}", low.join("\n"));
+    assert!(
+        bad.is_empty(),
+        "{arm:?}: below 98 % or tracking over 5 mm:\n{}",
+        bad.join("\n")
+    );
 }
 
 #[test]
 fn expert_succeeds_on_200_scenes_of_every_task_set() {
-    check_expert(HARDEST, 200);
+    check_expert(HARDEST, 200, ArmDrive::Kinematic);
+}
+
+#[test]
+fn expert_succeeds_with_the_motor_driven_arm_on_20_scenes_of_every_task_set() {
+    check_expert(HARDEST, 20, ArmDrive::MOTORS);
+}
+
+#[test]
+#[ignore = "motor-driven arm, 200 scenes per task set: minutes; run with --ignored --nocapture"]
+fn expert_succeeds_with_the_motor_driven_arm_on_200_scenes_of_every_task_set() {
+    check_expert(HARDEST, 200, ArmDrive::MOTORS);
 }
 
 #[test]
 #[ignore = "all 36 presets x 200 scenes: minutes; run with --ignored --nocapture"]
 fn expert_succeeds_on_200_scenes_of_every_preset() {
     let all = Preset::all();
-    check_expert(all.iter().map(|p| p.name.as_str()), 200);
+    check_expert(
+        all.iter().map(|p| p.name.as_str()),
+        200,
+        ArmDrive::Kinematic,
+    );
 }

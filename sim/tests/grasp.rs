@@ -1,8 +1,9 @@
-//! The fingers move, and a friction grasp holds each object through a 0.2 m lift.
+//! The fingers move, and a friction grasp holds each object through a 0.2 m lift, with either
+//! arm drive.
 
 use mmvae_sim::scene::{ObjectKind, Placement, Scene, Task};
 use mmvae_sim::settings::SimSettings;
-use mmvae_sim::world::{World, WorldOptions, SETTLE_STEPS};
+use mmvae_sim::world::{ArmDrive, World, WorldOptions, SETTLE_STEPS};
 
 fn one_object(kind: ObjectKind, x: f32, y: f32) -> Scene {
     Scene {
@@ -28,11 +29,24 @@ fn go(w: &mut World, t: [f32; 4], steps: usize) -> [f32; 3] {
 
 #[test]
 fn fingers_close_and_a_grasp_survives_a_lift() {
+    check_grasps(ArmDrive::Kinematic);
+}
+
+#[test]
+fn fingers_close_and_a_grasp_survives_a_lift_with_the_motor_driven_arm() {
+    check_grasps(ArmDrive::MOTORS);
+}
+
+fn check_grasps(arm: ArmDrive) {
+    let opts = WorldOptions {
+        arm,
+        ..WorldOptions::default()
+    };
     for kind in [ObjectKind::Soap, ObjectKind::Apple, ObjectKind::Lemon] {
         let mut w = World::new(
             &one_object(kind, 0.12, 0.05),
             &SimSettings::default(),
-            &WorldOptions::default(),
+            &opts,
         );
         for _ in 0..SETTLE_STEPS {
             w.step_physics();

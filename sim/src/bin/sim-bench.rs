@@ -1,5 +1,6 @@
-//! Throughput of the simulator: physics steps per second, demonstrations per second on one
-//! core, dataset generation on all cores, and what that makes of a 10,000-demonstration dataset.
+//! Throughput of the simulator: physics steps per second (both arm drives), demonstrations per
+//! second on one core, dataset generation on all cores, and what that makes of a
+//! 10,000-demonstration dataset.
 //! `cargo run [--release] -p mmvae-sim --bin sim-bench -- [PRESET] [N]`.
 //!
 //! The machine is often shared, so every figure comes with the load average and the CPU time
@@ -9,8 +10,9 @@ use std::time::Instant;
 
 use mmvae_sim::generate::{generate_dataset, make_sample, settle};
 use mmvae_sim::presets::{Preset, Stream};
+use mmvae_sim::scene::Scene;
 use mmvae_sim::settings::SimSettings;
-use mmvae_sim::world::{World, WorldOptions};
+use mmvae_sim::world::{ArmDrive, World, WorldOptions};
 
 /// Demonstrations of the dataset size the goal names.
 const GOAL_DEMOS: f64 = 10_000.0;
@@ -45,6 +47,23 @@ fn timed<T>(f: impl FnOnce() -> T) -> (T, f64, f64) {
     (out, t.elapsed().as_secs_f64(), cpu)
 }
 
+/// Physics steps per second in `scene`'s world with the arm moving up and down (IK every
+/// control step), and the steps taken.
+fn physics_rate(scene: &Scene, settings: &SimSettings, arm: ArmDrive) -> (f64, u64) {
+    let opts = WorldOptions {
+        arm,
+        ..WorldOptions::default()
+    };
+    let mut world = World::new(scene, settings, &opts);
+    let (_, secs, _) = timed(|| {
+        for i in 0..500 {
+            let z = 0.1 + 0.1 * ((i as f32) * 0.1).sin();
+            world.control_step([0.0, 0.0, z, 1.0]);
+        }
+    });
+    (world.physics_steps as f64 / secs, world.physics_steps)
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let preset = Preset::from_name(&args.next().unwrap_or("right-left-lift-2distractors".into()))?;
@@ -54,19 +73,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     // Physics alone: the preset's first world stepped with the arm moving.
     let scene = settle(&preset.draw_scene(Stream::Train, 0, 0, 0), &settings);
-    let mut world = World::new(&scene, &settings, &WorldOptions::default());
-    let (_, secs, _) = timed(|| {
-        for i in 0..500 {
-            let z = 0.1 + 0.1 * ((i as f32) * 0.1).sin();
-            world.control_step([0.0, 0.0, z, 1.0]);
-        }
-    });
-    println!(
-        "physics: {} steps in {secs:.2} s = {:.0} physics steps/s (IK every 20 steps; load {})",
-        world.physics_steps,
-        world.physics_steps as f64 / secs,
-        load()
-    );
+    for (name, arm) in [
+        ("kinematic arm", ArmDrive::Kinematic),
+        ("motor-driven arm", ArmDrive::MOTORS),
+    ] {
+        let (rate, steps) = physics_rate(&scene, &settings, arm);
+        println!(
+            "physics, {name}: {rate:.0} physics steps/s over {steps} (IK every 20; load {})",
+            load()
+        );
+    }
 
     // One core: whole samples (settle, expert, render).
     let (steps, secs, _) = timed(|| -> Result<usize, Box<dyn std::error::Error>> {
