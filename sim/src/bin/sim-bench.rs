@@ -47,21 +47,22 @@ fn timed<T>(f: impl FnOnce() -> T) -> (T, f64, f64) {
     (out, t.elapsed().as_secs_f64(), cpu)
 }
 
-/// Physics steps per second in `scene`'s world with the arm moving up and down (IK every
-/// control step), and the steps taken.
-fn physics_rate(scene: &Scene, settings: &SimSettings, arm: ArmDrive) -> (f64, u64) {
+/// Physics steps per wall second and per CPU second in `scene`'s world with the arm moving up
+/// and down (IK every control step), and the steps taken.
+fn physics_rate(scene: &Scene, settings: &SimSettings, arm: ArmDrive) -> (f64, f64, u64) {
     let opts = WorldOptions {
         arm,
         ..WorldOptions::default()
     };
     let mut world = World::new(scene, settings, &opts);
-    let (_, secs, _) = timed(|| {
+    let (_, secs, cpu) = timed(|| {
         for i in 0..500 {
             let z = 0.1 + 0.1 * ((i as f32) * 0.1).sin();
             world.control_step([0.0, 0.0, z, 1.0]);
         }
     });
-    (world.physics_steps as f64 / secs, world.physics_steps)
+    let steps = world.physics_steps;
+    (steps as f64 / secs, steps as f64 / cpu, steps)
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -77,9 +78,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("kinematic arm", ArmDrive::Kinematic),
         ("motor-driven arm", ArmDrive::MOTORS),
     ] {
-        let (rate, steps) = physics_rate(&scene, &settings, arm);
+        let (wall, cpu, steps) = physics_rate(&scene, &settings, arm);
         println!(
-            "physics, {name}: {rate:.0} physics steps/s over {steps} (IK every 20; load {})",
+            "physics, {name}: {wall:.0} physics steps/s, {cpu:.0} per CPU second, over {steps} \
+             (IK every 20; load {})",
             load()
         );
     }
