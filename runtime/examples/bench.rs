@@ -3,14 +3,16 @@
 //! FLOP count and the achieved GFLOP/s.
 //!
 //! `cargo run --release -p mmvae-runtime --example bench -- [paper|cpu-small] [calls] [peak GFLOP/s]`
-//! The two configs follow SPEC §3 (`paper`) and a small CPU-sized variant (`cpu-small`); the
-//! trainer's presets of the same names are the reference once they exist.
+//! The two configs follow SPEC §3 (`paper`) and a small CPU-sized variant (`cpu-small`). A quick
+//! runtime-only loop for profiling (`perf record` on it); the figures beside candle, on the
+//! trainer's own presets, come from `trainer/benches/forward_speed.rs`.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
-use mmvae_runtime::{synth, GenerateOptions, ImageHead, Model, ModelConfig, Session};
+use mmvae_runtime::cost::generate_flops;
+use mmvae_runtime::{synth, GenerateOptions, Model, ModelConfig, Session};
 
 struct Counting;
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
@@ -76,38 +78,6 @@ fn config(name: &str) -> ModelConfig {
         lang.1
     );
     ModelConfig::from_json(&json).expect("bench config is valid")
-}
-
-/// Multiply-adds x 2 of the matrix products of one generate call with `words` words (the
-/// element-wise work, LayerNorm, GELU and softmax, is not counted).
-fn generate_flops(cfg: &ModelConfig, words: usize) -> u64 {
-    let z = cfg.latent_dim;
-    let mut f = 0;
-    if let Some(c) = &cfg.image {
-        let (mut ch, mut side) = (c.in_channels(), c.size);
-        for s in &c.enc_convs {
-            side = mmvae_runtime::config::conv_out_size(side, s).unwrap();
-            f += 2 * s.out * ch * s.kernel * s.kernel * side * side;
-            ch = s.out;
-        }
-        f += 2 * c.head_features() * c.enc_hidden + 4 * c.enc_hidden * z;
-        if c.enc_head == ImageHead::SpatialSoftmax {
-            f += 0;
-        }
-    }
-    let enc_layer = |rows: usize, d: usize, ff: usize| {
-        8 * rows * d * d + 4 * rows * rows * d + 4 * rows * d * ff
-    };
-    if let Some(l) = &cfg.language {
-        f += l.enc_layers * enc_layer(words, l.d_model, l.ff) + 4 * l.d_model * z;
-    }
-    if let Some(t) = &cfg.trajectory {
-        let (rows, d) = (t.max_len, t.d_model);
-        // self-attention and feed-forward over every query; cross-attention on one memory token
-        let dec_layer = enc_layer(rows, d, t.ff) + 4 * d * d;
-        f += 2 * z * d + t.dec_layers * dec_layer + 2 * rows * d * t.dim;
-    }
-    f as u64
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {

@@ -10,14 +10,17 @@
 //!   allocate nothing after [`Session::new`].
 //! - [`kernels`]: the numeric kernels; [`forward`]: the forward passes built on them;
 //!   [`mixing`]: PoE / MoE / MoPoE; [`rng`]: the seeded generator.
-//! - [`synth`]: random-weight model files; [`tolerance`]: named tolerance levels for tests.
+//! - [`synth`]: random-weight model files; [`tolerance`]: named tolerance levels for tests;
+//!   [`cost`]: the FLOP of a call, for benches.
 //!
 //! Guarantees and limits:
 //! - After [`Session::new`], `generate`, `caption`, `encode` and [`Model::tokenize`] allocate
 //!   nothing and never panic; bad input is an [`Error`] naming the argument.
 //! - Same build, same inputs: the same bits, across calls and sessions. The `std` build (faer's
 //!   SIMD products) and the `no_std` build (a plain loop product) agree to rounding only.
-//!   Element-wise maths (exp, erf, sin, cos, sqrt) is our own or libm's in both builds.
+//!   Element-wise maths (exp, erf, sin, cos, sqrt) is our own or libm's in both builds; with
+//!   `std` on x86-64, element-wise kernels run as AVX-512 or AVX2 copies of the same code
+//!   (`kernels::simd`), which give the same bits as the plain one.
 //! - Loops are bounded by the config's maximum lengths; shorter inputs do less work.
 //! - faer's per-thread packing buffer is created by `Session::new` for the calling thread only.
 //! - The image decoder's weights are validated but unused: inference never decodes images.
@@ -28,6 +31,7 @@ extern crate alloc;
 extern crate std;
 
 pub mod config;
+pub mod cost;
 pub mod error;
 pub mod format;
 pub mod forward;

@@ -1,6 +1,6 @@
 //! Every kernel against a naive reference at the `Close` tolerance, on seeded random inputs.
 
-use mmvae_runtime::kernels::activations::{gelu_in_place, softmax_in_place};
+use mmvae_runtime::kernels::activations::{bias_gelu_in_place, softmax_in_place};
 use mmvae_runtime::kernels::attention::{attention, attention_scratch};
 use mmvae_runtime::kernels::conv::{conv2d, conv2d_scratch, ConvDims};
 use mmvae_runtime::kernels::layer_norm::layer_norm;
@@ -124,14 +124,20 @@ fn layer_norm_rows_have_zero_mean_unit_variance_before_the_affine() {
 }
 
 #[test]
-fn gelu_is_x_times_the_normal_cdf() {
+fn bias_gelu_is_u_times_the_normal_cdf_of_u_plus_bias() {
+    // 27 rows of 3, each row plus the bias (0.5, 0, -1)
+    let bias = [0.5f32, 0.0, -1.0];
     let mut x: Vec<f32> = (-40..=40).map(|i| i as f32 * 0.15).collect();
     let reference: Vec<f32> = x
         .iter()
-        .map(|&v| (0.5 * f64::from(v) * (1.0 + libm::erf(f64::from(v) / 2f64.sqrt()))) as f32)
+        .enumerate()
+        .map(|(i, &v)| {
+            let u = f64::from(v + bias[i % 3]);
+            (0.5 * u * (1.0 + libm::erf(u / 2f64.sqrt()))) as f32
+        })
         .collect();
-    gelu_in_place(&mut x);
-    check("gelu", &x, &reference);
+    bias_gelu_in_place(&mut x, &bias);
+    check("bias_gelu", &x, &reference);
 }
 
 #[test]

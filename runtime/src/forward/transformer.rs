@@ -5,10 +5,10 @@ use alloc::vec;
 use alloc::vec::Vec;
 
 use super::PAR;
-use crate::kernels::activations::gelu_in_place;
+use crate::kernels::activations::bias_gelu_in_place;
 use crate::kernels::attention::{attention, attention_scratch};
 use crate::kernels::layer_norm::layer_norm;
-use crate::kernels::matmul::linear;
+use crate::kernels::matmul::{linear, product};
 use crate::layers::{
     Attention, Decoder, DecoderLayer, Encoder, EncoderLayer, LayerNorm, Linear, Width,
 };
@@ -107,10 +107,11 @@ fn cross_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, d: 
     }
 }
 
-/// `s = linear2(gelu(linear1(x)))`.
+/// `s = linear2(gelu(linear1(x)))`; linear1's bias is added in the GELU pass.
 fn feed_forward(b: &mut TransformerBuffers, l1: &Linear, l2: &Linear, rows: usize) {
-    apply(&mut b.h, &b.x, l1, rows);
-    gelu_in_place(&mut b.h[..rows * l1.out]);
+    let (k, n) = (l1.inp, l1.out);
+    product(&mut b.h, &b.x, &l1.weight, PAR, rows, k, n);
+    bias_gelu_in_place(&mut b.h[..rows * n], &l1.bias);
     apply(&mut b.s, &b.h, l2, rows);
 }
 

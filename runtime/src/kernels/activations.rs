@@ -2,18 +2,37 @@
 
 use core::f32::consts::FRAC_1_SQRT_2;
 
-/// `x = max(x, 0)` element-wise.
-pub fn relu_in_place(x: &mut [f32]) {
+use super::simd::{dispatch, max, sum};
+
+#[inline(always)]
+fn relu_body(x: &mut [f32]) {
     for v in x {
         *v = v.max(0.0);
     }
 }
 
-/// Exact GELU, `x · Φ(x) = 0.5 · x · (1 + erf(x / √2))` (torch's `approximate="none"`).
-pub fn gelu_in_place(x: &mut [f32]) {
-    for v in x {
-        *v = 0.5 * *v * (1.0 + erf(*v * FRAC_1_SQRT_2));
+dispatch! {
+    /// `x = max(x, 0)` element-wise.
+    pub fn relu_in_place(x: &mut [f32]) => relu_body;
+}
+
+#[inline(always)]
+fn bias_gelu_body(x: &mut [f32], bias: &[f32]) {
+    if bias.is_empty() {
+        return;
     }
+    for row in x.chunks_exact_mut(bias.len()) {
+        for (v, &b) in row.iter_mut().zip(bias) {
+            let u = *v + b;
+            *v = 0.5 * u * (1.0 + erf(u * FRAC_1_SQRT_2));
+        }
+    }
+}
+
+dispatch! {
+    /// `x (rows, n) = gelu(x + bias (n,))`, exact GELU `u · Φ(u) = 0.5 · u · (1 + erf(u / √2))`
+    /// (torch's `approximate="none"`): the bias of the product before it, in the same pass.
+    pub fn bias_gelu_in_place(x: &mut [f32], bias: &[f32]) => bias_gelu_body;
 }
 
 /// erf(x) as the rational `x · P(x²) / Q(x²)` on x clamped to [-4, 4] (Eigen's and XLA's f32
@@ -21,6 +40,7 @@ pub fn gelu_in_place(x: &mut [f32]) {
 ///
 /// Branch-free, so the GELU loop vectorises: libm's `erff` branches per range and took half of
 /// a `paper` generate call. Plain `*` and `+` only, so every build gives the same bits.
+#[inline(always)]
 pub fn erf(x: f32) -> f32 {
     const P: [f32; 7] = [
         -2.726_142_3e-10,
@@ -45,17 +65,22 @@ pub fn erf(x: f32) -> f32 {
     p / q
 }
 
-/// `x = softmax(x)` over the first `n` values: max-subtracted, so one value gives exactly 1.
-pub fn softmax_in_place(x: &mut [f32], n: usize) {
+#[inline(always)]
+fn softmax_body(x: &mut [f32], n: usize) {
     let x = &mut x[..n];
-    let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let top = max(x);
     for v in x.iter_mut() {
-        *v = exp(*v - max);
+        *v = exp(*v - top);
     }
-    let inv = 1.0 / x.iter().sum::<f32>();
+    let inv = 1.0 / sum(x);
     for v in x.iter_mut() {
         *v *= inv;
     }
+}
+
+dispatch! {
+    /// `x = softmax(x)` over the first `n` values: max-subtracted, so one value gives exactly 1.
+    pub fn softmax_in_place(x: &mut [f32], n: usize) => softmax_body;
 }
 
 /// e^x for x in [-87, 88] (clamped outside): `2^n · e^r` with `r = x - n ln 2` in ±ln2/2 and a
@@ -63,13 +88,15 @@ pub fn softmax_in_place(x: &mut [f32], n: usize) {
 ///
 /// Branch-free so the softmax loop vectorises (libm's `expf` was 14 % of a `paper` call), and
 /// plain arithmetic, so every build gives the same bits; `exp(0)` is exactly 1.
+#[inline(always)]
 pub fn exp(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
     // Adding 1.5 · 2^23 rounds to an integer in f32 arithmetic (no `round` in core).
     const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * core::f32::consts::LOG2_E + ROUND) - ROUND;
+    let shifted = x * core::f32::consts::LOG2_E + ROUND;
+    let n = shifted - ROUND;
     let r = (x - n * LN2_HI) - n * LN2_LO;
     let mut p = 1.0 / 5040.0;
     for c in [
@@ -83,5 +110,34 @@ pub fn exp(x: f32) -> f32 {
     ] {
         p = p * r + c;
     }
-    p * f32::from_bits(((n as i32 + 127) << 23) as u32)
+    // 2^n from the bits of `shifted`, which are ROUND's plus n (n in [-126, 127]): integer
+    // arithmetic that vectorises, where `n as i32` (a saturating cast) does not.
+    let biased = shifted
+        .to_bits()
+        .wrapping_sub(ROUND.to_bits())
+        .wrapping_add(127);
+    p * f32::from_bits(biased << 23)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::simd::tests::{same_bits, varied};
+
+    /// The dispatched copies (AVX-512 / AVX2 where this CPU has them) give the plain body's bits.
+    #[test]
+    fn dispatched_kernels_give_the_plain_bits() {
+        let bias = varied(37);
+        let (mut a, mut b) = (varied(37 * 5), varied(37 * 5));
+        bias_gelu_in_place(&mut a, &bias);
+        bias_gelu_body(&mut b, &bias);
+        same_bits(&a, &b);
+        let (mut a, mut b) = (varied(101), varied(101));
+        softmax_in_place(&mut a, 101);
+        softmax_body(&mut b, 101);
+        same_bits(&a, &b);
+        relu_in_place(&mut a);
+        relu_body(&mut b);
+        same_bits(&a, &b);
+    }
 }

@@ -1,6 +1,7 @@
 //! 2-D convolution as im2col followed by one matrix product (weights `[out, in, k, k]`).
 
 use super::matmul::{gemm, Accum, Par, Rhs, Strided};
+use super::simd::dispatch;
 
 /// Shape of one convolution: input `(channels, side, side)`, square kernel, stride, padding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,41 +26,79 @@ impl ConvDims {
     }
 }
 
-/// Workspace of [`conv2d`]: the im2col matrix `(channels · k · k, out_side²)`.
+/// Workspace of [`conv2d`]: the im2col matrix `(channels · k · k, out_side²)`, then the
+/// zero-padded input `(channels, side + 2p, side + 2p)`.
 pub fn conv2d_scratch(dims: &ConvDims) -> usize {
-    dims.patch() * dims.out_side() * dims.out_side()
+    let width = dims.side + 2 * dims.padding;
+    dims.patch() * dims.out_side() * dims.out_side() + dims.channels * width * width
 }
 
-/// `col (c·k·k, ho·wo)`: each column is the zero-padded input patch under one output pixel.
-fn im2col(col: &mut [f32], x: &[f32], dims: &ConvDims) {
+/// `dst[j] = src[S·j]` for as many j as `src` holds; `S` a constant, so the loads vectorise.
+#[inline(always)]
+fn strided_copy<const S: usize>(dst: &mut [f32], src: &[f32]) {
+    let full = dst.len().min(src.len() / S);
+    for (v, c) in dst[..full].iter_mut().zip(src.chunks_exact(S)) {
+        *v = c[0];
+    }
+    // the last value may sit in the final, shorter group
+    if let (Some(v), Some(&x)) = (dst.get_mut(full), src.get(full * S)) {
+        *v = x;
+    }
+}
+
+/// `dst[j] = src[s·j]`, the stride a constant where convolutions use it.
+#[inline(always)]
+fn every_nth(dst: &mut [f32], src: &[f32], s: usize) {
+    match s {
+        1 => strided_copy::<1>(dst, src),
+        2 => strided_copy::<2>(dst, src),
+        _ => {
+            for (v, &x) in dst.iter_mut().zip(src.iter().step_by(s)) {
+                *v = x;
+            }
+        }
+    }
+}
+
+/// The input is first copied once into the middle of `padded (c, side + 2p, side + 2p)`, so
+/// every row of `col` is then s-strided copies from it, without bounds arithmetic.
+#[inline(always)]
+fn im2col_body(col: &mut [f32], padded: &mut [f32], x: &[f32], dims: &ConvDims) {
     let (side, k, s, p) = (dims.side, dims.kernel, dims.stride, dims.padding);
-    let os = dims.out_side();
-    let mut rows = col[..dims.patch() * os * os].chunks_exact_mut(os * os);
-    for c in 0..dims.channels {
-        let plane = &x[c * side * side..(c + 1) * side * side];
+    let (os, width) = (dims.out_side(), side + 2 * p);
+    let (pixels, plane) = (os * os, width * width);
+    let padded = &mut padded[..dims.channels * plane];
+    padded.fill(0.0);
+    for (dst, src) in padded
+        .chunks_exact_mut(plane)
+        .zip(x.chunks_exact(side * side))
+    {
+        for (d, r) in dst[p * width..]
+            .chunks_exact_mut(width)
+            .zip(src.chunks_exact(side))
+        {
+            d[p..p + side].copy_from_slice(r);
+        }
+    }
+    let mut rows = col[..dims.patch() * pixels].chunks_exact_mut(pixels);
+    for padded_c in padded.chunks_exact(plane) {
         for ki in 0..k {
             for kj in 0..k {
                 let Some(row) = rows.next() else { return };
-                // Output columns whose input column `ox·s + kj - p` lies inside the image.
-                let lo = p.saturating_sub(kj).div_ceil(s).min(os);
-                let hi = (side + p).saturating_sub(kj).div_ceil(s).clamp(lo, os);
+                // output row oy reads padded row oy·s + ki from column kj
                 for (oy, r) in row.chunks_exact_mut(os).enumerate() {
-                    // Padded coordinates: the input row is y - p when in range.
-                    let y = (oy * s + ki).wrapping_sub(p);
-                    if y >= side {
-                        r.fill(0.0);
-                        continue;
-                    }
-                    let src = &plane[y * side..(y + 1) * side];
-                    r[..lo].fill(0.0);
-                    for (ox, v) in (lo..hi).zip(&mut r[lo..hi]) {
-                        *v = src[ox * s + kj - p];
-                    }
-                    r[hi..].fill(0.0);
+                    let start = (oy * s + ki) * width + kj;
+                    every_nth(r, &padded_c[start..start + s * (os - 1) + 1], s);
                 }
             }
         }
     }
+}
+
+dispatch! {
+    /// `col (c·k·k, ho·wo)`: each column is the zero-padded input patch under one output pixel;
+    /// `padded (c, side + 2p, side + 2p)` is workspace.
+    pub fn im2col(col: &mut [f32], padded: &mut [f32], x: &[f32], dims: &ConvDims) => im2col_body;
 }
 
 /// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`.
@@ -74,8 +113,8 @@ pub fn conv2d(
 ) {
     let os = dims.out_side();
     let (patch, pixels) = (dims.patch(), os * os);
-    let col = &mut scratch[..patch * pixels];
-    im2col(col, x, dims);
+    let (col, padded) = scratch.split_at_mut(patch * pixels);
+    im2col(col, padded, x, dims);
     for (row, &b) in out[..dims.out * pixels].chunks_exact_mut(pixels).zip(bias) {
         row.fill(b);
     }

@@ -153,3 +153,19 @@ pub fn linear(
         (m, k, n),
     );
 }
+
+/// `out (m, n) = x (m, k) @ w (n, k)ᵀ`: [`linear`] without the bias, for a caller that adds it
+/// in its next pass over `out`.
+pub fn product(out: &mut [f32], x: &[f32], w: &[f32], par: Par, m: usize, k: usize, n: usize) {
+    gemm(
+        out,
+        n,
+        Strided { data: x, ld: k },
+        Strided { data: w, ld: k },
+        Rhs::Transposed,
+        1.0,
+        Accum::Replace,
+        par,
+        (m, k, n),
+    );
+}

@@ -11,6 +11,7 @@ pub mod conv;
 pub mod layer_norm;
 pub mod matmul;
 pub mod positional;
+pub mod simd;
 pub mod spatial;
 
 pub use matmul::Par;
