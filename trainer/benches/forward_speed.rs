@@ -1,0 +1,265 @@
+//! Generate latency on one thread: the runtime's `Session::generate` beside the candle trainer's
+//! `MultimodalVae::generate` (batch 1), on the same model file and the same inputs, for the
+//! `cpu-small` config (the shipped models/reach-fixed.safetensors) and the `paper` config
+//! (trainer/configs/paper.toml with random weights from `synth::random_model_bytes`).
+//!
+//! `RAYON_NUM_THREADS=1 taskset -c 1 cargo bench -p mmvae-trainer --bench forward_speed --
+//! [runtime calls, default 10000] [candle calls, default 2000] [presets, default cpu-small,paper]`
+//!
+//! Prints per side p50 / p99 / max latency, the mean on-CPU time per call (all threads), heap
+//! allocations during the timed calls, an output checksum, FLOP per call (`mmvae_runtime::cost`), GFLOP/s at p50 and its share of this core's
+//! peak FP32 rate (derived from /proc/cpuinfo, formula printed), and the session's workspace.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use candle_core::{Device, Tensor};
+use mmvae_runtime::cost::generate_flops;
+use mmvae_runtime::{synth, GenerateOptions, Model, Session};
+use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::model::MultimodalVae;
+use mmvae_trainer::synthetic;
+
+struct Counting;
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+const INSTRUCTION: &str = "move left the soap";
+
+/// Latencies of `calls` runs of `f` (seconds, sorted) and the allocations they made.
+fn time_calls(calls: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<Timing> {
+    f()?; // warm-up outside the timed calls
+    let mut secs = Vec::with_capacity(calls);
+    let cpu_start = process_cpu_ns();
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..calls {
+        let start = Instant::now();
+        f()?;
+        secs.push(start.elapsed().as_secs_f64());
+    }
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let cpu = process_cpu_ns()
+        .zip(cpu_start)
+        .map(|(end, start)| (end - start) as f64 / 1e9 / calls as f64);
+    secs.sort_by(f64::total_cmp);
+    Ok(Timing {
+        secs,
+        allocations,
+        cpu,
+    })
+}
+
+/// Nanoseconds every thread of this process has run on a CPU (Linux schedstat): unlike wall
+/// time, it leaves out the time other processes held the core, which a shared machine makes
+/// large; summed over threads, as candle may hand work to its rayon thread.
+fn process_cpu_ns() -> Option<u64> {
+    let mut total = 0;
+    for task in std::fs::read_dir("/proc/self/task").ok()? {
+        let text = std::fs::read_to_string(task.ok()?.path().join("schedstat")).ok()?;
+        total += text.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(total)
+}
+
+struct Timing {
+    secs: Vec<f64>, // sorted
+    allocations: usize,
+    cpu: Option<f64>, // mean seconds on the CPU per call
+}
+
+impl Timing {
+    fn percentile(&self, p: f64) -> f64 {
+        self.secs[((self.secs.len() - 1) as f64 * p).round() as usize]
+    }
+
+    fn print(&self, side: &str, flops: u64, peak: f64) {
+        let (p50, p99) = (self.percentile(0.5), self.percentile(0.99));
+        let max = self.secs[self.secs.len() - 1];
+        let gflops = flops as f64 / p50 / 1e9;
+        println!(
+            "  {side:<7} {:>6} calls  p50 {:8.1} us  p99 {:8.1} us  max {:8.1} us  \
+             (max/p50 {:5.2})  {gflops:5.1} GFLOP/s = {:4.1} % of peak  allocations {}",
+            self.secs.len(),
+            p50 * 1e6,
+            p99 * 1e6,
+            max * 1e6,
+            max / p50,
+            100.0 * gflops / peak,
+            self.allocations
+        );
+        if let Some(cpu) = self.cpu {
+            println!(
+                "          on-CPU time per call (mean) {:8.1} us: {:5.1} GFLOP/s = {:4.1} % of peak",
+                cpu * 1e6,
+                flops as f64 / cpu / 1e9,
+                100.0 * flops as f64 / cpu / 1e9 / peak
+            );
+        }
+    }
+}
+
+/// FNV-1a over the f32 bits, and the plain sum, of an output.
+fn checksum(out: &[f32]) -> (u64, f64) {
+    let fnv = out.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, v| {
+        (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01b3)
+    });
+    (fnv, out.iter().map(|&v| f64::from(v)).sum())
+}
+
+/// Peak FP32 FLOP/s of one core: clock x SIMD lanes x 2 (a fused multiply-add is 2 FLOP) x 2
+/// FMA units, lanes = 16 with avx512f, 8 with avx2, 4 otherwise; FMA units assumed 2 (server
+/// cores since Skylake-SP), clock = /proc/cpuinfo's "cpu MHz" (nominal: turbo is not seen).
+fn peak_flops() -> anyhow::Result<(f64, String)> {
+    let info = std::fs::read_to_string("/proc/cpuinfo").context("reading /proc/cpuinfo")?;
+    let field = |key: &str| {
+        info.lines()
+            .find(|l| l.starts_with(key))
+            .and_then(|l| l.split(':').nth(1))
+            .map(str::trim)
+            .with_context(|| format!("/proc/cpuinfo has no {key}"))
+    };
+    let mhz: f64 = field("cpu MHz")?.parse()?;
+    let flags: Vec<&str> = field("flags")?.split_whitespace().collect();
+    let lanes = match (flags.contains(&"avx512f"), flags.contains(&"avx2")) {
+        (true, _) => 16.0,
+        (false, true) => 8.0,
+        _ => 4.0,
+    };
+    let fma = if flags.contains(&"fma") { 2.0 } else { 1.0 };
+    let peak = mhz * 1e6 * lanes * fma * 2.0;
+    let how = format!(
+        "{} at {mhz} MHz x {lanes} lanes x {fma} (FMA) x 2 FMA units = {:.1} GFLOP/s",
+        field("model name")?,
+        peak / 1e9
+    );
+    Ok((peak / 1e9, how))
+}
+
+/// The model file of a preset: the shipped trained model, or paper.toml with random weights.
+fn model_file(preset: &str, dir: &Path) -> anyhow::Result<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let shipped = root.join("../models/reach-fixed.safetensors");
+    match preset {
+        "cpu-small" => Ok(shipped),
+        "paper" => {
+            // the shipped model's dataset sizes: 64 px images, 100 steps, 4 words
+            let shipped = Model::from_path(shipped)?;
+            let t = shipped.config().trajectory.as_ref().context("trajectory")?;
+            let run = RunConfig::from_file(&root.join("configs/paper.toml"))?;
+            let cfg = run.model_config(&synthetic::meta(1, 64, t.max_len), &t.mean, &t.std)?;
+            let path = dir.join("paper.safetensors");
+            std::fs::write(&path, synth::random_model_bytes(&cfg, 1))?;
+            Ok(path)
+        }
+        other => bail!("unknown preset {other}: use cpu-small or paper"),
+    }
+}
+
+fn bench(preset: &str, dir: &Path, calls: (usize, usize), peak: f64) -> anyhow::Result<()> {
+    let path = model_file(preset, dir)?;
+    let model = Model::from_path(&path)?;
+    let candle = MultimodalVae::load(&path)?;
+    let cfg = model.config();
+    let (img, traj) = (
+        cfg.image.as_ref().context("image")?,
+        cfg.trajectory.as_ref().context("trajectory")?,
+    );
+    let l = cfg.language.as_ref().context("language")?.max_len;
+    // a fixed pseudo-random image and the instruction
+    let image: Vec<u8> = (0..img.size * img.size * img.channels)
+        .map(|i| (i * 7 % 251) as u8)
+        .collect();
+    let mut tokens = vec![0u32; l];
+    let words = model.tokenize(INSTRUCTION, &mut tokens)?;
+
+    let mut session = Session::new(&model)?;
+    let mut out = vec![0f32; traj.max_len * traj.dim];
+    let opts = GenerateOptions::default();
+    let ours = time_calls(calls.0, || {
+        session.generate(&model, &image, &tokens[..words], &mut out, &opts)?;
+        Ok(())
+    })?;
+
+    let dev = Device::Cpu;
+    let images = Tensor::from_slice(&image, (1, img.size, img.size, img.channels), &dev)?;
+    let ids = Tensor::from_slice(&tokens, (1, l), &dev)?;
+    let mut theirs_out = Vec::new();
+    let theirs = time_calls(calls.1, || {
+        let y = candle.generate(&images, Some(&ids), &[words])?;
+        theirs_out = y.flatten_all()?.to_vec1::<f32>()?;
+        Ok(())
+    })?;
+
+    let flops = generate_flops(cfg, words);
+    let diff = out
+        .iter()
+        .zip(&theirs_out)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
+    println!(
+        "{preset}: {}, {flops} FLOP per call, workspace {} bytes",
+        path.display(),
+        session.workspace_bytes()
+    );
+    ours.print("runtime", flops, peak);
+    theirs.print("candle", flops, peak);
+    let speedup = theirs.percentile(0.5) / ours.percentile(0.5);
+    println!("  runtime / candle speed-up at p50: {speedup:.2}x");
+    for (side, o) in [("runtime", &out), ("candle", &theirs_out)] {
+        let (fnv, sum) = checksum(o);
+        println!("  checksum {side:<7} fnv {fnv:016x}  sum {sum:.6}");
+    }
+    println!("  max |runtime - candle| {diff:.3e}");
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    // candle reads its thread count when it first multiplies: one thread, as the runtime
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    // `cargo bench` passes `--bench`: keep the positional arguments only
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let arg = |i: usize, default: usize| -> anyhow::Result<usize> {
+        args.get(i).map_or(Ok(default), |s| {
+            s.parse().with_context(|| format!("argument {i}: {s}"))
+        })
+    };
+    let calls = (arg(0, 10_000)?, arg(1, 2_000)?);
+    let presets = args.get(2).map_or("cpu-small,paper", String::as_str);
+    let (peak, how) = peak_flops()?;
+    println!("peak FP32: {how}");
+    // the machine may be shared: its load beside every figure
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    println!(
+        "load average (1, 5, 15 min, /proc/loadavg): {}",
+        load.trim()
+    );
+    println!(
+        "RAYON_NUM_THREADS={}",
+        std::env::var("RAYON_NUM_THREADS").unwrap_or_default()
+    );
+    let dir = tempfile::tempdir()?;
+    for preset in presets.split(',') {
+        bench(preset, dir.path(), calls, peak)?;
+    }
+    Ok(())
+}
