@@ -7,8 +7,10 @@
 //! [runtime calls, default 10000] [candle calls, default 2000] [presets, default cpu-small,paper]`
 //!
 //! Prints per side p50 / p99 / max latency, the mean on-CPU time per call (all threads), heap
-//! allocations during the timed calls, an output checksum, FLOP per call (`mmvae_runtime::cost`), GFLOP/s at p50 and its share of this core's
-//! peak FP32 rate (derived from /proc/cpuinfo, formula printed), and the session's workspace.
+//! allocations during the timed calls, an output checksum, FLOP per call
+//! (`mmvae_runtime::cost`), GFLOP/s at p50 and its share of this core's peak FP32 rate (derived
+//! from /proc/cpuinfo, formula printed), the session's workspace and the load average.
+//! Figures and how to read them: docs/performance.md, "Runtime vs candle".
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};
