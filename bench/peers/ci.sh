@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# CI parity step: ONNX Runtime against our runtime (C ABI) on the shipped model and on random
+# models of each mixing, with and without a modality; then once with a perturbed weight, which
+# must fail (a check that cannot fail would pass that too). Exits non-zero on any mismatch.
+# Needs python3 with venv; installs the pinned wheels of requirements.txt into a temporary venv.
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+root=$(cd "$here/../.." && pwd)
+cd "$root"
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+
+python3 -m venv "$work/venv"
+"$work/venv/bin/pip" install --quiet --disable-pip-version-check -r "$here/requirements.txt"
+py="$work/venv/bin/python"
+
+# The dev-profile library and generator (the numeric crates are optimised even in dev).
+cargo build --quiet -p mmvae-ffi
+cargo build --quiet -p mmvae-runtime --example synth_model
+target=${CARGO_TARGET_DIR:-$root/target}/debug
+
+models=("$root/models/reach-fixed.safetensors")
+# name config mixing [dropped modality]
+while read -r name config mixing drop; do
+  python3 "$here/config_variant.py" "$here/configs/$config.json" "$mixing" $drop "$work/$name.json"
+  "$target/examples/synth_model" "$work/$name.json" 11 "$work/$name.safetensors"
+  models+=("$work/$name.safetensors")
+done <<'LIST'
+small-mvae cpu-small mvae
+small-mmvae cpu-small mmvae
+small-mopoe cpu-small mopoe
+small-mopoe-no-language cpu-small mopoe language
+small-mmvae-no-image cpu-small mmvae image
+paper-mvae paper mvae
+LIST
+
+cd "$here"
+"$py" parity.py --lib "$target/libmmvae.so" "${models[@]}"
+
+# The same check on a graph whose decoder weight moved by 1e-3 must fail.
+if "$py" parity.py --lib "$target/libmmvae.so" --inputs 10 \
+    --perturb traj_dec.layers.0.linear1.weight "$work/small-mvae.safetensors" >"$work/perturbed.log" 2>&1; then
+  cat "$work/perturbed.log"
+  echo "peers: parity passed on a perturbed graph: the check cannot fail" >&2
+  exit 1
+fi
+grep -q "exceeds the tolerance" "$work/perturbed.log"
+echo "peers: the perturbed graph was refused, as it must be"
