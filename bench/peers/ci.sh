@@ -13,6 +13,7 @@ trap 'rm -rf "$work"' EXIT
 python3 -m venv "$work/venv"
 "$work/venv/bin/pip" install --quiet --disable-pip-version-check -r "$here/requirements.txt"
 py="$work/venv/bin/python"
+export PYTHONDONTWRITEBYTECODE=1  # no __pycache__ left in the checkout
 
 # The dev-profile library and generator (the numeric crates are optimised even in dev).
 cargo build --quiet -p mmvae-ffi
@@ -34,7 +35,14 @@ small-mmvae-no-image cpu-small mmvae image
 paper-mvae paper mvae
 LIST
 
+# The speed programs build and run (a few calls: timing is speed.sh's job, not CI's).
+cc -std=c11 -O2 -Wall -Wextra -Werror -pedantic -I"$root/include" "$here/bench_c.c" \
+  -L"$target" -Wl,-rpath,"$target" -lmmvae -lm -o "$work/bench_c"
+"$work/bench_c" "$work/small-mvae.safetensors" 5 generate
+"$work/bench_c" "$work/small-mvae.safetensors" 5 caption
+
 cd "$here"
+"$py" speed.py --lib "$target/libmmvae.so" --threads 1 --calls 5 "$work/small-mvae.safetensors"
 "$py" parity.py --lib "$target/libmmvae.so" "${models[@]}"
 
 # The same check on a graph whose decoder weight moved by 1e-3 must fail.

@@ -1,0 +1,131 @@
+/* Latency of libmmvae's generate (or caption) through the C ABI: batch 1, one thread,
+ * p50 / p99 / max over CALLS timed calls after 100 warm-up calls, on a seeded input.
+ *
+ *   cc -std=c11 -O2 -Wall -Wextra -Werror -pedantic -Iinclude bench/peers/bench_c.c \
+ *      -Ltarget/release -Wl,-rpath,$PWD/target/release -lmmvae -lm -o bench_c
+ *   taskset -c 1 ./bench_c MODEL.safetensors CALLS [generate|caption]
+ *
+ * Prints one line: "c-abi PATH p50_us=.. p99_us=.. max_us=.. calls=.. checksum=..".
+ */
+#define _POSIX_C_SOURCE 199309L
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "mmvae.h"
+
+#define WARMUP 100
+
+static int fail(const char *what, mmvae_result r) {
+    char msg[512];
+    mmvae_last_error_message(msg, sizeof msg, NULL);
+    fprintf(stderr, "bench_c: %s failed (%s): %s\n", what, mmvae_result_name(r), msg);
+    return 1;
+}
+
+static double now_us(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec * 1e6 + (double)t.tv_nsec / 1e3;
+}
+
+static int cmp_double(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* A fixed pseudo-random image (xorshift64 from a seed): the same bytes on every run. */
+static void seeded_image(uint8_t *img, size_t n, uint64_t seed) {
+    for (size_t i = 0; i < n; i++) {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        img[i] = (uint8_t)(seed >> 56);
+    }
+}
+
+struct bench {
+    mmvae_session *session;
+    mmvae_model_info info;
+    uint8_t *image;
+    float *traj;
+    uint32_t tokens[2];
+    size_t n_tokens;
+    int caption;
+};
+
+/* One call of the benched path; *check receives a value of its output. */
+static mmvae_result call(struct bench *b, double *check) {
+    size_t n = 0;
+    size_t image_len = b->info.image_size * b->info.image_size * 3;
+    if (b->caption) {
+        uint32_t words[64];
+        mmvae_result r = mmvae_session_caption(b->session, b->traj, b->info.max_steps,
+                                               b->image, image_len, words, 64, &n);
+        *check = n > 0 ? (double)words[0] : 0.0;
+        return r;
+    }
+    mmvae_result r = mmvae_session_generate(b->session, b->image, image_len, b->tokens,
+                                            b->n_tokens, NULL, b->traj,
+                                            b->info.max_steps * b->info.step_dim, &n);
+    *check = (double)b->traj[(n - 1) * b->info.step_dim];
+    return r;
+}
+
+int main(int argc, char **argv) {
+    if (argc < 3) {
+        fprintf(stderr, "usage: bench_c MODEL.safetensors CALLS [generate|caption]\n");
+        return 2;
+    }
+    long calls = strtol(argv[2], NULL, 10);
+    struct bench b = {0};
+    b.caption = argc > 3 && strcmp(argv[3], "caption") == 0;
+    if (calls < 1 || (argc > 3 && !b.caption && strcmp(argv[3], "generate") != 0)) {
+        fprintf(stderr, "bench_c: CALLS must be >= 1 and the path generate or caption\n");
+        return 2;
+    }
+    mmvae_model *model = NULL;
+    mmvae_result r = mmvae_model_load_file(argv[1], &model);
+    if (r != MMVAE_RESULT_OK) return fail("mmvae_model_load_file", r);
+    if ((r = mmvae_model_info_get(model, &b.info)) != MMVAE_RESULT_OK) return fail("info", r);
+    if ((r = mmvae_session_new(model, &b.session)) != MMVAE_RESULT_OK) return fail("session", r);
+    size_t image_len = b.info.image_size * b.info.image_size * 3;
+    b.image = malloc(image_len ? image_len : 1);
+    b.traj = calloc(b.info.max_steps * b.info.step_dim, sizeof(float));
+    double *lat = malloc((size_t)calls * sizeof(double));
+    if (!b.image || !b.traj || !lat) return 1;
+    seeded_image(b.image, image_len, 7);
+    /* Tokens 1 and 2 ("move left" in the simulator's vocabulary); none without language. */
+    b.n_tokens = b.info.vocab_size > 2 ? 2 : 0;
+    b.tokens[0] = 1;
+    b.tokens[1] = 2;
+    if (b.caption) { /* caption the trajectory this model generates */
+        double c;
+        b.caption = 0;
+        if ((r = call(&b, &c)) != MMVAE_RESULT_OK) return fail("generate", r);
+        b.caption = 1;
+    }
+
+    double check = 0.0, sum = 0.0;
+    for (int i = 0; i < WARMUP; i++)
+        if ((r = call(&b, &check)) != MMVAE_RESULT_OK) return fail("warm-up call", r);
+    for (long i = 0; i < calls; i++) {
+        double t0 = now_us();
+        r = call(&b, &check);
+        lat[i] = now_us() - t0;
+        if (r != MMVAE_RESULT_OK) return fail("timed call", r);
+        sum += check;
+    }
+    qsort(lat, (size_t)calls, sizeof(double), cmp_double);
+    printf("c-abi %s p50_us=%.1f p99_us=%.1f max_us=%.1f calls=%ld checksum=%.6g\n",
+           b.caption ? "caption" : "generate", lat[calls / 2], lat[(calls * 99) / 100],
+           lat[calls - 1], calls, sum / (double)calls);
+    free(lat);
+    free(b.traj);
+    free(b.image);
+    mmvae_session_free(b.session);
+    mmvae_model_free(model);
+    return 0;
+}

@@ -1,0 +1,113 @@
+#!/usr/bin/env python3
+"""Latency, batch 1, from Python: ONNX Runtime on the graphs of onnx_export.py, and our runtime
+through ctypes (the same harness, so the two carry the same Python call overhead).
+
+p50 / p99 / max over CALLS timed calls after 100 warm-up calls, per model and path. The cost of
+an empty call of each harness (ORT on a one-Identity graph; ctypes on mmvae_model_info_get) is
+printed too, so it can be told apart from the work. Pin with taskset (speed.sh does).
+
+Usage: speed.py --lib libmmvae.so --threads N [--calls 10000] [--paths generate,caption] MODEL...
+"""
+
+import argparse
+import ctypes
+import time
+
+import numpy as np
+import onnxruntime as ort
+from onnx import TensorProto, helper
+
+import onnx_export
+from mmvae_ctypes import Library, ModelInfo, Session
+
+WARMUP = 100
+
+
+def ort_session(proto, threads):
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    return ort.InferenceSession(proto.SerializeToString(), opts, providers=["CPUExecutionProvider"])
+
+
+def latency(fn, calls):
+    """(p50, p99, max) in µs of `calls` timed calls of fn after WARMUP untimed ones."""
+    for _ in range(WARMUP):
+        fn()
+    lat = np.empty(calls)
+    for i in range(calls):
+        t0 = time.perf_counter_ns()
+        fn()
+        lat[i] = time.perf_counter_ns() - t0
+    lat.sort()
+    return lat[calls // 2] / 1e3, lat[calls * 99 // 100] / 1e3, lat[-1] / 1e3
+
+
+def report(name, path, model, calls, stats):
+    p50, p99, mx = stats
+    print(f"{name} {path} {model} p50_us={p50:.1f} p99_us={p99:.1f} max_us={mx:.1f} calls={calls}",
+          flush=True)
+
+
+def empty_ort(threads):
+    g = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "empty",
+                          [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
+                          [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])])
+    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", onnx_export.OPSET)],
+                          ir_version=onnx_export.IR_VERSION)
+    s, x = ort_session(m, threads), {"x": np.zeros(1, np.float32)}
+    return lambda: s.run(None, x)
+
+
+def bench_model(lib, path, args):
+    cfg, tensors = onnx_export.read_model(path)
+    name = path.rsplit("/", 1)[-1].removesuffix(".safetensors")
+    rng = np.random.default_rng(7)
+    img = cfg.get("image")
+    image = rng.integers(0, 256, (img["size"], img["size"], img["channels"]), np.uint8) if img else None
+    tokens = np.array([1, 2], np.int64) if cfg.get("language") else None
+    feeds = {k: v for k, v in (("image", image), ("tokens", tokens)) if v is not None}
+    ours = Session(lib, path)
+    try:
+        traj = ours.generate(image, tokens)
+        runs = {
+            "generate": (onnx_export.build_generate, feeds, lambda: ours.generate(image, tokens)),
+            "caption": (onnx_export.build_caption,
+                        {"trajectory": traj} | ({"image": image} if img else {}),
+                        lambda: ours.caption(traj, image)),
+        }
+        for p in args.paths:
+            build, f, call_ours = runs[p]
+            s = ort_session(build(cfg, tensors), args.threads)
+            report(f"ort-{args.threads}t", p, name, args.calls, latency(lambda: s.run(None, f), args.calls))
+            if args.threads == 1:  # our runtime is single-threaded by design
+                report("ours-ctypes-1t", p, name, args.calls, latency(call_ours, args.calls))
+    finally:
+        ours.close()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--lib", required=True)
+    ap.add_argument("--threads", type=int, required=True)
+    ap.add_argument("--calls", type=int, default=10000)
+    ap.add_argument("--paths", default="generate,caption")
+    ap.add_argument("models", nargs="+")
+    args = ap.parse_args()
+    args.paths = args.paths.split(",")
+    lib = Library(args.lib)
+    print(f"onnxruntime {ort.__version__}, intra_op_num_threads={args.threads}", flush=True)
+    report(f"ort-{args.threads}t", "empty-call", "-", args.calls, latency(empty_ort(args.threads), args.calls))
+    if args.threads == 1:
+        s = Session(lib, args.models[0])
+        info = ModelInfo()
+        report("ours-ctypes-1t", "empty-call", "-", args.calls,
+               latency(lambda: s.api.mmvae_model_info_get(s.model, ctypes.byref(info)), args.calls))
+        s.close()
+    for path in args.models:
+        bench_model(lib, path, args)
+
+
+if __name__ == "__main__":
+    main()

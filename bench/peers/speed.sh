@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Latency side by side, batch 1, on random-weight models of the cpu-small and paper configs:
+# our runtime through the C ABI (bench_c.c, pinned to core 1), then from Python: ONNX Runtime
+# with 1 thread (core 1) and 2 threads (cores 0-1), and our runtime through ctypes (core 1).
+# Prints each figure's line after the `uptime` it ran under (the machine is shared).
+#   bench/peers/speed.sh            CALLS=10000 by default; PEERS_VENV=DIR reuses a venv
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+root=$(cd "$here/../.." && pwd)
+cd "$root"
+calls=${CALLS:-10000}
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+export PYTHONDONTWRITEBYTECODE=1
+
+venv=${PEERS_VENV:-$work/venv}
+if [ ! -x "$venv/bin/python" ]; then
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$here/requirements.txt"
+fi
+
+cargo build --quiet --release -p mmvae-ffi
+cargo build --quiet -p mmvae-runtime --example synth_model
+target=${CARGO_TARGET_DIR:-$root/target}
+lib=$target/release
+cc -std=c11 -O2 -Wall -Wextra -Werror -pedantic -Iinclude "$here/bench_c.c" \
+  -L"$lib" -Wl,-rpath,"$lib" -lmmvae -lm -o "$work/bench_c"
+
+models=()
+for config in cpu-small paper; do
+  "$target/debug/examples/synth_model" "$here/configs/$config.json" 1 "$work/$config.safetensors"
+  models+=("$work/$config.safetensors")
+done
+
+echo "machine: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs)"
+for m in "${models[@]}"; do
+  for path in generate caption; do
+    echo "uptime: $(uptime)"
+    echo "$(basename "$m" .safetensors): $(taskset -c 1 "$work/bench_c" "$m" "$calls" "$path")"
+  done
+done
+cd "$here"
+echo "uptime: $(uptime)"
+taskset -c 1 "$venv/bin/python" speed.py --lib "$lib/libmmvae.so" --threads 1 --calls "$calls" "${models[@]}"
+echo "uptime: $(uptime)"
+taskset -c 0,1 "$venv/bin/python" speed.py --lib "$lib/libmmvae.so" --threads 2 --calls "$calls" "${models[@]}"
+echo "uptime: $(uptime)"
