@@ -3,7 +3,8 @@
 # our runtime through the C ABI (bench_c.c, pinned to core 1), then from Python: ONNX Runtime
 # with 1 thread (core 1) and 2 threads (cores 0-1), and our runtime through ctypes (core 1).
 # Prints each figure's line after the `uptime` it ran under (the machine is shared).
-#   bench/peers/speed.sh            CALLS=10000 by default; PEERS_VENV=DIR reuses a venv
+#   bench/peers/speed.sh            CALLS=10000 by default; PEERS_VENV=DIR reuses a venv;
+#                                   TORCH_VENV=DIR (a venv with torch) adds PyTorch eager
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/../.." && pwd)
@@ -45,3 +46,9 @@ taskset -c 1 "$venv/bin/python" speed.py --lib "$lib/libmmvae.so" --threads 1 --
 echo "uptime: $(uptime)"
 taskset -c 0,1 "$venv/bin/python" speed.py --lib "$lib/libmmvae.so" --threads 2 --calls "$calls" "${models[@]}"
 echo "uptime: $(uptime)"
+if [ -n "${TORCH_VENV:-}" ]; then
+  taskset -c 1 "$TORCH_VENV/bin/python" torch_peer.py speed --threads 1 --calls "$calls" "${models[@]}"
+  echo "uptime: $(uptime)"
+  taskset -c 0,1 "$TORCH_VENV/bin/python" torch_peer.py speed --threads 2 --calls "$calls" "${models[@]}"
+  echo "uptime: $(uptime)"
+fi

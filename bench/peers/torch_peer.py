@@ -1,0 +1,259 @@
+#!/usr/bin/env python3
+"""PyTorch eager peer (optional: torch is a 5 GB install): the model file loaded into torch's own
+layers (nn.Conv2d, nn.TransformerEncoderLayer / nn.TransformerDecoderLayer with key-padding
+masks, nn.Linear), compared with ONNX Runtime and our runtime, and timed.
+
+  torch_peer.py parity --lib libmmvae.so [--inputs 100] MODEL...
+  torch_peer.py speed --threads N [--calls 10000] MODEL...
+"""
+
+import argparse
+
+import numpy as np
+import torch
+from torch import nn
+
+import onnx_export
+import parity
+from speed import latency
+
+
+def load_linear(layer, t, prefix):
+    layer.weight.copy_(t[f"{prefix}.weight"])
+    layer.bias.copy_(t[f"{prefix}.bias"])
+
+
+def load_attention(mha, t, prefix):
+    """torch packs q, k, v into one in_proj; the file keeps them apart."""
+    mha.in_proj_weight.copy_(torch.cat([t[f"{prefix}.{p}_proj.weight"] for p in "qkv"]))
+    mha.in_proj_bias.copy_(torch.cat([t[f"{prefix}.{p}_proj.bias"] for p in "qkv"]))
+    load_linear(mha.out_proj, t, f"{prefix}.o_proj")
+
+
+def transformer_layer(c, t, prefix, decoder):
+    kind = nn.TransformerDecoderLayer if decoder else nn.TransformerEncoderLayer
+    layer = kind(c["d_model"], c["heads"], c["ff"], dropout=0.0, activation="gelu",
+                 layer_norm_eps=onnx_export.LAYER_NORM_EPS, batch_first=True, norm_first=False)
+    load_attention(layer.self_attn, t, f"{prefix}.self_attn")
+    if decoder:
+        load_attention(layer.multihead_attn, t, f"{prefix}.cross_attn")
+    for name in ("linear1", "linear2") + (("norm1", "norm2", "norm3") if decoder else ("norm1", "norm2")):
+        load_linear(getattr(layer, name), t, f"{prefix}.{name}")
+    return layer
+
+
+def linear(t, prefix):
+    out, inp = t[f"{prefix}.weight"].shape
+    layer = nn.Linear(inp, out)
+    load_linear(layer, t, prefix)
+    return layer
+
+
+class SeqEncoder(nn.Module):
+    """Encoder stack over a padded (1, max_len, d) batch with its key-padding mask, mean, heads."""
+
+    def __init__(self, c, t, prefix):
+        super().__init__()
+        self.layers = nn.ModuleList(transformer_layer(c, t, f"{prefix}.layers.{i}", False)
+                                    for i in range(c["enc_layers"]))
+        self.mu, self.logvar = linear(t, f"{prefix}.mu"), linear(t, f"{prefix}.logvar")
+        self.pe = torch.from_numpy(onnx_export.positional_encoding(c["max_len"], c["d_model"]))
+
+    def forward(self, x, n):
+        padded = torch.zeros(1, self.pe.shape[0], x.shape[-1])
+        padded[0, :n] = x + self.pe[:n]
+        pad = torch.arange(self.pe.shape[0])[None, :] >= n  # True = not attended to
+        for layer in self.layers:
+            padded = layer(padded, src_key_padding_mask=pad)
+        pooled = padded[0, :n].mean(0, keepdim=True)
+        return self.mu(pooled), self.logvar(pooled)
+
+
+class SeqDecoder(nn.Module):
+    """Queries pe[:max_len], memory the one token latent_proj(z), no masks."""
+
+    def __init__(self, c, t, prefix):
+        super().__init__()
+        self.latent_proj, self.output = linear(t, f"{prefix}.latent_proj"), linear(t, f"{prefix}.output")
+        self.layers = nn.ModuleList(transformer_layer(c, t, f"{prefix}.layers.{i}", True)
+                                    for i in range(c["dec_layers"]))
+        self.pe = torch.from_numpy(onnx_export.positional_encoding(c["max_len"], c["d_model"]))
+
+    def forward(self, z):
+        mem, x = self.latent_proj(z)[None], self.pe[None]
+        for layer in self.layers:
+            x = layer(x, mem)
+        return self.output(x[0])
+
+
+class ImageEncoder(nn.Module):
+    def __init__(self, c, t):
+        super().__init__()
+        self.c, convs, ch = c, [], c["channels"] + (2 if c["coord_conv"] else 0)
+        for i, s in enumerate(c["enc_convs"]):
+            conv = nn.Conv2d(ch, s["out"], s["kernel"], s["stride"], s["padding"])
+            load_linear(conv, t, f"img_enc.convs.{i}")
+            convs.append(conv)
+            ch = s["out"]
+        self.convs = nn.ModuleList(convs)
+        self.fc, self.mu, self.logvar = (linear(t, f"img_enc.{p}") for p in ("fc", "mu", "logvar"))
+        g = torch.linspace(-1, 1, c["size"])
+        self.coords = torch.stack(torch.meshgrid(g, g, indexing="xy"))  # x along columns, y rows
+
+    def forward(self, pixels):
+        x = pixels.permute(2, 0, 1).float() / 255
+        if self.c["coord_conv"]:
+            x = torch.cat([x, self.coords])
+        x = x[None]
+        for conv in self.convs:
+            x = torch.relu(conv(x))
+        if self.c["enc_head"] == "flatten":
+            feats = x.reshape(1, -1)
+        else:
+            side = x.shape[-1]
+            p = torch.softmax(x[0].reshape(x.shape[1], -1), -1).reshape(-1, side, side)
+            g = torch.linspace(-1, 1, side)
+            feats = torch.stack([(p * g[None, None, :]).sum((1, 2)),
+                                 (p * g[None, :, None]).sum((1, 2))], 1).reshape(1, -1)
+        h = torch.relu(self.fc(feats))
+        return self.mu(h), self.logvar(h)
+
+
+def joint(mixing, experts):
+    """(mean, var) of the joint posterior: the moments of the uniform mixture of components."""
+    def poe(sub, prior):
+        precision = sum(torch.exp(-lv) for _, lv in sub) + (1.0 if prior else 0.0)
+        var = 1 / precision
+        return var * sum(mu * torch.exp(-lv) for mu, lv in sub), var
+
+    if mixing == "mvae":
+        comps = [poe(experts, True)]
+    elif mixing == "mmvae":
+        comps = [poe([e], False) for e in experts]
+    else:
+        n = len(experts)
+        comps = [poe([e for i, e in enumerate(experts) if s >> i & 1], False) for s in range(1, 1 << n)]
+    mean = sum(mu for mu, _ in comps) / len(comps)
+    second = sum(v + mu * mu for mu, v in comps) / len(comps)
+    return mean, second - mean * mean
+
+
+class TorchModel(nn.Module):
+    """generate and caption of one model file, in torch."""
+
+    def __init__(self, path):
+        super().__init__()
+        cfg, arrays = onnx_export.read_model(path)
+        t = {k: torch.from_numpy(v) for k, v in arrays.items()}
+        self.cfg = cfg
+        with torch.no_grad():
+            if cfg.get("image"):
+                self.img = ImageEncoder(cfg["image"], t)
+            if cfg.get("trajectory"):
+                c = cfg["trajectory"]
+                self.traj_in = linear(t, "traj_enc.input")
+                self.traj_enc, self.traj_dec = SeqEncoder(c, t, "traj_enc"), SeqDecoder(c, t, "traj_dec")
+                self.mean, self.std = torch.tensor(c["mean"]), torch.tensor(c["std"])
+            if cfg.get("language"):
+                self.embed = t["lang_enc.embed.weight"]
+                self.lang_enc = SeqEncoder(cfg["language"], t, "lang_enc")
+                self.lang_dec = SeqDecoder(cfg["language"], t, "lang_dec")
+        self.eval()
+
+    def posterior(self, image=None, traj=None, tokens=None):
+        experts = []
+        if image is not None and self.cfg.get("image"):
+            experts.append(self.img(image))
+        if traj is not None:
+            experts.append(self.traj_enc(self.traj_in((traj - self.mean) / self.std), traj.shape[0]))
+        if tokens is not None and self.cfg.get("language"):
+            experts.append(self.lang_enc(self.embed[tokens], tokens.shape[0]))
+        return joint(self.cfg["mixing"], experts)
+
+    def generate(self, image, tokens):
+        z, var = self.posterior(image=image, tokens=tokens)
+        return self.traj_dec(z) * self.std + self.mean, z, var
+
+    def caption(self, traj, image):
+        z, var = self.posterior(image=image, traj=traj)
+        logits = self.lang_dec(z)
+        return logits, logits.argmax(-1), z, var
+
+
+def as_torch(x):
+    return {k: torch.from_numpy(v) for k, v in x.items()}
+
+
+def run_parity(args):
+    """Torch against ORT (as parity.py does for ours) and against our runtime, same inputs."""
+    from mmvae_ctypes import Library, Session
+    lib = Library(args.lib)
+    for path in args.models:
+        cfg, tensors = onnx_export.read_model(path)
+        gen = parity.ort_session(onnx_export.build_generate(cfg, tensors))
+        cap = parity.ort_session(onnx_export.build_caption(cfg, tensors)) if cfg.get("language") else None
+        tm, ours = TorchModel(path), Session(lib, path)
+        worst = {}
+        same_words = 0
+        for i, x in enumerate(parity.seeded_inputs(cfg, args.seed, args.inputs)):
+            tx = as_torch(x)
+            feeds = {k: v for k, v in x.items() if k in ("image", "tokens")}
+            with torch.inference_mode():
+                traj, zm, _ = tm.generate(tx.get("image"), tx.get("tokens"))
+            ref = gen.run(["trajectory", "z_mean"], feeds)
+            for name, a, b in [("torch-vs-ort trajectory", traj.numpy(), ref[0]),
+                               ("torch-vs-ort z_mean", zm.numpy(), ref[1]),
+                               ("ours-vs-torch trajectory", ours.generate(x.get("image"), x.get("tokens")),
+                                traj.numpy()),
+                               ("ours-vs-torch z_mean", ours.encode(x.get("image"), None, x.get("tokens"))[0],
+                                zm.numpy()[0])]:
+                worst.setdefault(name, parity.Worst()).add(a, b, f"input {i}")
+            if cap:
+                with torch.inference_mode():
+                    _, words, _, _ = tm.caption(tx["trajectory"], tx.get("image"))
+                same_words += np.array_equal(parity.caption_words(words.numpy()),
+                                             ours.caption(x["trajectory"], x.get("image")))
+        ours.close()
+        print(f"\n{path}")
+        for name, w in worst.items():
+            print(f"  {name:26} max abs {w.abs:9.3e}  max rel {w.rel:9.3e}  worst/tol {w.ratio:7.3f}")
+        if cap:
+            print(f"  caption words, ours = torch: {same_words}/{args.inputs}")
+
+
+def run_speed(args):
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(7)
+    for path in args.models:
+        tm = TorchModel(path)
+        name = path.rsplit("/", 1)[-1].removesuffix(".safetensors")
+        image = torch.from_numpy(rng.integers(0, 256, (64, 64, 3), np.uint8))
+        tokens = torch.tensor([1, 2])
+        with torch.inference_mode():
+            traj = tm.generate(image, tokens)[0]
+            calls = {"generate": lambda: tm.generate(image, tokens), "caption": lambda: tm.caption(traj, image)}
+            for p, fn in calls.items():
+                p50, p99, mx = latency(fn, args.calls)
+                print(f"torch-{args.threads}t {p} {name} p50_us={p50:.1f} p99_us={p99:.1f} "
+                      f"max_us={mx:.1f} calls={args.calls}", flush=True)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("parity")
+    p.add_argument("--lib", required=True)
+    p.add_argument("--inputs", type=int, default=100)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("models", nargs="+")
+    s = sub.add_parser("speed")
+    s.add_argument("--threads", type=int, required=True)
+    s.add_argument("--calls", type=int, default=10000)
+    s.add_argument("models", nargs="+")
+    args = ap.parse_args()
+    torch.manual_seed(0)  # layer construction draws initial weights, all overwritten by the file
+    run_parity(args) if args.cmd == "parity" else run_speed(args)
+
+
+if __name__ == "__main__":
+    main()
