@@ -4,7 +4,8 @@ through ctypes (the same harness, so the two carry the same Python call overhead
 
 p50 / p99 / max over CALLS timed calls after 100 warm-up calls, per model and path. The cost of
 an empty call of each harness (ORT on a one-Identity graph; ctypes on mmvae_model_info_get) is
-printed too, so it can be told apart from the work. Pin with taskset (speed.sh does).
+printed too, so it can be told apart from the work. With one thread the two implementations
+take turns call by call. Pin with taskset (speed.sh does).
 
 Usage: speed.py --lib libmmvae.so --threads N [--calls 10000] [--paths generate,caption] MODEL...
 """
@@ -31,17 +32,31 @@ def ort_session(proto, threads):
     return ort.InferenceSession(proto.SerializeToString(), opts, providers=["CPUExecutionProvider"])
 
 
-def latency(fn, calls):
-    """(p50, p99, max) in µs of `calls` timed calls of fn after WARMUP untimed ones."""
+def latencies(fns, calls):
+    """{name: (p50, p99, max)} in µs of `calls` timed calls of each fn, after WARMUP untimed ones.
+
+    The functions take turns call by call, so a change in the shared machine's load falls on
+    all of them alike and their ratios stay fair.
+    """
     for _ in range(WARMUP):
-        fn()
-    lat = np.empty(calls)
+        for fn in fns.values():
+            fn()
+    lat = {name: np.empty(calls) for name in fns}
     for i in range(calls):
-        t0 = time.perf_counter_ns()
-        fn()
-        lat[i] = time.perf_counter_ns() - t0
-    lat.sort()
-    return lat[calls // 2] / 1e3, lat[calls * 99 // 100] / 1e3, lat[-1] / 1e3
+        for name, fn in fns.items():
+            t0 = time.perf_counter_ns()
+            fn()
+            lat[name][i] = time.perf_counter_ns() - t0
+    out = {}
+    for name, v in lat.items():
+        v.sort()
+        out[name] = (v[calls // 2] / 1e3, v[calls * 99 // 100] / 1e3, v[-1] / 1e3)
+    return out
+
+
+def latency(fn, calls):
+    """(p50, p99, max) in µs of one function."""
+    return latencies({"fn": fn}, calls)["fn"]
 
 
 def report(name, path, model, calls, stats):
@@ -80,9 +95,11 @@ def bench_model(lib, path, args):
         for p in args.paths:
             build, f, call_ours = runs[p]
             s = ort_session(build(cfg, tensors), args.threads)
-            report(f"ort-{args.threads}t", p, name, args.calls, latency(lambda: s.run(None, f), args.calls))
+            fns = {f"ort-{args.threads}t": lambda: s.run(None, f)}
             if args.threads == 1:  # our runtime is single-threaded by design
-                report("ours-ctypes-1t", p, name, args.calls, latency(call_ours, args.calls))
+                fns["ours-ctypes-1t"] = call_ours
+            for impl, stats in latencies(fns, args.calls).items():
+                report(impl, p, name, args.calls, stats)
     finally:
         ours.close()
 

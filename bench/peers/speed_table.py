@@ -1,0 +1,44 @@
+#!/usr/bin/env python3
+"""The markdown table of a speed.sh log: one row per (config, path, implementation), the
+1-minute load average the figure ran under, and the ratio of its p50 to our C ABI's p50.
+
+Usage: speed_table.py SPEED_LOG
+"""
+
+import re
+import sys
+
+FIGURE = re.compile(r"(?:(?P<model1>\S+): )?(?P<impl>\S+) (?P<path>generate|caption) "
+                    r"(?:(?P<model2>\S+) )?p50_us=(?P<p50>[\d.]+) p99_us=(?P<p99>[\d.]+) "
+                    r"max_us=(?P<max>[\d.]+) calls=(?P<calls>\d+)")
+LOAD = re.compile(r"load average: ([\d.]+)")
+
+
+def rows(lines):
+    """(config, path, impl, p50, p99, max, calls, load) per figure, load from the uptime before it."""
+    load, out = "?", []
+    for line in lines:
+        if m := LOAD.search(line):
+            load = m.group(1)
+        elif m := FIGURE.search(line):
+            model = m.group("model1") or m.group("model2")
+            out.append((model, m.group("path"), m.group("impl"), float(m.group("p50")),
+                        float(m.group("p99")), float(m.group("max")), int(m.group("calls")), load))
+    return out
+
+
+def main(argv):
+    if len(argv) != 2:
+        sys.exit(__doc__.strip().splitlines()[-1])
+    figures = rows(open(argv[1]))
+    ours = {(r[0], r[1]): r[3] for r in figures if r[2] == "c-abi"}
+    print("| config | path | implementation | p50 µs | p99 µs | max µs | max / p50 | p50 / ours (C ABI) | load |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|")
+    for model, path, impl, p50, p99, mx, calls, load in sorted(figures, key=lambda r: (r[0], r[1])):
+        base = ours.get((model, path))
+        ratio = f"{p50 / base:.2f}" if base else "-"
+        print(f"| {model} | {path} | {impl} | {p50:.0f} | {p99:.0f} | {mx:.0f} | {mx / p50:.1f} | {ratio} | {load} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv)
