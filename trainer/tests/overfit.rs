@@ -116,10 +116,11 @@ fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
 
 /// Long run: under 1 cm within `MAX_EPOCHS` (default 1000) epochs; `BETA` and `LR` override
 /// the KL weight (default 0.3: at beta = 1, MVAE stayed at 1.5-1.8 cm for 600 epochs) and the
-/// learning rate (default 3e-3).
+/// learning rate (default 3e-3); `RESCALE=true` turns on `rescale_image`.
 fn overfits(mixing: &str) {
     let mut run = config(mixing, true);
     run.train.beta = env_or("BETA", 0.3);
+    run.train.rescale_image = env_or("RESCALE", false);
     let errs = overfit(run, env_or("LR", 3e-3), env_or("MAX_EPOCHS", 1000), 0.01);
     assert!(
         errs[errs.len() - 1] < 0.01,
