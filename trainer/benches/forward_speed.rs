@@ -163,7 +163,8 @@ fn model_file(preset: &str, dir: &Path) -> anyhow::Result<PathBuf> {
             let shipped = Model::from_path(shipped)?;
             let t = shipped.config().trajectory.as_ref().context("trajectory")?;
             let run = RunConfig::from_file(&root.join("configs/paper.toml"))?;
-            let cfg = run.model_config(&synthetic::meta(1, 64, t.max_len), &t.mean, &t.std)?;
+            let meta = synthetic::meta(1, 64, t.max_len);
+            let cfg = run.model_config(&meta, t.max_len, &t.mean, &t.std)?;
             let path = dir.join("paper.safetensors");
             std::fs::write(&path, synth::random_model_bytes(&cfg, 1))?;
             Ok(path)
