@@ -232,11 +232,34 @@ fn cell_text(ours: Option<Outcome>, paper: Option<u8>) -> String {
     format!("{ours} / {paper}")
 }
 
+/// One table row: heading, mixing, then a cell per preset; None when the grid has none of them.
+fn row(
+    grid: &Grid,
+    (heading, m, r): (&str, Mixing, Recon),
+    presets: &[String],
+    outcome: &dyn Fn(&Cell) -> Option<Outcome>,
+) -> Option<String> {
+    let has = |p: &String| grid.presets.contains(p);
+    if !presets.iter().any(has) {
+        return None;
+    }
+    let mut md = format!("| {heading} | {} |", mixing_name(m));
+    for preset in presets {
+        let cell = Cell {
+            preset: preset.clone(),
+            mixing: m,
+            recon: r,
+        };
+        let ours = has(preset).then(|| outcome(&cell)).flatten();
+        md += &format!(" {} |", cell_text(ours, paper_accuracy(preset, m, r)));
+    }
+    Some(md + "\n")
+}
+
 /// Markdown tables in the layout of the paper's Tables I and II for every (mixing, recon) of
 /// the grid; `outcome` looks a finished cell up. Rows with no cell in the grid are left out.
 pub fn tables(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> String {
     let mut md = String::new();
-    let has = |p: &str| grid.presets.iter().any(|q| q == p);
     for &r in &grid.recons {
         md += &format!(
             "\n### Table I layout: scene complexity, {} loss\n\nEach cell: ours under the paper's \
@@ -246,25 +269,9 @@ pub fn tables(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> String
         md += &TABLE1_TASKS.map(|(_, h)| format!(" {h} |")).concat();
         md += &format!("\n|---|---|{}\n", "---|".repeat(TABLE1_TASKS.len()));
         for (scene, heading) in TABLE1_SCENES {
+            let presets = TABLE1_TASKS.map(|(t, _)| format!("{t}-{scene}"));
             for &m in &grid.mixings {
-                if !TABLE1_TASKS
-                    .iter()
-                    .any(|(t, _)| has(&format!("{t}-{scene}")))
-                {
-                    continue;
-                }
-                md += &format!("| {heading} | {} |", mixing_name(m));
-                for (task, _) in TABLE1_TASKS {
-                    let preset = format!("{task}-{scene}");
-                    let cell = Cell {
-                        preset: preset.clone(),
-                        mixing: m,
-                        recon: r,
-                    };
-                    let ours = has(&preset).then(|| outcome(&cell)).flatten();
-                    md += &format!(" {} |", cell_text(ours, paper_accuracy(&preset, m, r)));
-                }
-                md += "\n";
+                md += &row(grid, (heading, m, r), &presets, outcome).unwrap_or_default();
             }
         }
         md += &format!(
@@ -272,22 +279,9 @@ pub fn tables(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> String
             recon_name(r)
         );
         for (task, heading) in TABLE2_TASKS {
+            let presets = [1, 2, 3].map(|v| format!("{task}-var{v}"));
             for &m in &grid.mixings {
-                if !(1..=3).any(|v| has(&format!("{task}-var{v}"))) {
-                    continue;
-                }
-                md += &format!("| {heading} | {} |", mixing_name(m));
-                for v in 1..=3 {
-                    let preset = format!("{task}-var{v}");
-                    let cell = Cell {
-                        preset: preset.clone(),
-                        mixing: m,
-                        recon: r,
-                    };
-                    let ours = has(&preset).then(|| outcome(&cell)).flatten();
-                    md += &format!(" {} |", cell_text(ours, paper_accuracy(&preset, m, r)));
-                }
-                md += "\n";
+                md += &row(grid, (heading, m, r), &presets, outcome).unwrap_or_default();
             }
         }
     }

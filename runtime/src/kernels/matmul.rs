@@ -141,31 +141,18 @@ pub fn linear(
     for row in out[..m * n].chunks_exact_mut(n) {
         row.copy_from_slice(&bias[..n]);
     }
-    gemm(
-        out,
-        n,
-        Strided { data: x, ld: k },
-        Strided { data: w, ld: k },
-        Rhs::Transposed,
-        1.0,
-        Accum::Add,
-        par,
-        (m, k, n),
-    );
+    x_wt(out, x, w, Accum::Add, par, (m, k, n));
 }
 
 /// `out (m, n) = x (m, k) @ w (n, k)ᵀ`: [`linear`] without the bias, for a caller that adds it
 /// in its next pass over `out`.
 pub fn product(out: &mut [f32], x: &[f32], w: &[f32], par: Par, m: usize, k: usize, n: usize) {
-    gemm(
-        out,
-        n,
-        Strided { data: x, ld: k },
-        Strided { data: w, ld: k },
-        Rhs::Transposed,
-        1.0,
-        Accum::Replace,
-        par,
-        (m, k, n),
-    );
+    x_wt(out, x, w, Accum::Replace, par, (m, k, n));
+}
+
+/// `out (m, n) (=|+=) x (m, k) @ w (n, k)ᵀ` over dense row-major operands.
+fn x_wt(out: &mut [f32], x: &[f32], w: &[f32], acc: Accum, par: Par, mkn: (usize, usize, usize)) {
+    let (_, k, n) = mkn;
+    let (lhs, rhs) = (Strided { data: x, ld: k }, Strided { data: w, ld: k });
+    gemm(out, n, lhs, rhs, Rhs::Transposed, 1.0, acc, par, mkn);
 }
