@@ -19,7 +19,9 @@ mmvae=${CARGO_TARGET_DIR:-$root/target}/debug/mmvae
 mkdir -p "$out"
 
 "$mmvae" data gen --preset "$preset" --n "$n" --seed 1 --out "$out/data"
-sed "s/^epochs = .*/epochs = $epochs/" "$root/trainer/configs/cpu-small.toml" > "$out/cpu-small.toml"
+# Batches of 16: 300 demonstrations give 17 optimiser steps an epoch instead of 5 at 64.
+sed "s/^epochs = .*/epochs = $epochs/; s/^batch_size = .*/batch_size = 16/" \
+  "$root/trainer/configs/cpu-small.toml" > "$out/cpu-small.toml"
 resume=()
 [ -f "$out/run/checkpoint.safetensors" ] && resume=(--resume)
 "$mmvae" train --config "$out/cpu-small.toml" --data "$out/data" --out "$out/run" "${resume[@]}"
