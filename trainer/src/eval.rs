@@ -56,7 +56,12 @@ fn run_trial(
 ) -> anyhow::Result<Trial> {
     let scene = mmvae_sim::test_scene(preset, seed, index);
     let image = mmvae_sim::render(&scene);
-    let tokens = mmvae_sim::instruction_tokens(&scene);
+    // The instruction reaches the model only where it has a language modality (a Table II
+    // dataset has one object and no instructions, so its model has none).
+    let tokens = match model.config().language {
+        Some(_) => mmvae_sim::instruction_tokens(&scene),
+        None => Vec::new(),
+    };
     let cfg = model
         .config()
         .trajectory

@@ -59,3 +59,14 @@ fn foreign_vocabulary_is_refused() {
     let err = evaluate(&model, &preset, 1, 1, 5, || {}).unwrap_err();
     assert!(err.to_string().contains("pear"), "{err}");
 }
+
+#[test]
+fn a_model_without_language_is_evaluated_on_a_preset_without_instructions() {
+    let mut cfg = config(SIM_VOCAB);
+    cfg.language = None;
+    let model = Model::from_safetensors(&synth::random_model_bytes(&cfg, 5)).unwrap();
+    let preset = Preset::from_name("reach-var1").unwrap();
+    let report = evaluate(&model, &preset, 2, 3, 10, || {}).unwrap();
+    assert_eq!(report.per_trial.len(), 2);
+    assert_eq!(report.caption_accuracy, None);
+}
