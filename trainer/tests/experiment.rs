@@ -95,3 +95,13 @@ fn a_grid_with_an_unknown_preset_fails_naming_it() {
     assert!(!ok);
     assert!(err.contains("reach-moon"), "{err}");
 }
+
+#[test]
+fn the_committed_grids_parse_and_name_real_presets() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    for (file, cells) in [("grid-cpu.toml", 28), ("grid-paper.toml", 36 * 3 * 2)] {
+        let grid = mmvae_trainer::experiment::Grid::from_file(&dir.join(file)).unwrap();
+        assert_eq!(grid.cells().len(), cells, "{file}");
+        mmvae_trainer::config::RunConfig::from_file(&grid.base).unwrap();
+    }
+}
