@@ -54,6 +54,11 @@ pub struct TrainConfig {
     /// Weigh the image's log-likelihood by trajectory values / image values (all mixings).
     #[serde(default)]
     pub rescale_image: bool,
+    /// Penalise every encoder log-variance above this value by the squared excess (off: none).
+    /// An expert whose variance runs away stops contributing to the product and never gets
+    /// a gradient again; the ceiling keeps it in the game (docs/training.md).
+    #[serde(default)]
+    pub logvar_ceiling: Option<f64>,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert for MMVAE.
     #[serde(default = "default_k")]
@@ -76,6 +81,7 @@ impl TrainConfig {
             mvae_subsets: self.mvae_subsets,
             mvae_cross: self.mvae_cross,
             rescale_image: self.rescale_image,
+            logvar_ceiling: self.logvar_ceiling,
             mmvae_objective: self.mmvae_objective,
             k: self.k,
         }
@@ -103,6 +109,10 @@ impl TrainConfig {
                 "train.kl_warmup_epochs must not be negative",
             ),
             (self.k > 0, "train.k must be positive"),
+            (
+                self.logvar_ceiling.is_none_or(f64::is_finite),
+                "train.logvar_ceiling must be finite",
+            ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some((_, msg)) => bail!("{msg}"),

@@ -46,6 +46,8 @@ pub struct ObjectiveConfig {
     pub mvae_cross: bool,
     /// Scale the image's log-likelihood by (trajectory values / image values) per sample.
     pub rescale_image: bool,
+    /// Squared penalty on encoder log-variances above this value.
+    pub logvar_ceiling: Option<f64>,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert (MMVAE).
     pub k: usize,
@@ -139,11 +141,35 @@ pub fn evaluate(
     noise: &mut Noise,
 ) -> anyhow::Result<Evaluated> {
     let experts = model.experts(&batch.inputs())?;
-    match model.cfg.mixing {
+    let mut e = match model.cfg.mixing {
         Mixing::Mvae => mvae(model, batch, cfg, &experts, noise),
         Mixing::Mopoe => mopoe(model, batch, cfg, &experts, noise),
         Mixing::Mmvae => mmvae(model, batch, cfg, &experts, noise),
+    }?;
+    if let Some(ceiling) = cfg.logvar_ceiling {
+        let excess = logvar_excess(&experts, ceiling)?;
+        e.loss = (&e.loss + &excess)?;
+        e.parts.push(("logvar_excess", excess));
     }
+    Ok(e)
+}
+
+/// Batch mean over rows of sum over experts and latent dimensions of relu(logvar - ceiling)^2.
+pub fn logvar_excess(
+    experts: &[(Modality, Gaussian)],
+    ceiling: f64,
+) -> candle_core::Result<Tensor> {
+    let per_expert = experts
+        .iter()
+        .map(|(_, q)| {
+            (q.logvar.clone() - ceiling)?
+                .relu()?
+                .sqr()?
+                .sum(1)?
+                .mean_all()
+        })
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    Tensor::stack(&per_expert, 0)?.sum_all()
 }
 
 /// Sum over the configured subsets S of ELBO(S) = recon of S's modalities (every modality with
@@ -403,5 +429,39 @@ mod tests {
         // The IWAE gradient of mu would be sum w~ (..): DReG's differs.
         let iwae_mu: f64 = 2.0 * (0..3).map(|k| w[k] * (zs[k] - a0)).sum::<f64>();
         assert!((want_mu - iwae_mu).abs() > 1e-3);
+    }
+
+    /// Two experts, two rows, two latents, ceiling 2: row 0 exceeds by 1 (expert a) and by
+    /// 0.5 (expert b), row 1 by 2 (a): (1 + 0.25 + 4) / 2 rows = 2.625; the gradient is
+    /// 2 * excess / rows on each exceeding entry and zero below the ceiling.
+    #[test]
+    fn logvar_excess_is_the_mean_squared_overshoot_and_spares_values_below() {
+        let dev = Device::Cpu;
+        let lv_a = Var::new(&[[3.0f32, 1.0], [-5.0, 4.0]], &dev).unwrap();
+        let lv_b = Var::new(&[[2.5f32, 2.0], [0.0, 1.9]], &dev).unwrap();
+        let mu = Tensor::zeros((2, 2), candle_core::DType::F32, &dev).unwrap();
+        let g = |lv: &Var| Gaussian {
+            mu: mu.clone(),
+            logvar: lv.as_tensor().clone(),
+        };
+        let experts = [
+            (Modality::Image, g(&lv_a)),
+            (Modality::Trajectory, g(&lv_b)),
+        ];
+        let pen = logvar_excess(&experts, 2.0).unwrap();
+        assert!((pen.to_scalar::<f32>().unwrap() - 2.625).abs() < 1e-6);
+        let grads = pen.backward().unwrap();
+        let ga = grads
+            .get(lv_a.as_tensor())
+            .unwrap()
+            .to_vec2::<f32>()
+            .unwrap();
+        let gb = grads
+            .get(lv_b.as_tensor())
+            .unwrap()
+            .to_vec2::<f32>()
+            .unwrap();
+        assert_eq!(ga, vec![vec![1.0, 0.0], vec![0.0, 2.0]]);
+        assert_eq!(gb, vec![vec![0.5, 0.0], vec![0.0, 0.0]]);
     }
 }
