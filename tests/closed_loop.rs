@@ -1,29 +1,26 @@
-//! The shipped default model (`models/reach-fixed.safetensors`, trained by our trainer on our
-//! simulator's data), loaded through the runtime, generates trajectories for 50 seeded unseen
-//! scenes that the Rapier simulation executes; its accuracy stays above a floor set from the
-//! measured figure with a margin (docs/results.md).
+//! The shipped models (trained by our trainer on our simulator's data), loaded through the
+//! runtime, generate trajectories for 50 seeded unseen scenes that the Rapier simulation
+//! executes; each model's accuracy stays above a floor set from its measured figure with a
+//! margin (docs/results.md).
 
 use mmvae::{GenerateOptions, Model, Session};
 use mmvae_sim::presets::Preset;
 
-const MODEL: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/models/reach-fixed.safetensors"
-);
-/// Measured on these 50 scenes: 100 % (docs/results.md); the floor leaves a margin.
-const FLOOR_PAPER: f64 = 0.90;
+const TRIALS: usize = 50;
+/// Seed of the test scene stream: the scenes of the figures in docs/results.md.
+const SEED: u64 = 2026;
 
-#[test]
-fn shipped_model_reaches_in_simulation() {
-    let model = Model::from_path(MODEL).expect("the shipped model loads");
+/// Accuracy (paper's criterion) of `models/<file>` on `TRIALS` unseen scenes of `preset`.
+fn accuracy(file: &str, preset: &str) -> f64 {
+    let path = format!("{}/models/{file}", env!("CARGO_MANIFEST_DIR"));
+    let model = Model::from_path(&path).expect("the shipped model loads");
     let mut session = Session::new(&model).unwrap();
-    let preset = Preset::from_name("reach-fixed").unwrap();
+    let preset = Preset::from_name(preset).unwrap();
     let traj_cfg = model.config().trajectory.clone().unwrap();
     let mut out = vec![0f32; traj_cfg.max_len * traj_cfg.dim];
-    let trials = 50;
     let mut successes = 0;
-    for i in 0..trials {
-        let scene = mmvae_sim::test_scene(&preset, 2026, i);
+    for i in 0..TRIALS {
+        let scene = mmvae_sim::test_scene(&preset, SEED, i);
         let image = mmvae_sim::render(&scene);
         let tokens = mmvae_sim::instruction_tokens(&scene);
         let n = session
@@ -39,12 +36,23 @@ fn shipped_model_reaches_in_simulation() {
             .chunks_exact(4)
             .map(|c| [c[0], c[1], c[2], c[3]])
             .collect();
-        let verdict = mmvae_sim::replay::replay(&scene, &steps, 70);
-        successes += verdict.paper as usize;
+        successes += mmvae_sim::replay::replay(&scene, &steps, 70).paper as usize;
     }
-    let accuracy = successes as f64 / trials as f64;
-    assert!(
-        accuracy >= FLOOR_PAPER,
-        "accuracy {accuracy} below the floor {FLOOR_PAPER}"
-    );
+    successes as f64 / TRIALS as f64
+}
+
+/// The default model, one fixed object: measured 100 % on these scenes.
+#[test]
+fn shipped_fixed_scene_model_reaches_in_simulation() {
+    let a = accuracy("reach-fixed.safetensors", "reach-fixed");
+    assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
+}
+
+/// One object anywhere on the table: the image alone tells where. Measured 100 % on these
+/// scenes (and on 100 with the same seed); a model that ignores the image and generates the
+/// mean trajectory scores 11-14 % (docs/results.md).
+#[test]
+fn shipped_random_scene_model_reaches_wherever_the_object_lies() {
+    let a = accuracy("reach-random.safetensors", "reach-random");
+    assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
 }
