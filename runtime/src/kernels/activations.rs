@@ -2,7 +2,7 @@
 
 use core::f32::consts::FRAC_1_SQRT_2;
 
-use super::simd::{dispatch, max, sum};
+use super::simd::{dispatch, fma, max, sum};
 
 #[inline(always)]
 fn relu_body(x: &mut [f32]) {
@@ -24,7 +24,8 @@ fn bias_gelu_body(x: &mut [f32], bias: &[f32]) {
     for row in x.chunks_exact_mut(bias.len()) {
         for (v, &b) in row.iter_mut().zip(bias) {
             let u = *v + b;
-            *v = 0.5 * u * (1.0 + erf(u * FRAC_1_SQRT_2));
+            let half = 0.5 * u;
+            *v = fma(half, erf(u * FRAC_1_SQRT_2), half);
         }
     }
 }
@@ -39,7 +40,7 @@ dispatch! {
 /// erf; |error| < 5e-7 (a few f32 ulps) against the exact value: the `erf` kernel test).
 ///
 /// Branch-free, so the GELU loop vectorises: libm's `erff` branches per range and took half of
-/// a `paper` generate call. Plain `*` and `+` only, so every build gives the same bits.
+/// a `paper` generate call. Horner steps as [`fma`], so every build gives the same bits.
 #[inline(always)]
 pub fn erf(x: f32) -> f32 {
     const P: [f32; 7] = [
@@ -60,8 +61,8 @@ pub fn erf(x: f32) -> f32 {
     ];
     let x = x.clamp(-4.0, 4.0);
     let x2 = x * x;
-    let p = P[1..].iter().fold(P[0], |acc, &c| acc * x2 + c) * x;
-    let q = Q[1..].iter().fold(Q[0], |acc, &c| acc * x2 + c);
+    let p = P[1..].iter().fold(P[0], |acc, &c| fma(acc, x2, c)) * x;
+    let q = Q[1..].iter().fold(Q[0], |acc, &c| fma(acc, x2, c));
     p / q
 }
 
@@ -87,7 +88,7 @@ dispatch! {
 /// degree-7 Taylor polynomial (relative error < 3e-7: the `exp` kernel test).
 ///
 /// Branch-free so the softmax loop vectorises (libm's `expf` was 14 % of a `paper` call), and
-/// plain arithmetic, so every build gives the same bits; `exp(0)` is exactly 1.
+/// plain arithmetic and [`fma`], so every build gives the same bits; `exp(0)` is exactly 1.
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
     const LN2_HI: f32 = 0.693_145_75;
@@ -95,9 +96,9 @@ pub fn exp(x: f32) -> f32 {
     // Adding 1.5 · 2^23 rounds to an integer in f32 arithmetic (no `round` in core).
     const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.0, 88.0);
-    let shifted = x * core::f32::consts::LOG2_E + ROUND;
+    let shifted = fma(x, core::f32::consts::LOG2_E, ROUND);
     let n = shifted - ROUND;
-    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let r = fma(-n, LN2_LO, fma(-n, LN2_HI, x));
     let mut p = 1.0 / 5040.0;
     for c in [
         1.0 / 720.0,
@@ -108,7 +109,7 @@ pub fn exp(x: f32) -> f32 {
         1.0,
         1.0,
     ] {
-        p = p * r + c;
+        p = fma(p, r, c);
     }
     // 2^n from the bits of `shifted`, which are ROUND's plus n (n in [-126, 127]): integer
     // arithmetic that vectorises, where `n as i32` (a saturating cast) does not.

@@ -1,6 +1,6 @@
 //! LayerNorm over the last dimension (biased variance, eps inside the square root, as torch).
 
-use super::simd::{dispatch, sqrt, sum};
+use super::simd::{dispatch, fma, sqrt, sum};
 
 /// LayerNorm eps of every transformer layer (torch's default).
 pub const LAYER_NORM_EPS: f32 = 1e-5;
@@ -27,7 +27,7 @@ fn layer_norm_body(
         let var = sum(o) / d as f32;
         let inv = 1.0 / sqrt(var + LAYER_NORM_EPS);
         for (((oi, &xi), &w), &b) in o.iter_mut().zip(xr).zip(weight).zip(bias) {
-            *oi = (xi - mean) * inv * w + b;
+            *oi = fma((xi - mean) * inv, w, b);
         }
     }
 }

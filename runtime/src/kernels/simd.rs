@@ -2,10 +2,11 @@
 //!
 //! The default x86-64 target only allows SSE2 (4 lanes). [`dispatch!`] wraps a kernel body
 //! (an `#[inline(always)]` function of plain arithmetic on slices) into copies compiled with
-//! AVX-512F and with AVX2 enabled, and calls the widest the CPU runs; without `std` (no feature
-//! detection) or off x86-64 it calls the body as compiled. Rust never fuses a multiply and an
-//! add on its own and the bodies keep their reduction order explicit ([`sum`]), so every copy
-//! gives the same bits: only the speed changes.
+//! AVX-512F and with AVX2 + FMA enabled, and calls the widest the CPU runs; without `std` (no
+//! feature detection) or off x86-64 it calls the body as compiled. Rust never fuses a multiply
+//! and an add on its own, a fused one is asked for explicitly ([`fma`], exact in every build),
+//! and the bodies keep their reduction order explicit ([`sum`]), so every copy gives the same
+//! bits: only the speed changes.
 
 /// Lanes of the partial sums in [`sum`]: one AVX-512 register of f32.
 pub const LANES: usize = 16;
@@ -60,6 +61,17 @@ pub fn sqrt(x: f32) -> f32 {
     root
 }
 
+/// `a · b + c` rounded once: the FMA instruction in the dispatched copies, a library call in a
+/// plain build (the same exact result, slower), so polynomials take half the operations.
+#[inline(always)]
+pub fn fma(a: f32, b: f32, c: f32) -> f32 {
+    #[cfg(feature = "std")]
+    let r = a.mul_add(b, c);
+    #[cfg(not(feature = "std"))]
+    let r = libm::fmaf(a, b, c);
+    r
+}
+
 /// `pub fn name(args) { body(args) }`, with the body compiled per ISA (see the module docs).
 macro_rules! dispatch {
     ($(#[$doc:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident;) => {
@@ -71,7 +83,7 @@ macro_rules! dispatch {
                 fn avx512($($arg: $ty),*) {
                     $body($($arg),*)
                 }
-                #[target_feature(enable = "avx2")]
+                #[target_feature(enable = "avx2,fma")]
                 fn avx2($($arg: $ty),*) {
                     $body($($arg),*)
                 }
@@ -79,8 +91,8 @@ macro_rules! dispatch {
                     // SAFETY: this CPU has AVX-512F.
                     return unsafe { avx512($($arg),*) };
                 }
-                if std::is_x86_feature_detected!("avx2") {
-                    // SAFETY: this CPU has AVX2.
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    // SAFETY: this CPU has AVX2 and FMA.
                     return unsafe { avx2($($arg),*) };
                 }
             }
