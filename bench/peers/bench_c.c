@@ -5,13 +5,19 @@
  *      -Ltarget/release -Wl,-rpath,$PWD/target/release -lmmvae -lm -o bench_c
  *   taskset -c 1 ./bench_c MODEL.safetensors CALLS [generate|caption]
  *
- * Prints one line: "c-abi PATH p50_us=.. p99_us=.. max_us=.. calls=.. checksum=..".
+ * Prints one line: "c-abi PATH p50_us=.. p99_us=.. max_us=.. calls=.. checksum=..", then what
+ * the tail is made of: the same percentiles (and p99.9) of each call's wall time and of its
+ * on-CPU time (CLOCK_THREAD_CPUTIME_ID: the time this thread ran, so preemption by other
+ * processes is left out), the minor / major page faults and the voluntary / involuntary context
+ * switches of the (single-threaded) process during the timed calls (getrusage), and how many slow calls (wall > 1.5 x p50) were
+ * also slow on the CPU.
  */
-#define _POSIX_C_SOURCE 199309L
+#define _DEFAULT_SOURCE
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <time.h>
 
 #include "mmvae.h"
@@ -25,11 +31,15 @@ static int fail(const char *what, mmvae_result r) {
     return 1;
 }
 
-static double now_us(void) {
+static double clock_us(clockid_t id) {
     struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
+    clock_gettime(id, &t);
     return (double)t.tv_sec * 1e6 + (double)t.tv_nsec / 1e3;
 }
+
+static double now_us(void) { return clock_us(CLOCK_MONOTONIC); }
+
+static double cpu_us(void) { return clock_us(CLOCK_THREAD_CPUTIME_ID); }
 
 static int cmp_double(const void *a, const void *b) {
     double x = *(const double *)a, y = *(const double *)b;
@@ -44,6 +54,18 @@ static void seeded_image(uint8_t *img, size_t n, uint64_t seed) {
         seed ^= seed << 17;
         img[i] = (uint8_t)(seed >> 56);
     }
+}
+
+/* The value at quantile q of n sorted values. */
+static double at(const double *sorted, long n, double q) {
+    long i = (long)(q * (double)(n - 1) + 0.5);
+    return sorted[i];
+}
+
+static void print_spread(const char *what, double *v, long n) {
+    qsort(v, (size_t)n, sizeof(double), cmp_double);
+    printf("  %s p50_us=%.1f p99_us=%.1f p99.9_us=%.1f max_us=%.1f max/p50=%.2f\n", what,
+           at(v, n, 0.5), at(v, n, 0.99), at(v, n, 0.999), v[n - 1], v[n - 1] / at(v, n, 0.5));
 }
 
 struct bench {
@@ -95,7 +117,13 @@ int main(int argc, char **argv) {
     b.image = malloc(image_len ? image_len : 1);
     b.traj = calloc(b.info.max_steps * b.info.step_dim, sizeof(float));
     double *lat = malloc((size_t)calls * sizeof(double));
-    if (!b.image || !b.traj || !lat) return 1;
+    double *cpu = malloc((size_t)calls * sizeof(double));
+    double *wall = malloc((size_t)calls * sizeof(double));
+    if (!b.image || !b.traj || !lat || !cpu || !wall) return 1;
+    /* touched now, so the page faults counted below are the library's own */
+    memset(lat, 0, (size_t)calls * sizeof(double));
+    memset(cpu, 0, (size_t)calls * sizeof(double));
+    memset(wall, 0, (size_t)calls * sizeof(double));
     seeded_image(b.image, image_len, 7);
     /* Tokens 1 and 2 ("move left" in the simulator's vocabulary); none without language. */
     b.n_tokens = b.info.vocab_size > 2 ? 2 : 0;
@@ -111,17 +139,46 @@ int main(int argc, char **argv) {
     double check = 0.0, sum = 0.0;
     for (int i = 0; i < WARMUP; i++)
         if ((r = call(&b, &check)) != MMVAE_RESULT_OK) return fail("warm-up call", r);
+    struct rusage before, after;
+    getrusage(RUSAGE_SELF, &before);
     for (long i = 0; i < calls; i++) {
-        double t0 = now_us();
+        double t0 = now_us(), c0 = cpu_us();
         r = call(&b, &check);
+        cpu[i] = cpu_us() - c0;
         lat[i] = now_us() - t0;
         if (r != MMVAE_RESULT_OK) return fail("timed call", r);
         sum += check;
     }
+    getrusage(RUSAGE_SELF, &after);
+    memcpy(wall, lat, (size_t)calls * sizeof(double));
     qsort(lat, (size_t)calls, sizeof(double), cmp_double);
     printf("c-abi %s p50_us=%.1f p99_us=%.1f max_us=%.1f calls=%ld checksum=%.6g\n",
            b.caption ? "caption" : "generate", lat[calls / 2], lat[(calls * 99) / 100],
            lat[calls - 1], calls, sum / (double)calls);
+    /* slow calls: wall > 1.5 x p50; of those, how many also ran > 1.5 x the on-CPU p50 */
+    double *cpu_sorted = malloc((size_t)calls * sizeof(double));
+    if (!cpu_sorted) return 1;
+    memcpy(cpu_sorted, cpu, (size_t)calls * sizeof(double));
+    qsort(cpu_sorted, (size_t)calls, sizeof(double), cmp_double);
+    double wall_p50 = lat[calls / 2], cpu_p50 = cpu_sorted[calls / 2];
+    long slow = 0, slow_on_cpu = 0;
+    for (long i = 0; i < calls; i++) {
+        if (wall[i] > 1.5 * wall_p50) {
+            slow++;
+            slow_on_cpu += cpu[i] > 1.5 * cpu_p50;
+        }
+    }
+    print_spread("wall  ", lat, calls);
+    print_spread("on-cpu", cpu, calls);
+    printf("  timed calls: minor faults %ld, major faults %ld, voluntary switches %ld, "
+           "involuntary switches %ld; wall > 1.5 x p50: %ld calls, of which on-CPU > 1.5 x "
+           "p50: %ld\n",
+           after.ru_minflt - before.ru_minflt, after.ru_majflt - before.ru_majflt,
+           after.ru_nvcsw - before.ru_nvcsw, after.ru_nivcsw - before.ru_nivcsw, slow,
+           slow_on_cpu);
+    free(cpu_sorted);
+    free(wall);
+    free(cpu);
     free(lat);
     free(b.traj);
     free(b.image);
