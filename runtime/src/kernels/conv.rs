@@ -26,11 +26,31 @@ impl ConvDims {
     }
 }
 
+/// Side of one stride phase of the zero-padded input: `ceil((side + 2p) / stride)`.
+fn phase_side(dims: &ConvDims) -> usize {
+    (dims.side + 2 * dims.padding).div_ceil(dims.stride)
+}
+
 /// Workspace of [`conv2d`]: the im2col matrix `(channels · k · k, out_side²)`, then the
-/// zero-padded input `(channels, side + 2p, side + 2p)`.
+/// zero-padded input split into its stride phases `(channels, stride, stride, ps, ps)`.
 pub fn conv2d_scratch(dims: &ConvDims) -> usize {
-    let width = dims.side + 2 * dims.padding;
-    dims.patch() * dims.out_side() * dims.out_side() + dims.channels * width * width
+    let (s, ps) = (dims.stride, phase_side(dims));
+    dims.patch() * dims.out_side() * dims.out_side() + dims.channels * s * s * ps * ps
+}
+
+/// `dst = src` as 16-value block moves and a short tail: rows here are 4-64 values, where the
+/// `memcpy` call that `copy_from_slice` becomes costs more than the copy.
+#[inline(always)]
+fn copy_row(dst: &mut [f32], src: &[f32]) {
+    let mut d = dst.chunks_exact_mut(16);
+    let mut s = src.chunks_exact(16);
+    for (a, b) in (&mut d).zip(&mut s) {
+        let b: &[f32; 16] = b.try_into().unwrap_or(&[0.0; 16]);
+        a.copy_from_slice(b);
+    }
+    for (a, &b) in d.into_remainder().iter_mut().zip(s.remainder()) {
+        *a = b;
+    }
 }
 
 /// `dst[j] = src[S·j]` for as many j as `src` holds; `S` a constant, so the loads vectorise.
@@ -60,35 +80,50 @@ fn every_nth(dst: &mut [f32], src: &[f32], s: usize) {
     }
 }
 
-/// The input is first copied once into the middle of `padded (c, side + 2p, side + 2p)`, so
-/// every row of `col` is then s-strided copies from it, without bounds arithmetic.
+/// `phases (c, s, s, ps, ps)`: phase `(py, px)` of channel `ci` holds the zero-padded input at
+/// rows `py + s·r`, columns `px + s·q`. Each input value is read once here; every im2col row
+/// is then a contiguous copy out of one phase.
 #[inline(always)]
-fn im2col_body(col: &mut [f32], padded: &mut [f32], x: &[f32], dims: &ConvDims) {
-    let (side, k, s, p) = (dims.side, dims.kernel, dims.stride, dims.padding);
-    let (os, width) = (dims.out_side(), side + 2 * p);
-    let (pixels, plane) = (os * os, width * width);
-    let padded = &mut padded[..dims.channels * plane];
-    padded.fill(0.0);
-    for (dst, src) in padded
-        .chunks_exact_mut(plane)
+fn split_phases(phases: &mut [f32], x: &[f32], dims: &ConvDims) {
+    let (side, s, p, ps) = (dims.side, dims.stride, dims.padding, phase_side(dims));
+    let phases = &mut phases[..dims.channels * s * s * ps * ps];
+    phases.fill(0.0);
+    for (planes, src) in phases
+        .chunks_exact_mut(s * s * ps * ps)
         .zip(x.chunks_exact(side * side))
     {
-        for (d, r) in dst[p * width..]
-            .chunks_exact_mut(width)
-            .zip(src.chunks_exact(side))
-        {
-            d[p..p + side].copy_from_slice(r);
+        for (y, row) in src.chunks_exact(side).enumerate() {
+            let (py, r) = ((y + p) % s, (y + p) / s);
+            for px in 0..s {
+                // the input columns of phase px: x0, x0 + s, ... at q0, q0 + 1, ...
+                let x0 = (px + s - p % s) % s;
+                if x0 >= side {
+                    continue;
+                }
+                let q0 = (x0 + p) / s;
+                let dst = &mut planes[((py * s + px) * ps + r) * ps + q0..];
+                every_nth(&mut dst[..(side - x0).div_ceil(s)], &row[x0..], s);
+            }
         }
     }
+}
+
+#[inline(always)]
+fn im2col_body(col: &mut [f32], phases: &mut [f32], x: &[f32], dims: &ConvDims) {
+    let (k, s, os, ps) = (dims.kernel, dims.stride, dims.out_side(), phase_side(dims));
+    split_phases(phases, x, dims);
+    let pixels = os * os;
     let mut rows = col[..dims.patch() * pixels].chunks_exact_mut(pixels);
-    for padded_c in padded.chunks_exact(plane) {
+    for planes in phases.chunks_exact(s * s * ps * ps).take(dims.channels) {
         for ki in 0..k {
             for kj in 0..k {
                 let Some(row) = rows.next() else { return };
-                // output row oy reads padded row oy·s + ki from column kj
+                // output (oy, ox) reads padded (oy·s + ki, ox·s + kj): phase (ki % s, kj % s),
+                // at (oy + ki / s, ox + kj / s), so each output row is one contiguous run
+                let plane = &planes[((ki % s) * s + kj % s) * ps * ps..][..ps * ps];
                 for (oy, r) in row.chunks_exact_mut(os).enumerate() {
-                    let start = (oy * s + ki) * width + kj;
-                    every_nth(r, &padded_c[start..start + s * (os - 1) + 1], s);
+                    let start = (oy + ki / s) * ps + kj / s;
+                    copy_row(r, &plane[start..start + os]);
                 }
             }
         }
@@ -97,8 +132,8 @@ fn im2col_body(col: &mut [f32], padded: &mut [f32], x: &[f32], dims: &ConvDims) 
 
 dispatch! {
     /// `col (c·k·k, ho·wo)`: each column is the zero-padded input patch under one output pixel;
-    /// `padded (c, side + 2p, side + 2p)` is workspace.
-    pub fn im2col(col: &mut [f32], padded: &mut [f32], x: &[f32], dims: &ConvDims) => im2col_body;
+    /// `phases (c, s, s, ps, ps)` is workspace (see `conv2d_scratch`).
+    pub fn im2col(col: &mut [f32], phases: &mut [f32], x: &[f32], dims: &ConvDims) => im2col_body;
 }
 
 /// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`.
@@ -113,8 +148,8 @@ pub fn conv2d(
 ) {
     let os = dims.out_side();
     let (patch, pixels) = (dims.patch(), os * os);
-    let (col, padded) = scratch.split_at_mut(patch * pixels);
-    im2col(col, padded, x, dims);
+    let (col, phases) = scratch.split_at_mut(patch * pixels);
+    im2col(col, phases, x, dims);
     for (row, &b) in out[..dims.out * pixels].chunks_exact_mut(pixels).zip(bias) {
         row.fill(b);
     }
