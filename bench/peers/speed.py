@@ -2,7 +2,10 @@
 """Latency, batch 1, from Python: ONNX Runtime on the graphs of onnx_export.py, and our runtime
 through ctypes (the same harness, so the two carry the same Python call overhead).
 
-p50 / p99 / max over CALLS timed calls after 100 warm-up calls, per model and path. The cost of
+p50 / p99 / max over CALLS timed calls after 100 warm-up calls, per model and path, and the
+p50 of each call's on-CPU time (`time.thread_time_ns`: with one thread both ONNX Runtime and our
+runtime work in the calling thread, so this leaves out the time other processes held the
+core; with two, ONNX Runtime's second thread is not counted, hence no figure). The cost of
 an empty call of each harness (ORT on a one-Identity graph; ctypes on mmvae_model_info_get) is
 printed too, so it can be told apart from the work. With one thread the two implementations
 take turns call by call. Pin with taskset (speed.sh does).
@@ -33,7 +36,8 @@ def ort_session(proto, threads):
 
 
 def latencies(fns, calls):
-    """{name: (p50, p99, max)} in µs of `calls` timed calls of each fn, after WARMUP untimed ones.
+    """{name: (p50, p99, max, on-CPU p50)} in µs of `calls` timed calls of each fn, after WARMUP
+    untimed ones.
 
     The functions take turns call by call, so a change in the shared machine's load falls on
     all of them alike and their ratios stay fair.
@@ -42,15 +46,18 @@ def latencies(fns, calls):
         for fn in fns.values():
             fn()
     lat = {name: np.empty(calls) for name in fns}
+    cpu = {name: np.empty(calls) for name in fns}
     for i in range(calls):
         for name, fn in fns.items():
-            t0 = time.perf_counter_ns()
+            c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
             fn()
             lat[name][i] = time.perf_counter_ns() - t0
+            cpu[name][i] = time.thread_time_ns() - c0
     out = {}
     for name, v in lat.items():
         v.sort()
-        out[name] = (v[calls // 2] / 1e3, v[calls * 99 // 100] / 1e3, v[-1] / 1e3)
+        out[name] = (v[calls // 2] / 1e3, v[calls * 99 // 100] / 1e3, v[-1] / 1e3,
+                     np.median(cpu[name]) / 1e3)
     return out
 
 
@@ -59,10 +66,11 @@ def latency(fn, calls):
     return latencies({"fn": fn}, calls)["fn"]
 
 
-def report(name, path, model, calls, stats):
-    p50, p99, mx = stats
-    print(f"{name} {path} {model} p50_us={p50:.1f} p99_us={p99:.1f} max_us={mx:.1f} calls={calls}",
-          flush=True)
+def report(name, path, model, calls, stats, threads):
+    p50, p99, mx, cpu = stats
+    on_cpu = f" cpu_p50_us={cpu:.1f}" if threads == 1 else ""
+    print(f"{name} {path} {model} p50_us={p50:.1f} p99_us={p99:.1f} max_us={mx:.1f} calls={calls}"
+          f"{on_cpu}", flush=True)
 
 
 def empty_ort(threads):
@@ -99,7 +107,7 @@ def bench_model(lib, path, args):
             if args.threads == 1:  # our runtime is single-threaded by design
                 fns["ours-ctypes-1t"] = call_ours
             for impl, stats in latencies(fns, args.calls).items():
-                report(impl, p, name, args.calls, stats)
+                report(impl, p, name, args.calls, stats, args.threads)
     finally:
         ours.close()
 
@@ -115,12 +123,14 @@ def main():
     args.paths = args.paths.split(",")
     lib = Library(args.lib)
     print(f"onnxruntime {ort.__version__}, intra_op_num_threads={args.threads}", flush=True)
-    report(f"ort-{args.threads}t", "empty-call", "-", args.calls, latency(empty_ort(args.threads), args.calls))
+    report(f"ort-{args.threads}t", "empty-call", "-", args.calls,
+           latency(empty_ort(args.threads), args.calls), args.threads)
     if args.threads == 1:
         s = Session(lib, args.models[0])
         info = ModelInfo()
         report("ours-ctypes-1t", "empty-call", "-", args.calls,
-               latency(lambda: s.api.mmvae_model_info_get(s.model, ctypes.byref(info)), args.calls))
+               latency(lambda: s.api.mmvae_model_info_get(s.model, ctypes.byref(info)), args.calls),
+               args.threads)
         s.close()
     for path in args.models:
         bench_model(lib, path, args)

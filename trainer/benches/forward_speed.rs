@@ -6,8 +6,8 @@
 //! `RAYON_NUM_THREADS=1 taskset -c 1 cargo bench -p mmvae-trainer --bench forward_speed --
 //! [runtime calls, default 10000] [candle calls, default 2000] [presets, default cpu-small,paper]`
 //!
-//! Prints per side p50 / p99 / max latency, the mean on-CPU time per call (all threads), heap
-//! allocations during the timed calls, an output checksum, FLOP per call
+//! Prints per side p50 / p99 / p99.9 / max latency, the mean on-CPU time per call (all threads),
+//! heap allocations and minor page faults during the timed calls, an output checksum, FLOP per call
 //! (`mmvae_runtime::cost`), GFLOP/s at p50 and its share of this core's peak FP32 rate (derived
 //! from /proc/cpuinfo, formula printed), the session's workspace and the load average.
 //! Figures and how to read them: docs/performance.md, "Runtime vs candle".
@@ -48,6 +48,7 @@ fn time_calls(calls: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow
     f()?; // warm-up outside the timed calls
     let mut secs = Vec::with_capacity(calls);
     let cpu_start = process_cpu_ns();
+    let faults_start = minor_faults();
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     for _ in 0..calls {
         let start = Instant::now();
@@ -55,6 +56,9 @@ fn time_calls(calls: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow
         secs.push(start.elapsed().as_secs_f64());
     }
     let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let faults = minor_faults()
+        .zip(faults_start)
+        .map(|(end, start)| end - start);
     let cpu = process_cpu_ns()
         .zip(cpu_start)
         .map(|(end, start)| (end - start) as f64 / 1e9 / calls as f64);
@@ -62,8 +66,18 @@ fn time_calls(calls: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow
     Ok(Timing {
         secs,
         allocations,
+        faults,
         cpu,
     })
+}
+
+/// Minor page faults of this process so far (/proc/self/stat, field 10): a first touch of a
+/// page inside a timed call would show here.
+fn minor_faults() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // fields after the parenthesised command name, which may itself hold spaces
+    let rest = stat.rsplit_once(')')?.1;
+    rest.split_whitespace().nth(7)?.parse().ok()
 }
 
 /// Nanoseconds every thread of this process has run on a CPU (Linux schedstat): unlike wall
@@ -81,7 +95,8 @@ fn process_cpu_ns() -> Option<u64> {
 struct Timing {
     secs: Vec<f64>, // sorted
     allocations: usize,
-    cpu: Option<f64>, // mean seconds on the CPU per call
+    faults: Option<u64>, // minor page faults during the timed calls
+    cpu: Option<f64>,    // mean seconds on the CPU per call
 }
 
 impl Timing {
@@ -91,18 +106,21 @@ impl Timing {
 
     fn print(&self, side: &str, flops: u64, peak: f64) {
         let (p50, p99) = (self.percentile(0.5), self.percentile(0.99));
-        let max = self.secs[self.secs.len() - 1];
+        let (p999, max) = (self.percentile(0.999), self.secs[self.secs.len() - 1]);
         let gflops = flops as f64 / p50 / 1e9;
         println!(
-            "  {side:<7} {:>6} calls  p50 {:8.1} us  p99 {:8.1} us  max {:8.1} us  \
-             (max/p50 {:5.2})  {gflops:5.1} GFLOP/s = {:4.1} % of peak  allocations {}",
+            "  {side:<7} {:>6} calls  p50 {:8.1} us  p99 {:8.1} us  p99.9 {:8.1} us  max {:8.1} us  \
+             (max/p50 {:5.2})  {gflops:5.1} GFLOP/s = {:4.1} % of peak  allocations {}  \
+             minor faults {}",
             self.secs.len(),
             p50 * 1e6,
             p99 * 1e6,
+            p999 * 1e6,
             max * 1e6,
             max / p50,
             100.0 * gflops / peak,
-            self.allocations
+            self.allocations,
+            self.faults.map_or("?".into(), |f| f.to_string())
         );
         if let Some(cpu) = self.cpu {
             println!(
