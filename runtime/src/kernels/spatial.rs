@@ -44,13 +44,15 @@ pub fn spatial_softmax(out: &mut [f32], maps: &mut [f32], channels: usize, side:
     let n = side * side;
     for (c, map) in maps[..channels * n].chunks_exact_mut(n).enumerate() {
         softmax_in_place(map, n);
+        // E[x] = Σ_col x(col) · (column sum), E[y] = Σ_row y(row) · (row sum): one coordinate
+        // (a division) per column and per row, not two per pixel
         let (mut ex, mut ey) = (0.0, 0.0);
-        for (r, row) in map.chunks_exact(side).enumerate() {
-            let y = grid_coord(r, side);
-            for (col, &p) in row.iter().enumerate() {
-                ex += p * grid_coord(col, side);
-                ey += p * y;
-            }
+        for i in 0..side {
+            let column: f32 = map[i..].iter().step_by(side).sum();
+            let row: f32 = map[i * side..(i + 1) * side].iter().sum();
+            let g = grid_coord(i, side);
+            ex += g * column;
+            ey += g * row;
         }
         out[2 * c] = ex;
         out[2 * c + 1] = ey;
