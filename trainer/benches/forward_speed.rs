@@ -46,14 +46,15 @@ const INSTRUCTION: &str = "move left the soap";
 /// Latencies of `calls` runs of `f` (seconds, sorted) and the allocations they made.
 fn time_calls(calls: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<Timing> {
     f()?; // warm-up outside the timed calls
-    let mut secs = Vec::with_capacity(calls);
+          // filled now, so its pages are not first touched (page faults) inside the timed loop
+    let mut secs = vec![0.0; calls];
     let cpu_start = process_cpu_ns();
     let faults_start = minor_faults();
     let before = ALLOCATIONS.load(Ordering::Relaxed);
-    for _ in 0..calls {
+    for sec in secs.iter_mut() {
         let start = Instant::now();
         f()?;
-        secs.push(start.elapsed().as_secs_f64());
+        *sec = start.elapsed().as_secs_f64();
     }
     let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
     let faults = minor_faults()
