@@ -38,7 +38,7 @@ pub fn conv2d_scratch(dims: &ConvDims) -> usize {
     dims.patch() * dims.out_side() * dims.out_side() + dims.channels * s * s * ps * ps
 }
 
-/// `dst = src` as 16-value block moves and a short tail: rows here are 4-64 values, where the
+/// `dst = src` as 16-value block moves and a short tail: im2col rows are 4-32 values, where the
 /// `memcpy` call that `copy_from_slice` becomes costs more than the copy.
 #[inline(always)]
 fn copy_row(dst: &mut [f32], src: &[f32]) {
