@@ -46,7 +46,8 @@ const INSTRUCTION: &str = "move left the soap";
 /// Latencies of `calls` runs of `f` (seconds, sorted) and the allocations they made.
 fn time_calls(calls: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<Timing> {
     f()?; // warm-up outside the timed calls
-          // filled now, so its pages are not first touched (page faults) inside the timed loop
+
+    // Filled now, so its pages are not first touched (page faults) inside the timed loop.
     let mut secs = vec![0.0; calls];
     let cpu_start = process_cpu_ns();
     let faults_start = minor_faults();
