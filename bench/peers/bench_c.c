@@ -9,10 +9,14 @@
  * the tail is made of: the same percentiles (and p99.9) of each call's wall time and of its
  * on-CPU time (CLOCK_THREAD_CPUTIME_ID: the time this thread ran, so preemption by other
  * processes is left out), the minor / major page faults and the voluntary / involuntary context
- * switches of the (single-threaded) process during the timed calls (getrusage), and how many slow calls (wall > 1.5 x p50) were
- * also slow on the CPU.
+ * switches of the (single-threaded) process during the timed calls (getrusage), how many slow calls (wall > 1.5 x p50) were
+ * also slow on the CPU, and the host's steal on this CPU during the timed calls (/proc/stat: the
+ * time a virtual machine's CPU waited for the host) beside the calls' wall time above p50.
+ * Real-time scheduling (`chrt -f 50`) keeps the guest's other processes off the core; steal is
+ * what is left.
  */
-#define _DEFAULT_SOURCE
+#define _GNU_SOURCE
+#include <sched.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -40,6 +44,26 @@ static double clock_us(clockid_t id) {
 static double now_us(void) { return clock_us(CLOCK_MONOTONIC); }
 
 static double cpu_us(void) { return clock_us(CLOCK_THREAD_CPUTIME_ID); }
+
+/* Steal of CPU `cpu` so far, in USER_HZ ticks (100 per second on every Linux ABI), from the
+ * eighth number of its /proc/stat line; -1 where that cannot be read. */
+static long long steal_ticks(int cpu) {
+    FILE *f = fopen("/proc/stat", "r");
+    if (!f) return -1;
+    char line[512], want[16];
+    snprintf(want, sizeof want, "cpu%d ", cpu);
+    long long v[8], out = -1;
+    while (fgets(line, sizeof line, f)) {
+        if (strncmp(line, want, strlen(want)) == 0 &&
+            sscanf(line + strlen(want), "%lld %lld %lld %lld %lld %lld %lld %lld", &v[0], &v[1],
+                   &v[2], &v[3], &v[4], &v[5], &v[6], &v[7]) == 8) {
+            out = v[7];
+            break;
+        }
+    }
+    fclose(f);
+    return out;
+}
 
 static int cmp_double(const void *a, const void *b) {
     double x = *(const double *)a, y = *(const double *)b;
@@ -140,6 +164,8 @@ int main(int argc, char **argv) {
     for (int i = 0; i < WARMUP; i++)
         if ((r = call(&b, &check)) != MMVAE_RESULT_OK) return fail("warm-up call", r);
     struct rusage before, after;
+    int on_cpu = sched_getcpu();
+    long long steal0 = steal_ticks(on_cpu);
     getrusage(RUSAGE_SELF, &before);
     for (long i = 0; i < calls; i++) {
         double t0 = now_us(), c0 = cpu_us();
@@ -150,6 +176,7 @@ int main(int argc, char **argv) {
         sum += check;
     }
     getrusage(RUSAGE_SELF, &after);
+    long long steal1 = steal_ticks(on_cpu);
     memcpy(wall, lat, (size_t)calls * sizeof(double));
     qsort(lat, (size_t)calls, sizeof(double), cmp_double);
     printf("c-abi %s p50_us=%.1f p99_us=%.1f max_us=%.1f calls=%ld checksum=%.6g\n",
@@ -162,7 +189,9 @@ int main(int argc, char **argv) {
     qsort(cpu_sorted, (size_t)calls, sizeof(double), cmp_double);
     double wall_p50 = lat[calls / 2], cpu_p50 = cpu_sorted[calls / 2];
     long slow = 0, slow_on_cpu = 0;
+    double excess_us = 0.0;
     for (long i = 0; i < calls; i++) {
+        if (wall[i] > wall_p50) excess_us += wall[i] - wall_p50;
         if (wall[i] > 1.5 * wall_p50) {
             slow++;
             slow_on_cpu += cpu[i] > 1.5 * cpu_p50;
@@ -176,6 +205,10 @@ int main(int argc, char **argv) {
            after.ru_minflt - before.ru_minflt, after.ru_majflt - before.ru_majflt,
            after.ru_nvcsw - before.ru_nvcsw, after.ru_nivcsw - before.ru_nivcsw, slow,
            slow_on_cpu);
+    if (steal0 >= 0 && steal1 >= 0)
+        printf("  host steal on cpu%d during the timed calls: %.0f ms; the calls' wall time above "
+               "p50: %.0f ms\n",
+               on_cpu, (double)(steal1 - steal0) * 10.0, excess_us / 1000.0);
     free(cpu_sorted);
     free(wall);
     free(cpu);

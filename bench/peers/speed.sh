@@ -5,6 +5,9 @@
 # Prints each figure's line after the `uptime` it ran under (the machine is shared).
 #   bench/peers/speed.sh            CALLS=10000 by default; PEERS_VENV=DIR reuses a venv;
 #                                   TORCH_VENV=DIR (a venv with torch) adds PyTorch eager
+#                                   RT=1 (root): the core-1 runs under real-time scheduling
+#                                   (SCHED_FIFO 50, RT throttling off meanwhile), so no other
+#                                   process of the machine preempts them; the host still can
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/../.." && pwd)
@@ -27,6 +30,14 @@ lib=$target/release
 cc -std=c11 -O2 -Wall -Wextra -Werror -pedantic -Iinclude "$here/bench_c.c" \
   -L"$lib" -Wl,-rpath,"$lib" -lmmvae -lm -o "$work/bench_c"
 
+pin=(taskset -c 1)
+if [ "${RT:-0}" = 1 ]; then
+  throttle=$(cat /proc/sys/kernel/sched_rt_runtime_us)
+  echo -1 > /proc/sys/kernel/sched_rt_runtime_us
+  trap 'echo "$throttle" > /proc/sys/kernel/sched_rt_runtime_us; rm -rf "$work"' EXIT
+  pin=(chrt -f 50 taskset -c 1)
+fi
+
 models=()
 for config in cpu-small paper; do
   "$target/debug/examples/synth_model" "$here/configs/$config.json" 1 "$work/$config.safetensors"
@@ -42,12 +53,13 @@ for m in "${models[@]}"; do
 done
 cd "$here"
 echo "uptime: $(uptime)"
-taskset -c 1 "$venv/bin/python" speed.py --lib "$lib/libmmvae.so" --threads 1 --calls "$calls" "${models[@]}"
+"${pin[@]}" "$venv/bin/python" speed.py --lib "$lib/libmmvae.so" --threads 1 --calls "$calls" "${models[@]}"
 echo "uptime: $(uptime)"
 taskset -c 0,1 "$venv/bin/python" speed.py --lib "$lib/libmmvae.so" --threads 2 --calls "$calls" "${models[@]}"
 echo "uptime: $(uptime)"
 if [ -n "${TORCH_VENV:-}" ]; then
-  taskset -c 1 "$TORCH_VENV/bin/python" torch_peer.py speed --threads 1 --calls "$calls" "${models[@]}"
+  "${pin[@]}" "$TORCH_VENV/bin/python" torch_peer.py speed --threads 1 --calls "$calls" \
+    --lib "$lib/libmmvae.so" "${models[@]}"
   echo "uptime: $(uptime)"
   taskset -c 0,1 "$TORCH_VENV/bin/python" torch_peer.py speed --threads 2 --calls "$calls" "${models[@]}"
   echo "uptime: $(uptime)"

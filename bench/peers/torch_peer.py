@@ -4,7 +4,7 @@ layers (nn.Conv2d, nn.TransformerEncoderLayer / nn.TransformerDecoderLayer with 
 masks, nn.Linear), compared with ONNX Runtime and our runtime, and timed.
 
   torch_peer.py parity --lib libmmvae.so [--inputs 100] MODEL...
-  torch_peer.py speed --threads N [--calls 10000] MODEL...
+  torch_peer.py speed --threads N [--calls 10000] [--lib libmmvae.so] MODEL...
 """
 
 import argparse
@@ -15,7 +15,8 @@ from torch import nn
 
 import onnx_export
 import parity
-from speed import latency
+from mmvae_ctypes import Library, Session
+from speed import latencies, report
 
 
 def load_linear(layer, t, prefix):
@@ -222,20 +223,37 @@ def run_parity(args):
 
 
 def run_speed(args):
+    """torch's latency per model and path; with --lib and one thread, our runtime (ctypes)
+    takes turns with torch call by call, as speed.py does with ONNX Runtime."""
     torch.set_num_threads(args.threads)
+    lib = Library(args.lib) if args.lib and args.threads == 1 else None
     rng = np.random.default_rng(7)
     for path in args.models:
         tm = TorchModel(path)
         name = path.rsplit("/", 1)[-1].removesuffix(".safetensors")
-        image = torch.from_numpy(rng.integers(0, 256, (64, 64, 3), np.uint8))
-        tokens = torch.tensor([1, 2])
-        with torch.inference_mode():
-            traj = tm.generate(image, tokens)[0]
-            calls = {"generate": lambda: tm.generate(image, tokens), "caption": lambda: tm.caption(traj, image)}
-            for p, fn in calls.items():
-                p50, p99, mx = latency(fn, args.calls)
-                print(f"torch-{args.threads}t {p} {name} p50_us={p50:.1f} p99_us={p99:.1f} "
-                      f"max_us={mx:.1f} calls={args.calls}", flush=True)
+        image_np = rng.integers(0, 256, (64, 64, 3), np.uint8)
+        tokens_np = np.array([1, 2], np.int64)
+        image, tokens = torch.from_numpy(image_np), torch.from_numpy(tokens_np)
+        ours = Session(lib, path) if lib else None
+        try:
+            with torch.inference_mode():
+                traj = tm.generate(image, tokens)[0]
+                traj_np = traj.numpy().copy()
+                runs = {
+                    "generate": (lambda: tm.generate(image, tokens),
+                                 lambda: ours.generate(image_np, tokens_np)),
+                    "caption": (lambda: tm.caption(traj, image),
+                                lambda: ours.caption(traj_np, image_np)),
+                }
+                for p, (call_torch, call_ours) in runs.items():
+                    fns = {f"torch-{args.threads}t": call_torch}
+                    if ours:
+                        fns["ours-ctypes-1t"] = call_ours
+                    for impl, stats in latencies(fns, args.calls).items():
+                        report(impl, p, name, args.calls, stats, args.threads)
+        finally:
+            if ours:
+                ours.close()
 
 
 def main():
@@ -248,6 +266,7 @@ def main():
     p.add_argument("models", nargs="+")
     s = sub.add_parser("speed")
     s.add_argument("--threads", type=int, required=True)
+    s.add_argument("--lib", help="libmmvae.so: with --threads 1, time our runtime in turns with torch")
     s.add_argument("--calls", type=int, default=10000)
     s.add_argument("models", nargs="+")
     args = ap.parse_args()

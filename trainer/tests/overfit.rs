@@ -11,9 +11,10 @@ use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::data::{split, trajectory_error};
 use mmvae_trainer::train::{start, EpochMetrics};
 
-/// The tiny config, or a wider one (16-channel convolutions, latent 16, d_model 32).
-fn config(mixing: &str, wide: bool) -> RunConfig {
-    let mut t = common::tiny_toml(mixing, true, "spatial_softmax", "");
+/// The tiny config with image head `head`, or a wider one (16-channel convolutions, latent 16,
+/// d_model 32).
+fn config(mixing: &str, wide: bool, head: &str) -> RunConfig {
+    let mut t = common::tiny_toml(mixing, true, head, "");
     if wide {
         for (a, b) in [
             ("latent_dim = 8", "latent_dim = 16"),
@@ -83,7 +84,7 @@ fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<
 
 /// Short run: the error must fall well below where it started.
 fn learns(mixing: &str) {
-    let errs = overfit(config(mixing, false), 1e-2, 40, 0.0);
+    let errs = overfit(config(mixing, false, "spatial_softmax"), 1e-2, 40, 0.0);
     let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(
         best < 0.7 * errs[0] && best < 0.085,
@@ -116,11 +117,14 @@ fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
 
 /// Long run: under 1 cm within `MAX_EPOCHS` (default 1000) epochs; `BETA` and `LR` override
 /// the KL weight (default 0.3: at beta = 1, MVAE stayed at 1.5-1.8 cm for 600 epochs) and the
-/// learning rate (default 3e-3); `RESCALE=true` turns on `rescale_image`.
+/// learning rate (default 3e-3); `RESCALE=true` turns on `rescale_image`; `HEAD` picks the
+/// image head (default `spatial_softmax`; `flatten` as cpu-small); `CEILING` sets
+/// `logvar_ceiling` (default none).
 fn overfits(mixing: &str) {
-    let mut run = config(mixing, true);
+    let mut run = config(mixing, true, &env_or("HEAD", "spatial_softmax".to_string()));
     run.train.beta = env_or("BETA", 0.3);
     run.train.rescale_image = env_or("RESCALE", false);
+    run.train.logvar_ceiling = std::env::var("CEILING").ok().and_then(|v| v.parse().ok());
     let errs = overfit(run, env_or("LR", 3e-3), env_or("MAX_EPOCHS", 1000), 0.01);
     assert!(
         errs[errs.len() - 1] < 0.01,
