@@ -1,5 +1,6 @@
 //! Training throughput (samples/s) of each mixing method at the `cpu-small` and `paper` sizes,
-//! on synthetic 64x64 images with 100-step trajectories. Timed over BENCH_STEPS optimiser steps
+//! on synthetic 64x64 images (trajectories stored with a 100-step cap; the model trains at its
+//! `max_len`, the longest synthetic demonstration: 8 steps). Timed over BENCH_STEPS optimiser steps
 //! (default 3) of BENCH_BATCH samples (default 32) after one warm-up step; BENCH_PRESETS picks
 //! presets (default "cpu-small,paper").
 
