@@ -87,35 +87,50 @@ class SeqDecoder(nn.Module):
         return self.output(x[0])
 
 
+def conv(t, prefix, inp, s, transposed=False):
+    """The file's convolution `prefix` (spec `s`: out, kernel, stride, padding) as a torch layer."""
+    kind = nn.ConvTranspose2d if transposed else nn.Conv2d
+    layer = kind(inp, s["out"], s["kernel"], s["stride"], s["padding"])
+    load_linear(layer, t, prefix)
+    return layer
+
+
+def unit_chw(images):
+    """(b, s, s, 3) pixel values 0..255 -> (b, 3, s, s) in [0, 1] (image.rs `to_chw_unit`)."""
+    return images.permute(0, 3, 1, 2) * (1.0 / 255.0)
+
+
+def spatial_softmax(x):
+    """(b, c, h, w) -> (b, 2c): expected x, y of each channel's softmax map, x0, y0, x1, ..."""
+    b, c, side, _ = x.shape
+    p = torch.softmax(x.flatten(2), -1).reshape(b, c, side, side)
+    g = torch.from_numpy(onnx_export.grid(side)).to(x.dtype)
+    return torch.stack([(p * g[None, None, None, :]).sum((2, 3)),
+                        (p * g[None, None, :, None]).sum((2, 3))], 2).reshape(b, 2 * c)
+
+
 class ImageEncoder(nn.Module):
-    def __init__(self, c, t):
+    """Batched (b, s, s, 3) pixels -> (mean, logvar); layers from `make_conv(prefix, inp, spec)`
+    and `make_linear(prefix)`, so torch_train.py can track which parameter holds which name."""
+
+    def __init__(self, c, make_conv, make_linear):
         super().__init__()
         self.c, convs, ch = c, [], c["channels"] + (2 if c["coord_conv"] else 0)
         for i, s in enumerate(c["enc_convs"]):
-            conv = nn.Conv2d(ch, s["out"], s["kernel"], s["stride"], s["padding"])
-            load_linear(conv, t, f"img_enc.convs.{i}")
-            convs.append(conv)
+            convs.append(make_conv(f"img_enc.convs.{i}", ch, s))
             ch = s["out"]
         self.convs = nn.ModuleList(convs)
-        self.fc, self.mu, self.logvar = (linear(t, f"img_enc.{p}") for p in ("fc", "mu", "logvar"))
-        g = torch.linspace(-1, 1, c["size"])
-        self.coords = torch.stack(torch.meshgrid(g, g, indexing="xy"))  # x along columns, y rows
+        self.fc, self.mu, self.logvar = (make_linear(f"img_enc.{p}") for p in ("fc", "mu", "logvar"))
+        g = torch.from_numpy(onnx_export.grid(c["size"]))
+        self.register_buffer("coords", torch.stack(torch.meshgrid(g, g, indexing="xy"))[None])
 
-    def forward(self, pixels):
-        x = pixels.permute(2, 0, 1).float() / 255
+    def forward(self, images):
+        x = unit_chw(images)
         if self.c["coord_conv"]:
-            x = torch.cat([x, self.coords])
-        x = x[None]
-        for conv in self.convs:
-            x = torch.relu(conv(x))
-        if self.c["enc_head"] == "flatten":
-            feats = x.reshape(1, -1)
-        else:
-            side = x.shape[-1]
-            p = torch.softmax(x[0].reshape(x.shape[1], -1), -1).reshape(-1, side, side)
-            g = torch.linspace(-1, 1, side)
-            feats = torch.stack([(p * g[None, None, :]).sum((1, 2)),
-                                 (p * g[None, :, None]).sum((1, 2))], 1).reshape(1, -1)
+            x = torch.cat([x, self.coords.expand(x.shape[0], -1, -1, -1)], 1)
+        for layer in self.convs:
+            x = torch.relu(layer(x))
+        feats = x.flatten(1) if self.c["enc_head"] == "flatten" else spatial_softmax(x)
         h = torch.relu(self.fc(feats))
         return self.mu(h), self.logvar(h)
 
@@ -149,7 +164,8 @@ class TorchModel(nn.Module):
         self.cfg = cfg
         with torch.no_grad():
             if cfg.get("image"):
-                self.img = ImageEncoder(cfg["image"], t)
+                self.img = ImageEncoder(cfg["image"], lambda p, i, s: conv(t, p, i, s),
+                                        lambda p: linear(t, p))
             if cfg.get("trajectory"):
                 c = cfg["trajectory"]
                 self.traj_in = linear(t, "traj_enc.input")
@@ -164,7 +180,7 @@ class TorchModel(nn.Module):
     def posterior(self, image=None, traj=None, tokens=None):
         experts = []
         if image is not None and self.cfg.get("image"):
-            experts.append(self.img(image))
+            experts.append(self.img(image[None]))
         if traj is not None:
             experts.append(self.traj_enc(self.traj_in((traj - self.mean) / self.std), traj.shape[0]))
         if tokens is not None and self.cfg.get("language"):

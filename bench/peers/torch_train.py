@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 import onnx_export
-from torch_peer import linear, load_linear, transformer_layer
+from torch_peer import ImageEncoder, conv, linear, transformer_layer, unit_chw
 
 CONFIGS = Path(__file__).resolve().parents[2] / "trainer" / "configs"
 LOG_SIGMA_FLOOR = -6.0  # loss.rs
@@ -52,11 +52,8 @@ class Loader:
     def linear(self, prefix):
         return self.track(prefix, linear(self.t, prefix))
 
-    def conv(self, prefix, inp, s, transposed):
-        kind = nn.ConvTranspose2d if transposed else nn.Conv2d
-        layer = kind(inp, s["out"], s["kernel"], s["stride"], s["padding"])
-        load_linear(layer, self.t, prefix)
-        return self.track(prefix, layer)
+    def conv(self, prefix, inp, s, transposed=False):
+        return self.track(prefix, conv(self.t, prefix, inp, s, transposed))
 
     def embedding(self, name):
         layer = nn.Embedding.from_pretrained(self.t[name].clone(), freeze=False)
@@ -77,43 +74,6 @@ class Loader:
         for n in ("linear1", "linear2") + norms:
             self.track(f"{prefix}.{n}", getattr(layer, n))
         return layer
-
-
-def unit_chw(images):
-    """(b, s, s, 3) pixel values 0..255 -> (b, 3, s, s) in [0, 1] (image.rs `to_chw_unit`)."""
-    return images.permute(0, 3, 1, 2) * (1.0 / 255.0)
-
-
-class ImageEncoder(nn.Module):
-    def __init__(self, c, ld):
-        super().__init__()
-        self.c, convs, ch = c, [], c["channels"] + (2 if c["coord_conv"] else 0)
-        for i, s in enumerate(c["enc_convs"]):
-            convs.append(ld.conv(f"img_enc.convs.{i}", ch, s, False))
-            ch = s["out"]
-        self.convs = nn.ModuleList(convs)
-        self.fc, self.mu, self.logvar = (ld.linear(f"img_enc.{p}") for p in ("fc", "mu", "logvar"))
-        g = torch.from_numpy(onnx_export.grid(c["size"]))
-        self.register_buffer("coords", torch.stack(torch.meshgrid(g, g, indexing="xy"))[None])
-
-    def forward(self, images):
-        x = unit_chw(images)
-        if self.c["coord_conv"]:
-            x = torch.cat([x, self.coords.expand(x.shape[0], -1, -1, -1)], 1)
-        for conv in self.convs:
-            x = torch.relu(conv(x))
-        feats = x.flatten(1) if self.c["enc_head"] == "flatten" else spatial_softmax(x)
-        h = torch.relu(self.fc(feats))
-        return self.mu(h), self.logvar(h)
-
-
-def spatial_softmax(x):
-    """(b, c, h, w) -> (b, 2c): expected x, y of each channel's softmax map, x0, y0, x1, ..."""
-    b, c, side, _ = x.shape
-    p = torch.softmax(x.flatten(2), -1).reshape(b, c, side, side)
-    g = torch.from_numpy(onnx_export.grid(side)).to(x.dtype)
-    return torch.stack([(p * g[None, None, None, :]).sum((2, 3)),
-                        (p * g[None, None, :, None]).sum((2, 3))], 2).reshape(b, 2 * c)
 
 
 class ImageDecoder(nn.Module):
@@ -185,7 +145,7 @@ class TrainModel(nn.Module):
         with torch.no_grad():
             self.modalities = [m for m in ("image", "trajectory", "language") if cfg.get(m)]
             if cfg.get("image"):
-                self.img_enc, self.img_dec = ImageEncoder(cfg["image"], ld), ImageDecoder(cfg["image"], ld)
+                self.img_enc, self.img_dec = ImageEncoder(cfg["image"], ld.conv, ld.linear), ImageDecoder(cfg["image"], ld)
             if cfg.get("trajectory"):
                 c = cfg["trajectory"]
                 self.traj_enc, self.traj_dec = SeqEncoder(c, "traj_enc", ld, False), SeqDecoder(c, "traj_dec", ld)
