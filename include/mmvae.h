@@ -132,11 +132,12 @@ typedef struct mmvae_model_info {
 } mmvae_model_info;
 
 /**
- * Options for `mmvae_session_generate`. Pass NULL for the defaults (posterior mean).
+ * Options for `mmvae_session_generate`. Pass NULL for the defaults (the joint's point estimate:
+ * the posterior mean for MVAE, the most probable component mean for the mixtures).
  */
 typedef struct mmvae_generate_options {
   /**
-   * Non-zero: sample the latent with `seed` instead of using the posterior mean.
+   * Non-zero: sample the latent with `seed` instead of using the point estimate.
    */
   uint8_t sample;
   /**

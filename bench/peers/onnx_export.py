@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Build ONNX graphs (opset 17, standard operators only) of a model file's inference paths.
 
-`generate`: image (u8 HWC) + instruction tokens -> trajectory, and the joint posterior's mean
+`generate`: image (u8 HWC) + instruction tokens -> trajectory, and the joint's point estimate
 and variance. `caption`: trajectory + image -> logits, argmax words, and the joint posterior.
 The weights are read from the .safetensors file with numpy alone (no torch), and the graphs
 follow docs/model-format.md step by step, so ONNX Runtime is an implementation of that page
@@ -261,9 +261,10 @@ def product_of_experts(g, experts, prior):
 
 
 def joint(g, mixing, experts):
-    """(mean, var) (1, Z) of the joint posterior: the moments of the uniform mixture."""
+    """(mean, var) (1, Z) of the joint's point estimate: the PoE for mvae; for the mixtures the
+    component c* = argmax_c log Σ_k N(mu_c; mu_k, var_k) (docs/model-format.md)."""
     if mixing == "mvae":
-        comps = [product_of_experts(g, experts, prior=True)]
+        return product_of_experts(g, experts, prior=True)
     elif mixing == "mmvae":
         comps = [product_of_experts(g, [e], prior=False) for e in experts]
     elif mixing == "mopoe":
@@ -272,10 +273,16 @@ def joint(g, mixing, experts):
         comps = [product_of_experts(g, sub, prior=False) for sub in subsets]
     else:
         raise ValueError(f"unknown mixing {mixing!r}")
-    w = g.const(np.array(1.0 / len(comps), np.float32))
-    mean = g.op("Sum", *[g.op("Mul", w, mu) for mu, _ in comps])
-    second = g.op("Sum", *[g.op("Mul", w, g.op("Add", v, g.op("Mul", mu, mu))) for mu, v in comps])
-    return mean, g.op("Sub", second, g.op("Mul", mean, mean))
+    mus = g.op("Concat", *[mu for mu, _ in comps], axis=0)  # (k, Z)
+    vs = g.op("Concat", *[v for _, v in comps], axis=0)
+    diff = g.op("Sub", g.op("Unsqueeze", mus, g.const(np.array([1], np.int64))),
+                g.op("Unsqueeze", mus, g.const(np.array([0], np.int64))))  # (c, k, Z)
+    terms = g.op("Add", g.op("Div", g.op("Mul", diff, diff), vs), g.op("Log", vs))
+    log_n = g.op("Mul", g.const(np.array(-0.5, np.float32)),
+                 g.op("ReduceSum", terms, g.const(np.array([2], np.int64)), keepdims=0))  # (c, k)
+    log_p = g.op("ReduceLogSumExp", log_n, axes=[1], keepdims=0)  # (c,)
+    best = g.op("ArgMax", log_p, axis=0, keepdims=1)  # (1,): the first on a tie
+    return g.op("Gather", mus, best, axis=0), g.op("Gather", vs, best, axis=0)
 
 
 # --- the two graphs -----------------------------------------------------------------------

@@ -136,22 +136,26 @@ class ImageEncoder(nn.Module):
 
 
 def joint(mixing, experts):
-    """(mean, var) of the joint posterior: the moments of the uniform mixture of components."""
+    """(mean, var) (B, Z) of the joint's point estimate: the PoE for mvae; for the mixtures the
+    component c* = argmax_c log Σ_k N(mu_c; mu_k, var_k) (docs/model-format.md)."""
     def poe(sub, prior):
         precision = sum(torch.exp(-lv) for _, lv in sub) + (1.0 if prior else 0.0)
         var = 1 / precision
         return var * sum(mu * torch.exp(-lv) for mu, lv in sub), var
 
     if mixing == "mvae":
-        comps = [poe(experts, True)]
+        return poe(experts, True)
     elif mixing == "mmvae":
         comps = [poe([e], False) for e in experts]
     else:
         n = len(experts)
         comps = [poe([e for i, e in enumerate(experts) if s >> i & 1], False) for s in range(1, 1 << n)]
-    mean = sum(mu for mu, _ in comps) / len(comps)
-    second = sum(v + mu * mu for mu, v in comps) / len(comps)
-    return mean, second - mean * mean
+    mus, vs = (torch.stack([c[i] for c in comps], 1) for i in (0, 1))  # (B, k, Z)
+    diff = mus[:, :, None] - mus[:, None]  # (B, c, k, Z)
+    log_n = -0.5 * (diff * diff / vs[:, None] + vs[:, None].log()).sum(-1)
+    best = torch.logsumexp(log_n, 2).argmax(1)  # the first on a tie
+    idx = best[:, None, None].expand(-1, 1, mus.shape[2])
+    return mus.gather(1, idx)[:, 0], vs.gather(1, idx)[:, 0]
 
 
 class TorchModel(nn.Module):

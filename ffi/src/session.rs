@@ -18,11 +18,12 @@ pub struct mmvae_session {
     session: Session,
 }
 
-/// Options for `mmvae_session_generate`. Pass NULL for the defaults (posterior mean).
+/// Options for `mmvae_session_generate`. Pass NULL for the defaults (the joint's point estimate:
+/// the posterior mean for MVAE, the most probable component mean for the mixtures).
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy)]
 pub struct mmvae_generate_options {
-    /// Non-zero: sample the latent with `seed` instead of using the posterior mean.
+    /// Non-zero: sample the latent with `seed` instead of using the point estimate.
     pub sample: u8,
     /// Seed of the sampled latent; the same seed gives the same trajectory.
     pub seed: u64,

@@ -1,7 +1,7 @@
 //! The joint posterior from the unimodal experts: PoE (mvae), MoE (mmvae), MoPoE (mopoe).
 //!
 //! Every joint is a list of diagonal Gaussian components with uniform weights (one component
-//! for mvae). Its mean and variance are the mixture's moments (`Σ w mu`, `Σ w (var + mu²) − mean²`);
+//! for mvae). Its point estimate is its most probable component mean (docs/model-format.md);
 //! a sample picks a component uniformly, then draws `mu + sqrt(var) · ε`.
 
 use crate::config::Mixing;
@@ -69,26 +69,30 @@ pub fn components(
     k
 }
 
-/// `mean`, `var (z,)` = the moments of the uniform mixture of `k` components.
-pub fn mixture_moments(
-    mean: &mut [f32],
-    var: &mut [f32],
-    comp_mu: &[f32],
-    comp_var: &[f32],
-    k: usize,
-    z: usize,
-) {
-    let w = 1.0 / k as f32;
-    for j in 0..z {
-        let (mut m, mut second) = (0.0, 0.0);
-        for c in 0..k {
-            let (mu, v) = (comp_mu[c * z + j], comp_var[c * z + j]);
-            m += w * mu;
-            second += w * (v + mu * mu);
+/// Index of the component whose mean is the mixture's most probable point: the argmax over c of
+/// `log Σ_d N(mu_c; mu_d, var_d)` (the uniform weights and 2π are common to all and drop out);
+/// ties go to the first. The mixture's mean can lie between components, where none has mass: an
+/// instruction's expert, which knows no position, would drag the image expert's mean halfway to
+/// its own.
+pub fn mode_component(comp_mu: &[f32], comp_var: &[f32], k: usize, z: usize) -> usize {
+    let (mut best, mut best_lp) = (0, f32::NEG_INFINITY);
+    for c in 0..k.min(MAX_COMPONENTS) {
+        let x = &comp_mu[c * z..][..z];
+        let mut log_n = [0.0f32; MAX_COMPONENTS];
+        for (d, l) in log_n[..k].iter_mut().enumerate() {
+            let (mu, var) = (&comp_mu[d * z..][..z], &comp_var[d * z..][..z]);
+            *l = -0.5
+                * (0..z)
+                    .map(|j| (x[j] - mu[j]) * (x[j] - mu[j]) / var[j] + libm::logf(var[j]))
+                    .sum::<f32>();
         }
-        mean[j] = m;
-        var[j] = second - m * m;
+        let top = log_n[..k].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let lp = top + libm::logf(log_n[..k].iter().map(|&l| libm::expf(l - top)).sum());
+        if lp > best_lp {
+            (best, best_lp) = (c, lp);
+        }
     }
+    best
 }
 
 /// `out (z,)` = a draw from the uniform mixture: component uniformly, then `mu + sqrt(var) · ε`.
@@ -149,10 +153,33 @@ mod tests {
     }
 
     #[test]
-    fn mixture_moments_match_the_closed_form() {
-        // Two components N(1, 1) and N(3, 4): mean 2, variance (2 + 13) / 2 - 4 = 3.5.
-        let (mut mean, mut var) = ([0.0], [0.0]);
-        mixture_moments(&mut mean, &mut var, &[1.0, 3.0], &[1.0, 4.0], 2, 1);
-        assert_eq!((mean[0], var[0]), (2.0, 3.5));
+    fn the_mode_is_the_sharp_component_not_the_mean_between() {
+        // N(0, 0.01) and N(10, 100): the mixture's mean is 5, where neither has mass; the
+        // density at 0 is about 0.5 · 4.0, at 10 about 0.5 · 0.04.
+        assert_eq!(mode_component(&[0.0, 10.0], &[0.01, 100.0], 2, 1), 0);
+        assert_eq!(mode_component(&[10.0, 0.0], &[100.0, 0.01], 2, 1), 1);
+        // Equal components: the first.
+        assert_eq!(mode_component(&[1.0, 1.0], &[1.0, 1.0], 2, 1), 0);
+    }
+
+    #[test]
+    fn the_mode_weighs_every_component_at_each_candidate() {
+        // Components at 0 (var 1), 0.1 (var 1) and 3 (var 0.8): alone, 3 has the highest peak
+        // (0.8^-1/2 > 1), but at 0 the two near components add up: log p(0) > log p(3).
+        let (mu, var) = ([0.0, 0.1, 3.0], [1.0, 1.0, 0.8]);
+        let log_p = |x: f32| {
+            mu.iter()
+                .zip(var)
+                .map(|(m, v)| (-0.5 * ((x - m) * (x - m) / v + libm::logf(v))).exp())
+                .sum::<f32>()
+                .ln()
+        };
+        assert!(log_p(0.1) > log_p(0.0) && log_p(0.0) > log_p(3.0));
+        assert_eq!(mode_component(&mu, &var, 3, 1), 1);
+    }
+
+    #[test]
+    fn a_single_component_is_its_own_mode() {
+        assert_eq!(mode_component(&[1.0, 2.0], &[0.5, 0.5], 1, 2), 0);
     }
 }

@@ -20,7 +20,8 @@ use crate::Error;
 /// Options of [`Session::generate`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct GenerateOptions {
-    /// `None` (default): decode the posterior mean. `Some(seed)`: decode one seeded sample.
+    /// `None` (default): decode the joint's point estimate (its most probable component mean;
+    /// the posterior mean for mvae). `Some(seed)`: decode one seeded sample.
     pub sample_seed: Option<u64>,
 }
 
@@ -51,7 +52,7 @@ pub struct Session {
     comp_mu: Vec<f32>,       // (7, Z): the joint's components
     comp_var: Vec<f32>,      // (7, Z)
     z: Vec<f32>,             // (Z,): the latent decoded
-    z_var: Vec<f32>,         // (Z,): the joint's variance
+    z_var: Vec<f32>,         // (Z,): the variance of the component decoded
 }
 
 /// Inputs checked against the model: lengths, ranges, finiteness.
@@ -317,18 +318,16 @@ impl Session {
         )
     }
 
-    /// `self.z` = the joint's mean, or a seeded draw from it.
+    /// `self.z`, `self.z_var` = the joint's most probable component (mean, variance), or a
+    /// seeded draw from the joint in `self.z`.
     fn latent(&mut self, k: usize, seed: Option<u64>) {
         let z = self.latent;
         match seed {
-            None => mixing::mixture_moments(
-                &mut self.z,
-                &mut self.z_var,
-                &self.comp_mu,
-                &self.comp_var,
-                k,
-                z,
-            ),
+            None => {
+                let c = mixing::mode_component(&self.comp_mu, &self.comp_var, k, z);
+                self.z.copy_from_slice(&self.comp_mu[c * z..][..z]);
+                self.z_var.copy_from_slice(&self.comp_var[c * z..][..z]);
+            }
             Some(s) => mixing::sample(
                 &mut self.z,
                 &self.comp_mu,
@@ -413,7 +412,8 @@ impl Session {
         ))
     }
 
-    /// Any non-empty subset of modalities -> the joint posterior's mean and variance `(Z,)`.
+    /// Any non-empty subset of modalities -> the joint's point estimate and its component's
+    /// variance `(Z,)` (for mvae: the posterior mean and variance).
     pub fn encode(
         &mut self,
         model: &Model,

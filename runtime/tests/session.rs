@@ -125,7 +125,7 @@ fn one_modality_moe_and_mopoe_agree_and_the_prior_shrinks_the_poe() {
 }
 
 #[test]
-fn mixture_mean_is_the_average_of_expert_means() {
+fn the_mixtures_point_is_its_most_probable_expert_mean() {
     let m = common::model(Mixing::Mmvae, 8);
     let mut s = Session::new(&m).unwrap();
     let (img, traj) = (common::image(), common::trajectory());
@@ -154,12 +154,31 @@ fn mixture_mean_is_the_average_of_expert_means() {
             tokens: None,
         },
     );
-    for j in 0..Z {
-        let mean = 0.5 * (a.0[j] + b.0[j]);
-        let var = 0.5 * (a.1[j] + a.0[j] * a.0[j] + b.1[j] + b.0[j] * b.0[j]) - mean * mean;
-        assert!((both.0[j] - mean).abs() < 1e-6);
-        assert!((both.1[j] - var).abs() < 1e-5 * var.max(1.0));
-    }
+    // The mixture's density at x, in f64 (docs/model-format.md, "Inference semantics").
+    let density = |x: &[f32]| {
+        [&a, &b]
+            .iter()
+            .map(|(mu, var)| {
+                (0..Z)
+                    .map(|j| {
+                        let (d, v) = (f64::from(x[j] - mu[j]), f64::from(var[j]));
+                        -0.5 * (d * d / v + v.ln())
+                    })
+                    .sum::<f64>()
+                    .exp()
+            })
+            .sum::<f64>()
+    };
+    let want = if density(&a.0) >= density(&b.0) {
+        &a
+    } else {
+        &b
+    };
+    assert!(
+        (density(&a.0) / density(&b.0)).ln().abs() > 1e-3,
+        "a near tie proves nothing"
+    );
+    assert_eq!(&both, want);
 }
 
 #[test]

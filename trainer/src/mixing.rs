@@ -1,5 +1,5 @@
 //! Gaussian posteriors and how they combine: product of experts in precision form, the
-//! uniform mixtures of MMVAE and MoPoE, their moment-matched means, KL and log-densities.
+//! uniform mixtures of MMVAE and MoPoE, their point estimates, KL and log-densities.
 
 use candle_core::{Result, Tensor, D};
 
@@ -76,23 +76,26 @@ pub fn product_of_experts(experts: &[&Gaussian], prior: bool) -> Result<Gaussian
     })
 }
 
-/// Moment-matched mean and variance of the uniform mixture of `components`.
-pub fn mixture_moments(components: &[Gaussian]) -> Result<(Tensor, Tensor)> {
-    let mus = Tensor::stack(
-        &components.iter().map(|c| c.mu.clone()).collect::<Vec<_>>(),
-        0,
-    )?;
-    let vars = Tensor::stack(
-        &components
-            .iter()
-            .map(|c| c.var())
-            .collect::<Result<Vec<_>>>()?,
-        0,
-    )?;
-    let mean = mus.mean(0)?;
-    let second = (vars + mus.sqr()?)?.mean(0)?;
-    let var = (second - mean.sqr()?)?;
-    Ok((mean, var))
+/// Per row, the mean and variance of the component whose mean is the mixture's most probable
+/// point, `argmax_c log Σ_k N(mu_c; mu_k, var_k)` (docs/model-format.md, "Inference semantics").
+pub fn mixture_mode(components: &[Gaussian]) -> Result<(Tensor, Tensor)> {
+    let stack = |f: fn(&Gaussian) -> &Tensor| {
+        Tensor::stack(&components.iter().map(f).collect::<Vec<_>>(), 1)
+    };
+    let (mus, logvars) = (stack(|c| &c.mu)?, stack(|c| &c.logvar)?); // (b, k, z)
+    let (b, _, z) = mus.dims3()?;
+    // (b, c, k): log N(mu_c; mu_k, var_k) without the 2π term, which all share.
+    let diff = mus.unsqueeze(2)?.broadcast_sub(&mus.unsqueeze(1)?)?;
+    let log_n = (diff
+        .sqr()?
+        .broadcast_div(&logvars.exp()?.unsqueeze(1)?)?
+        .broadcast_add(&logvars.unsqueeze(1)?)?
+        .sum(3)?
+        * -0.5)?;
+    let best = log_n.log_sum_exp(2)?.argmax_keepdim(1)?; // (b, 1)
+    let idx = best.unsqueeze(2)?.broadcast_as((b, 1, z))?.contiguous()?;
+    let pick = |t: &Tensor| t.gather(&idx, 1)?.squeeze(1);
+    Ok((pick(&mus)?, pick(&logvars)?.exp()?))
 }
 
 /// Every non-empty subset of `n` experts as index lists, in bitmask order (1, 2, 3, ..).

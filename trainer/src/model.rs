@@ -10,7 +10,7 @@ use candle_nn::VarBuilder;
 use mmvae_runtime::{Mixing, Modality, ModelConfig};
 
 use crate::image::{ImageDecoder, ImageEncoder};
-use crate::mixing::{mixture_moments, nonempty_subsets, product_of_experts, Gaussian};
+use crate::mixing::{mixture_mode, nonempty_subsets, product_of_experts, Gaussian};
 use crate::sequence::{SeqDecoder, SeqEncoder};
 
 /// What a forward pass is given; a present field is a present modality.
@@ -141,7 +141,8 @@ impl MultimodalVae {
         Ok(out)
     }
 
-    /// The joint posterior's mean and variance (moment-matched for the mixtures).
+    /// The joint posterior's point estimate and its variance: the PoE's, or the mixture's most
+    /// probable component's.
     pub fn joint(&self, experts: &[Gaussian]) -> candle_core::Result<(Tensor, Tensor)> {
         match self.cfg.mixing {
             Mixing::Mvae => {
@@ -149,7 +150,7 @@ impl MultimodalVae {
                 let q = product_of_experts(&refs, true)?;
                 Ok((q.mu.clone(), q.var()?))
             }
-            Mixing::Mmvae => mixture_moments(experts),
+            Mixing::Mmvae => mixture_mode(experts),
             Mixing::Mopoe => {
                 let comps = nonempty_subsets(experts.len())
                     .iter()
@@ -160,7 +161,7 @@ impl MultimodalVae {
                         )
                     })
                     .collect::<candle_core::Result<Vec<_>>>()?;
-                mixture_moments(&comps)
+                mixture_mode(&comps)
             }
         }
     }

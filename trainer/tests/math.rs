@@ -1,13 +1,17 @@
-//! The maths against closed forms and hand computations: PoE, KL, log-density, mixture moments,
+//! The maths against closed forms and hand computations: PoE, KL, log-density, the mixtures' point,
 //! the sigma-VAE loss and its gradient, the masked cross-entropy, DReG's weights.
 
 use candle_core::{Device, Tensor, Var};
 use mmvae_trainer::loss::{gaussian_recon, token_ce, Recon};
-use mmvae_trainer::mixing::{mixture_moments, product_of_experts, Gaussian};
+use mmvae_trainer::mixing::{mixture_mode, product_of_experts, Gaussian};
 use mmvae_trainer::objective::importance_weights;
 
 fn t1(v: &[f32]) -> Tensor {
     Tensor::from_slice(v, (1, v.len()), &Device::Cpu).unwrap()
+}
+
+fn t(v: &[f32], shape: (usize, usize)) -> Tensor {
+    Tensor::from_slice(v, shape, &Device::Cpu).unwrap()
 }
 
 fn vec(t: &Tensor) -> Vec<f32> {
@@ -95,11 +99,21 @@ fn kl_and_log_density_match_hand_values() {
 }
 
 #[test]
-fn mixture_moments_match_hand_values() {
-    let (mean, var) = mixture_moments(&[gauss(&[1.0], &[1.0]), gauss(&[3.0], &[3.0])]).unwrap();
-    // mean 2; E[z^2] = ((1 + 1) + (3 + 9)) / 2 = 7; var = 7 - 4 = 3
-    close(&vec(&mean), &[2.0], 1e-6);
-    close(&vec(&var), &[3.0], 1e-6);
+fn mixture_mode_picks_per_row_the_most_probable_component_mean() {
+    // Row 0: N(0, 0.01) against N(10, 100): the sharp one (the mixture's mean, 5, has no mass).
+    // Row 1: N(0, 1) against N(0.5, 0.8): the density is 2.00 at 0.5, 1.96 at 0 (up to common
+    // factors): the second.
+    let a = Gaussian {
+        mu: t(&[0.0, 0.0], (2, 1)),
+        logvar: t(&[0.01f32.ln(), 0.0], (2, 1)),
+    };
+    let b = Gaussian {
+        mu: t(&[10.0, 0.5], (2, 1)),
+        logvar: t(&[100f32.ln(), 0.8f32.ln()], (2, 1)),
+    };
+    let (mean, var) = mixture_mode(&[a, b]).unwrap();
+    close(&vec(&mean), &[0.0, 0.5], 1e-6);
+    close(&vec(&var), &[0.01, 0.8], 1e-6);
 }
 
 /// The sigma-VAE loss and d(sum of rows)/d(mean) computed by hand in f64.

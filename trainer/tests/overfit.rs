@@ -61,7 +61,7 @@ fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<
             eprintln!("epoch {}: {:.2} cm", errs.len(), err * 100.0);
         }
     }
-    // The image expert alone (MMVAE's mixture mean also averages in the instruction's expert).
+    // The image expert alone, beside the joint (image + instruction) above.
     let b = data.batch(&all).unwrap();
     let (mean, _) = t.model.encode(b.images.as_ref(), None, None).unwrap();
     let pred = t.model.decode_trajectory(&mean).unwrap();
