@@ -287,8 +287,9 @@ def mvae(model, b, o, experts, noise):
 
 
 def mmvae(model, b, o, experts, noise):
-    """Stratified IWAE over the mixture; DReG as objective.rs: the decoders get w~ d log w, and a
-    hook multiplies the gradient reaching the samples by w~ again (the encoders' w~^2)."""
+    """Stratified IWAE over the mixture, beta tempering log p(z) - log q(z); DReG as objective.rs:
+    the decoders get w~ d log w, and a hook multiplies the gradient reaching the samples by
+    (1 - beta) + beta w~ (the encoders' (1 - beta) w~ + beta w~^2)."""
     nm, k, (n, zdim) = len(experts), o["k"], experts[0][0].shape
     dreg = o["mmvae_objective"] == "dreg"
     z = torch.stack([sample(mu, lv, eps) for (mu, lv), eps in zip(experts, noise, strict=True)])
@@ -299,13 +300,13 @@ def mmvae(model, b, o, experts, noise):
         log_px = log_px - nll * recon_weight(model.cfg, m, o)
     qs = [(mu.detach(), lv.detach()) if dreg else (mu, lv) for mu, lv in experts]
     log_q = torch.logsumexp(torch.stack([log_density(mu, lv, z) for mu, lv in qs]), 0) - math.log(nm)
-    log_w = log_px.reshape(nm, k, n) + log_standard_normal(z) - log_q
+    log_w = log_px.reshape(nm, k, n) + o["beta"] * (log_standard_normal(z) - log_q)
     parts["iwae"] = -(torch.logsumexp(log_w, 1) - math.log(k)).mean()
     if not dreg:
         return parts["iwae"], parts
     w = torch.softmax(log_w, 1).detach()
     if z.requires_grad:
-        z.register_hook(lambda g: g * w[..., None])
+        z.register_hook(lambda g: g * ((1 - o["beta"]) + o["beta"] * w[..., None]))
     return -(w * log_w).sum() / (nm * n), parts
 
 

@@ -38,7 +38,7 @@ pub enum MmvaeObjective {
 #[derive(Debug, Clone, Copy)]
 pub struct ObjectiveConfig {
     pub recon: Recon,
-    /// Weight of the KL term (MVAE, MoPoE).
+    /// Weight of the KL term (MVAE, MoPoE); in MMVAE's log-weights, of `log p(z) - log q(z)`.
     pub beta: f64,
     pub mvae_subsets: MvaeSubsets,
     /// MVAE: every subset reconstructs every modality, so the image-only posterior is trained
@@ -67,7 +67,8 @@ impl Evaluated {
     pub fn gradients(&self) -> anyhow::Result<GradStore> {
         let mut grads = self.loss.backward()?;
         if let Some((leaf, weights, z)) = &self.dreg {
-            // g = dL/dz already holds one factor w~; the encoder path needs w~^2 (DReG).
+            // g = dL/dz already holds one factor w~; the encoder path needs (1 - beta) w~ + beta
+            // w~^2 (DReG, `dreg_surrogate`).
             let g = grads
                 .get(leaf.as_tensor())
                 .context("DReG: the decoders did not reach the latent sample")?
@@ -340,7 +341,9 @@ fn mmvae(
     )?
     .log_sum_exp(0)?;
     let log_q = (log_q - (nm as f64).ln())?;
-    let log_w = ((log_px + log_standard_normal(&z_in)?)? - log_q)?; // (M, K, b)
+    // (M, K, b); beta = 1 is the IWAE bound, beta < 1 tempers the prior and posterior terms as
+    // beta does the KL of MVAE.
+    let log_w = (log_px + ((log_standard_normal(&z_in)? - log_q)? * cfg.beta)?)?;
     let bound = ((log_w.log_sum_exp(1)? - (k as f64).ln())?.mean_all()?).neg()?;
     parts.push(("iwae", bound.clone()));
     if !dreg {
@@ -350,14 +353,19 @@ fn mmvae(
             dreg: None,
         });
     }
-    dreg_surrogate(&log_w, leaf.context("DReG leaf")?, z, parts)
+    dreg_surrogate(&log_w, cfg.beta, leaf.context("DReG leaf")?, z, parts)
 }
 
 /// DReG from log w (M, K, b) computed on the detached `leaf` copy of the samples `z`
 /// (M, K, b, Z): the first pass minimises `-mean_{m,b} sum_k w~ log w` (decoder gradient
-/// `w~ d log w`), the second pushes the leaf's gradient, times w~ again, into the encoders.
+/// `w~ d log w`), the second pushes the leaf's gradient, times `(1 - beta) + beta w~`, into
+/// the encoders. With `log w = f(z) - beta log q(z)`, the score term `-beta sum_k w~ d log q /
+/// d phi` has the same expectation as `-beta sum_k w~ (1 - w~) d log w / dz dz / d phi`
+/// (reparameterisation identity, `d w~_k / d z_k = w~ (1 - w~) d log w_k / d z_k`), so the
+/// encoders' weight is `(1 - beta) w~ + beta w~^2`: Tucker et al.'s `w~^2` at beta = 1.
 fn dreg_surrogate(
     log_w: &Tensor,
+    beta: f64,
     leaf: Var,
     z: Tensor,
     parts: Vec<(&'static str, Tensor)>,
@@ -365,11 +373,11 @@ fn dreg_surrogate(
     let (nm, _, b) = log_w.dims3()?;
     let w = importance_weights(log_w)?;
     let loss = ((&w * log_w)?.sum_all()? * (-1.0 / (nm * b) as f64))?;
-    let w_rows = w.unsqueeze(3)?; // (M, K, b, 1), broadcast over Z
+    let encoder = ((&w * beta)? + (1.0 - beta))?.unsqueeze(3)?; // (M, K, b, 1), broadcast over Z
     Ok(Evaluated {
         loss,
         parts,
-        dreg: Some((leaf, w_rows, z)),
+        dreg: Some((leaf, encoder, z)),
     })
 }
 
@@ -394,41 +402,86 @@ mod tests {
     use candle_core::Device;
 
     /// One expert, K = 3, one row, one latent: z_k = mu + eps_k, log w_k = -(z_k - a)^2.
-    /// DReG: dL/da = -sum w~ d(log w)/da = -2 sum w~ (z - a); dL/dmu = -sum w~^2 d(log w)/dz
-    /// = 2 sum w~^2 (z - a).
+    /// DReG: dL/da = -sum w~ d(log w)/da = -2 sum w~ (z - a); dL/dmu = -sum c_k d(log w)/dz
+    /// = 2 sum c_k (z - a), c = (1 - beta) w~ + beta w~^2 (w~^2 at beta = 1).
     #[test]
-    fn dreg_gradients_weigh_decoder_by_w_and_encoder_by_w_squared() {
+    fn dreg_gradients_weigh_decoder_by_w_and_encoder_by_tempered_w_squared() {
         let dev = Device::Cpu;
         let (mu0, a0, eps) = (0.3f64, 1.0f64, [-1.0f64, 0.5, 2.0]);
-        let mu = Var::new(&[mu0 as f32], &dev).unwrap();
-        let a = Var::new(&[a0 as f32], &dev).unwrap();
-        let eps_t = Tensor::new(&[-1.0f32, 0.5, 2.0], &dev).unwrap();
-        let z = eps_t
-            .broadcast_add(mu.as_tensor())
-            .unwrap()
-            .reshape((1, 3, 1, 1))
+        for beta in [1.0, 0.3] {
+            let mu = Var::new(&[mu0 as f32], &dev).unwrap();
+            let a = Var::new(&[a0 as f32], &dev).unwrap();
+            let eps_t = Tensor::new(&[-1.0f32, 0.5, 2.0], &dev).unwrap();
+            let z = eps_t
+                .broadcast_add(mu.as_tensor())
+                .unwrap()
+                .reshape((1, 3, 1, 1))
+                .unwrap();
+            let leaf = Var::from_tensor(&z.detach()).unwrap();
+            let d = leaf.as_tensor().broadcast_sub(a.as_tensor()).unwrap();
+            let log_w = d.sqr().unwrap().neg().unwrap().squeeze(3).unwrap(); // (1, 3, 1)
+            let e = dreg_surrogate(&log_w, beta, leaf, z, Vec::new()).unwrap();
+            let grads = e.gradients().unwrap();
+            let zs: Vec<f64> = eps.iter().map(|e| mu0 + e).collect();
+            let lw: Vec<f64> = zs.iter().map(|z| -(z - a0).powi(2)).collect();
+            let norm: f64 = lw.iter().map(|v| v.exp()).sum();
+            let w: Vec<f64> = lw.iter().map(|v| v.exp() / norm).collect();
+            let c: Vec<f64> = w.iter().map(|w| (1.0 - beta) * w + beta * w * w).collect();
+            let want_a: f64 = -2.0 * (0..3).map(|k| w[k] * (zs[k] - a0)).sum::<f64>();
+            let want_mu: f64 = 2.0 * (0..3).map(|k| c[k] * (zs[k] - a0)).sum::<f64>();
+            let got =
+                |v: &Var| grads.get(v.as_tensor()).unwrap().to_vec1::<f32>().unwrap()[0] as f64;
+            assert!((got(&a) - want_a).abs() < 1e-5, "{} vs {want_a}", got(&a));
+            assert!(
+                (got(&mu) - want_mu).abs() < 1e-5,
+                "beta {beta}: {} vs {want_mu}",
+                got(&mu)
+            );
+            // The IWAE gradient of mu would be sum w~ (..): DReG's differs.
+            let iwae_mu: f64 = 2.0 * (0..3).map(|k| w[k] * (zs[k] - a0)).sum::<f64>();
+            assert!((want_mu - iwae_mu).abs() > 1e-3);
+        }
+    }
+
+    /// The tempered estimator is unbiased: over 20,000 rows of K = 3 draws z = mu + eps from
+    /// q = N(mu, 1), log w = -(z - a)^2 - beta log q(z), DReG's mean gradient of mu equals the
+    /// IWAE bound's reparameterised one (about -0.57 at beta 0.3); the untempered w~^2 weights
+    /// give about -0.28.
+    #[test]
+    fn tempered_dreg_has_the_expected_gradient_of_the_iwae_bound() {
+        let dev = Device::Cpu;
+        let (beta, a, rows) = (0.3, 1.0, 20_000);
+        let eps = crate::noise::Noise::new(5, 0)
+            .normal((1, 3, rows, 1), &dev)
             .unwrap();
-        let leaf = Var::from_tensor(&z.detach()).unwrap();
-        let d = leaf.as_tensor().broadcast_sub(a.as_tensor()).unwrap();
-        let log_w = d.sqr().unwrap().neg().unwrap().squeeze(3).unwrap(); // (1, 3, 1)
-        let e = dreg_surrogate(&log_w, leaf, z, Vec::new()).unwrap();
-        let grads = e.gradients().unwrap();
-        let zs: Vec<f64> = eps.iter().map(|e| mu0 + e).collect();
-        let lw: Vec<f64> = zs.iter().map(|z| -(z - a0).powi(2)).collect();
-        let norm: f64 = lw.iter().map(|v| v.exp()).sum();
-        let w: Vec<f64> = lw.iter().map(|v| v.exp() / norm).collect();
-        let want_a: f64 = -2.0 * (0..3).map(|k| w[k] * (zs[k] - a0)).sum::<f64>();
-        let want_mu: f64 = 2.0 * (0..3).map(|k| w[k] * w[k] * (zs[k] - a0)).sum::<f64>();
-        let got = |v: &Var| grads.get(v.as_tensor()).unwrap().to_vec1::<f32>().unwrap()[0] as f64;
-        assert!((got(&a) - want_a).abs() < 1e-5, "{} vs {want_a}", got(&a));
+        let mu_grad = |dreg_beta: Option<f64>| -> f64 {
+            let mu = Var::new(&[0.3f32], &dev).unwrap();
+            let z = eps.broadcast_add(mu.as_tensor()).unwrap();
+            let log_w = |z: &Tensor, mu: &Tensor| {
+                let log_q = (z.broadcast_sub(mu)?.sqr()? * -0.5)?;
+                ((z - a)?.sqr()?.neg()? - (log_q * beta)?)?.squeeze(3)
+            };
+            let grads = match dreg_beta {
+                Some(b) => {
+                    let leaf = Var::from_tensor(&z.detach()).unwrap();
+                    let lw = log_w(leaf.as_tensor(), &mu.as_tensor().detach()).unwrap();
+                    let e = dreg_surrogate(&lw, b, leaf, z, Vec::new()).unwrap();
+                    e.gradients().unwrap()
+                }
+                None => {
+                    let lw = log_w(&z, mu.as_tensor()).unwrap();
+                    let bound = (lw.log_sum_exp(1).unwrap() - 3f64.ln()).unwrap();
+                    bound.mean_all().unwrap().neg().unwrap().backward().unwrap()
+                }
+            };
+            grads.get(mu.as_tensor()).unwrap().to_vec1::<f32>().unwrap()[0] as f64
+        };
+        let (iwae, dreg, untempered) = (mu_grad(None), mu_grad(Some(beta)), mu_grad(Some(1.0)));
+        assert!((dreg - iwae).abs() < 0.03, "DReG {dreg} vs IWAE {iwae}");
         assert!(
-            (got(&mu) - want_mu).abs() < 1e-5,
-            "{} vs {want_mu}",
-            got(&mu)
+            (untempered - iwae).abs() > 0.2,
+            "w~^2 {untempered} vs IWAE {iwae}"
         );
-        // The IWAE gradient of mu would be sum w~ (..): DReG's differs.
-        let iwae_mu: f64 = 2.0 * (0..3).map(|k| w[k] * (zs[k] - a0)).sum::<f64>();
-        assert!((want_mu - iwae_mu).abs() > 1e-3);
     }
 
     /// Two experts, two rows, two latents, ceiling 2: row 0 exceeds by 1 (expert a) and by

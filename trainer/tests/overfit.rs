@@ -119,12 +119,14 @@ fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
 /// the KL weight (default 0.3: at beta = 1, MVAE stayed at 1.5-1.8 cm for 600 epochs) and the
 /// learning rate (default 3e-3); `RESCALE=true` turns on `rescale_image`; `HEAD` picks the
 /// image head (default `spatial_softmax`; `flatten` as cpu-small); `CEILING` sets
-/// `logvar_ceiling` (default none).
+/// `logvar_ceiling` (default none); `K` the importance samples of MMVAE (default the tiny
+/// config's 2).
 fn overfits(mixing: &str) {
     let mut run = config(mixing, true, &env_or("HEAD", "spatial_softmax".to_string()));
     run.train.beta = env_or("BETA", 0.3);
     run.train.rescale_image = env_or("RESCALE", false);
     run.train.logvar_ceiling = std::env::var("CEILING").ok().and_then(|v| v.parse().ok());
+    run.train.k = env_or("K", run.train.k);
     let errs = overfit(run, env_or("LR", 3e-3), env_or("MAX_EPOCHS", 1000), 0.01);
     assert!(
         errs[errs.len() - 1] < 0.01,
