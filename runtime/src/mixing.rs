@@ -75,8 +75,9 @@ pub fn components(
 /// instruction's expert, which knows no position, would drag the image expert's mean halfway to
 /// its own.
 pub fn mode_component(comp_mu: &[f32], comp_var: &[f32], k: usize, z: usize) -> usize {
+    let k = k.min(MAX_COMPONENTS);
     let (mut best, mut best_lp) = (0, f32::NEG_INFINITY);
-    for c in 0..k.min(MAX_COMPONENTS) {
+    for c in 0..k {
         let x = &comp_mu[c * z..][..z];
         let mut log_n = [0.0f32; MAX_COMPONENTS];
         for (d, l) in log_n[..k].iter_mut().enumerate() {
