@@ -76,16 +76,21 @@ pub fn components(
 /// its own.
 pub fn mode_component(comp_mu: &[f32], comp_var: &[f32], k: usize, z: usize) -> usize {
     let k = k.min(MAX_COMPONENTS);
+    // Each component's log-determinant, once (not once per candidate).
+    let mut log_det = [0.0f32; MAX_COMPONENTS];
+    for (d, l) in log_det[..k].iter_mut().enumerate() {
+        *l = comp_var[d * z..][..z].iter().map(|&v| libm::logf(v)).sum();
+    }
     let (mut best, mut best_lp) = (0, f32::NEG_INFINITY);
     for c in 0..k {
         let x = &comp_mu[c * z..][..z];
         let mut log_n = [0.0f32; MAX_COMPONENTS];
         for (d, l) in log_n[..k].iter_mut().enumerate() {
             let (mu, var) = (&comp_mu[d * z..][..z], &comp_var[d * z..][..z]);
-            *l = -0.5
-                * (0..z)
-                    .map(|j| (x[j] - mu[j]) * (x[j] - mu[j]) / var[j] + libm::logf(var[j]))
-                    .sum::<f32>();
+            let mahalanobis: f32 = (0..z)
+                .map(|j| (x[j] - mu[j]) * (x[j] - mu[j]) / var[j])
+                .sum();
+            *l = -0.5 * (mahalanobis + log_det[d]);
         }
         let top = log_n[..k].iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let lp = top + libm::logf(log_n[..k].iter().map(|&l| libm::expf(l - top)).sum());
