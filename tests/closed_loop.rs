@@ -5,13 +5,20 @@
 
 use mmvae::{GenerateOptions, Model, Session};
 use mmvae_sim::presets::Preset;
+use mmvae_sim::settings::SimSettings;
+use mmvae_sim::world::{ArmDrive, WorldOptions};
 
 const TRIALS: usize = 50;
 /// Seed of the test scene stream: the scenes of the figures in docs/results.md.
 const SEED: u64 = 2026;
 
-/// Accuracy (paper's criterion) of `models/<file>` on `TRIALS` unseen scenes of `preset`.
-fn accuracy(file: &str, preset: &str) -> f64 {
+/// Accuracy (paper's criterion) of `models/<file>` on `TRIALS` unseen scenes of `preset`, the
+/// trajectories executed by `arm`.
+fn accuracy(file: &str, preset: &str, arm: ArmDrive) -> f64 {
+    let world = WorldOptions {
+        arm,
+        ..WorldOptions::default()
+    };
     let path = format!("{}/models/{file}", env!("CARGO_MANIFEST_DIR"));
     let model = Model::from_path(&path).expect("the shipped model loads");
     let mut session = Session::new(&model).unwrap();
@@ -36,7 +43,9 @@ fn accuracy(file: &str, preset: &str) -> f64 {
             .chunks_exact(4)
             .map(|c| [c[0], c[1], c[2], c[3]])
             .collect();
-        successes += mmvae_sim::replay::replay(&scene, &steps, 70).paper as usize;
+        let verdict =
+            mmvae_sim::replay::replay_in(&scene, &steps, 70, &SimSettings::default(), &world);
+        successes += verdict.paper as usize;
     }
     successes as f64 / TRIALS as f64
 }
@@ -44,7 +53,11 @@ fn accuracy(file: &str, preset: &str) -> f64 {
 /// The default model, one fixed object: measured 100 % on these scenes.
 #[test]
 fn shipped_fixed_scene_model_reaches_in_simulation() {
-    let a = accuracy("reach-fixed.safetensors", "reach-fixed");
+    let a = accuracy(
+        "reach-fixed.safetensors",
+        "reach-fixed",
+        ArmDrive::Kinematic,
+    );
     assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
 }
 
@@ -53,6 +66,18 @@ fn shipped_fixed_scene_model_reaches_in_simulation() {
 /// mean trajectory scores 11-14 % (docs/results.md).
 #[test]
 fn shipped_random_scene_model_reaches_wherever_the_object_lies() {
-    let a = accuracy("reach-random.safetensors", "reach-random");
+    let a = accuracy(
+        "reach-random.safetensors",
+        "reach-random",
+        ArmDrive::Kinematic,
+    );
+    assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
+}
+
+/// The same, executed by the Rapier multibody on joint motors instead of the ideal servo that
+/// generated the training data. Measured 100 % on these scenes (as with the kinematic arm).
+#[test]
+fn shipped_random_scene_model_reaches_with_the_motor_driven_arm() {
+    let a = accuracy("reach-random.safetensors", "reach-random", ArmDrive::MOTORS);
     assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
 }

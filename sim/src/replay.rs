@@ -99,7 +99,18 @@ pub fn replay_with(
     steps: usize,
     settings: &SimSettings,
 ) -> Verdict {
-    let mut ex = Execution::new(scene, settings);
+    replay_in(scene, trajectory, steps, settings, &WorldOptions::default())
+}
+
+/// [`replay_with`] in a world built with explicit options (the motor-driven arm, ...).
+pub fn replay_in(
+    scene: &Scene,
+    trajectory: &[[f32; 4]],
+    steps: usize,
+    settings: &SimSettings,
+    opts: &WorldOptions,
+) -> Verdict {
+    let mut ex = Execution::with_options(scene, settings, opts);
     if let Some(&last) = trajectory.last() {
         for i in 0..steps {
             ex.step(*trajectory.get(i).unwrap_or(&last));

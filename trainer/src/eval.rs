@@ -8,6 +8,7 @@ use mmvae_sim::expert::demonstrate;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::SimSettings;
 use mmvae_sim::success::Verdict;
+use mmvae_sim::world::{ArmDrive, WorldOptions};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -18,6 +19,40 @@ pub const DEFAULT_STEPS: usize = 70;
 pub const CURVE_THRESHOLDS: [f32; 11] = [
     0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.10, 0.12, 0.15, 0.20,
 ];
+
+/// How the simulated arm executes a generated trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Arm {
+    /// Kinematic links posed by forward kinematics every physics step: an ideal joint servo,
+    /// what the datasets are generated with.
+    Kinematic,
+    /// The Rapier multibody driven by joint motors (`ArmDrive::MOTORS`, docs/sim.md): about 4x
+    /// the physics time.
+    Motors,
+}
+
+impl Arm {
+    fn world(self) -> WorldOptions {
+        WorldOptions {
+            arm: match self {
+                Arm::Kinematic => ArmDrive::Kinematic,
+                Arm::Motors => ArmDrive::MOTORS,
+            },
+            ..WorldOptions::default()
+        }
+    }
+}
+
+/// What an evaluation runs: how many test scenes from which seed, how many steps of each
+/// generated trajectory are executed, and by which arm.
+#[derive(Debug, Clone, Copy)]
+pub struct Plan {
+    pub trials: usize,
+    pub seed: u64,
+    pub steps: usize,
+    pub arm: Arm,
+}
 
 /// One test scene's outcome.
 #[derive(Debug, Clone, Serialize)]
@@ -36,6 +71,7 @@ pub struct Report {
     pub trials: usize,
     pub seed: u64,
     pub steps_executed: usize,
+    pub arm: Arm,
     pub grasp_assist: bool,
     /// Fraction of trials that succeed under the paper's text / the authors' code.
     pub accuracy_paper: f64,
@@ -50,11 +86,10 @@ fn run_trial(
     model: &Model,
     session: &mut Session,
     preset: &Preset,
-    seed: u64,
+    plan: &Plan,
     index: usize,
-    steps: usize,
 ) -> anyhow::Result<Trial> {
-    let scene = mmvae_sim::test_scene(preset, seed, index);
+    let scene = mmvae_sim::test_scene(preset, plan.seed, index);
     let image = mmvae_sim::render(&scene);
     // The instruction reaches the model only where it has a language modality (a Table II
     // dataset has one object and no instructions, so its model has none).
@@ -79,7 +114,13 @@ fn run_trial(
         .chunks_exact(4)
         .map(|c| [c[0], c[1], c[2], c[3]])
         .collect();
-    let verdict = mmvae_sim::replay::replay(&scene, &traj, steps);
+    let verdict = mmvae_sim::replay::replay_in(
+        &scene,
+        &traj,
+        plan.steps,
+        &SimSettings::default(),
+        &plan.arm.world(),
+    );
     let caption_correct = match model.config().language {
         Some(_) if preset.has_language() => {
             let demo = demonstrate(&scene, &SimSettings::default());
@@ -104,15 +145,14 @@ fn run_trial(
     })
 }
 
-/// Evaluate `model` on `trials` test scenes of `preset` drawn from `seed`, on every core.
+/// Evaluate `model` on `plan.trials` test scenes of `preset`, on every core.
 pub fn evaluate(
     model: &Model,
     preset: &Preset,
-    trials: usize,
-    seed: u64,
-    steps: usize,
+    plan: &Plan,
     on_trial: impl Fn() + Sync,
 ) -> anyhow::Result<Report> {
+    let trials = plan.trials;
     if let Some(lang) = &model.config().language {
         anyhow::ensure!(
             lang.vocab
@@ -130,7 +170,7 @@ pub fn evaluate(
             || Session::new(model),
             |session, i| {
                 let session = session.as_mut().map_err(|e| anyhow::anyhow!("{e}"))?;
-                let t = run_trial(model, session, preset, seed, i, steps);
+                let t = run_trial(model, session, preset, plan, i);
                 on_trial();
                 t
             },
@@ -143,8 +183,9 @@ pub fn evaluate(
     Ok(Report {
         preset: preset.name.clone(),
         trials,
-        seed,
-        steps_executed: steps,
+        seed: plan.seed,
+        steps_executed: plan.steps,
+        arm: plan.arm,
         grasp_assist: per_trial.iter().any(|t| t.verdict.grasp_assist),
         accuracy_paper: frac(&|t| t.verdict.paper),
         accuracy_code: frac(&|t| t.verdict.code),
@@ -163,12 +204,16 @@ impl Report {
     pub fn markdown(&self) -> String {
         let pct = |v: f64| format!("{:.1} %", 100.0 * v);
         let mut s = format!(
-            "# Evaluation: {}\n\n{} unseen test scenes (seed {}), {} steps executed, grasp assist {}.\n\n\
+            "# Evaluation: {}\n\n{} unseen test scenes (seed {}), {} steps executed by the {} arm, grasp assist {}.\n\n\
              | protocol | accuracy |\n|---|---|\n| paper's text | {} |\n| authors' code | {} |\n",
             self.preset,
             self.trials,
             self.seed,
             self.steps_executed,
+            match self.arm {
+                Arm::Kinematic => "kinematic",
+                Arm::Motors => "motor-driven",
+            },
             if self.grasp_assist { "on" } else { "off" },
             pct(self.accuracy_paper),
             pct(self.accuracy_code),

@@ -3,7 +3,7 @@
 
 use mmvae_runtime::{synth, Model, ModelConfig};
 use mmvae_sim::presets::Preset;
-use mmvae_trainer::eval::evaluate;
+use mmvae_trainer::eval::{evaluate, Arm, Plan};
 
 fn config(vocab: &str) -> ModelConfig {
     ModelConfig::from_json(&format!(
@@ -20,6 +20,16 @@ fn config(vocab: &str) -> ModelConfig {
     .unwrap()
 }
 
+/// `trials` scenes from `seed`, `steps` executed by the kinematic arm.
+fn plan(trials: usize, seed: u64, steps: usize) -> Plan {
+    Plan {
+        trials,
+        seed,
+        steps,
+        arm: Arm::Kinematic,
+    }
+}
+
 const SIM_VOCAB: &str =
     r#"["<pad>", "move", "left", "right", "lift", "reach", "the", "lemon", "apple", "soap"]"#;
 
@@ -28,7 +38,7 @@ fn report_agrees_with_its_trials_and_repeats_for_a_seed() {
     let model = Model::from_safetensors(&synth::random_model_bytes(&config(SIM_VOCAB), 5)).unwrap();
     let preset = Preset::from_name("lift-1distractor").unwrap();
     let calls = std::sync::atomic::AtomicUsize::new(0);
-    let report = evaluate(&model, &preset, 4, 3, 20, || {
+    let report = evaluate(&model, &preset, &plan(4, 3, 20), || {
         calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     })
     .unwrap();
@@ -43,7 +53,7 @@ fn report_agrees_with_its_trials_and_repeats_for_a_seed() {
     let seeds: std::collections::HashSet<u64> =
         report.per_trial.iter().map(|t| t.scene_seed).collect();
     assert_eq!(seeds.len(), 4);
-    let again = evaluate(&model, &preset, 4, 3, 20, || {}).unwrap();
+    let again = evaluate(&model, &preset, &plan(4, 3, 20), || {}).unwrap();
     assert_eq!(
         serde_json::to_string(&again).unwrap(),
         serde_json::to_string(&report).unwrap()
@@ -56,7 +66,7 @@ fn foreign_vocabulary_is_refused() {
         r#"["<pad>", "move", "left", "right", "lift", "reach", "the", "lemon", "apple", "pear"]"#;
     let model = Model::from_safetensors(&synth::random_model_bytes(&config(vocab), 5)).unwrap();
     let preset = Preset::from_name("reach-1distractor").unwrap();
-    let err = evaluate(&model, &preset, 1, 1, 5, || {}).unwrap_err();
+    let err = evaluate(&model, &preset, &plan(1, 1, 5), || {}).unwrap_err();
     assert!(err.to_string().contains("pear"), "{err}");
 }
 
@@ -66,7 +76,35 @@ fn a_model_without_language_is_evaluated_on_a_preset_without_instructions() {
     cfg.language = None;
     let model = Model::from_safetensors(&synth::random_model_bytes(&cfg, 5)).unwrap();
     let preset = Preset::from_name("reach-var1").unwrap();
-    let report = evaluate(&model, &preset, 2, 3, 10, || {}).unwrap();
+    let report = evaluate(&model, &preset, &plan(2, 3, 10), || {}).unwrap();
     assert_eq!(report.per_trial.len(), 2);
     assert_eq!(report.caption_accuracy, None);
+}
+
+/// The plan's arm is the one that executes: the motor-driven multibody lags its path where the
+/// kinematic arm does not, so the same trajectories end elsewhere, and the report says which.
+#[test]
+fn the_motor_driven_arm_executes_when_the_plan_names_it() {
+    let model = Model::from_safetensors(&synth::random_model_bytes(&config(SIM_VOCAB), 5)).unwrap();
+    let preset = Preset::from_name("reach-random").unwrap();
+    let kinematic = evaluate(&model, &preset, &plan(2, 3, 20), || {}).unwrap();
+    let motors = evaluate(
+        &model,
+        &preset,
+        &Plan {
+            arm: Arm::Motors,
+            ..plan(2, 3, 20)
+        },
+        || {},
+    )
+    .unwrap();
+    assert_eq!((kinematic.arm, motors.arm), (Arm::Kinematic, Arm::Motors));
+    assert!(motors.markdown().contains("motor-driven arm"));
+    let reach = |r: &mmvae_trainer::eval::Report| -> Vec<f32> {
+        r.per_trial
+            .iter()
+            .map(|t| t.verdict.distances.reach_euclidean)
+            .collect()
+    };
+    assert_ne!(reach(&kinematic), reach(&motors));
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use indicatif::{ProgressBar, ProgressStyle};
 use mmvae_runtime::Model;
 use mmvae_sim::presets::Preset;
-use mmvae_trainer::eval::{evaluate, DEFAULT_STEPS};
+use mmvae_trainer::eval::{evaluate, Arm, Plan, DEFAULT_STEPS};
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -22,6 +22,10 @@ pub struct EvalArgs {
     /// Steps of each generated trajectory executed.
     #[arg(long, default_value_t = DEFAULT_STEPS)]
     pub steps: usize,
+    /// How the simulated arm executes the trajectories: `kinematic` (an ideal joint servo, as
+    /// the datasets are generated) or `motors` (the multibody on joint motors).
+    #[arg(long, value_enum, default_value_t = Arm::Kinematic)]
+    pub arm: Arm,
     /// Folder for eval.json, eval.md and reach_curve.png (default: beside the model).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -34,7 +38,13 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
     let bar = ProgressBar::new(a.trials as u64).with_style(ProgressStyle::with_template(
         "eval {bar:40} {pos}/{len} scenes, {eta} left",
     )?);
-    let report = evaluate(&model, &preset, a.trials, a.seed, a.steps, || bar.inc(1))?;
+    let plan = Plan {
+        trials: a.trials,
+        seed: a.seed,
+        steps: a.steps,
+        arm: a.arm,
+    };
+    let report = evaluate(&model, &preset, &plan, || bar.inc(1))?;
     bar.finish_and_clear();
     let out = a
         .out
