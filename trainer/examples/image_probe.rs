@@ -9,18 +9,17 @@
 //!
 //! `cargo run -p mmvae-trainer --example image_probe -- CONFIG DATA_DIR STEPS [LR] [end|objects]`
 
+#[path = "common/probe.rs"]
+mod probe;
+
 use anyhow::Context;
 use candle_core::{Device, Tensor, D};
-use mmvae_sim::dataset::{Dataset, Sample};
+use mmvae_sim::dataset::Sample;
 use mmvae_sim::scene::ObjectKind;
-use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::data::Tensors;
 use mmvae_trainer::model::Inputs;
-use mmvae_trainer::noise::Noise;
-use mmvae_trainer::train::{start, Trainer};
-
-const BATCH: usize = 16;
-const VAL_ROWS: usize = 100;
+use mmvae_trainer::train::Trainer;
+use probe::Probe;
 
 /// What the probe regresses: per row, target values (dm) and a 0 / 1 mask of the same width.
 struct Targets {
@@ -115,36 +114,15 @@ fn validation_cm(
 }
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let [config, data_dir, steps, rest @ ..] = args.as_slice() else {
-        anyhow::bail!("usage: image_probe CONFIG DATA_DIR STEPS [LR] [end|objects]");
-    };
-    let mut run = RunConfig::from_file(config.as_ref())?;
-    if let Some(lr) = rest.first() {
-        run.train.lr = lr.parse().context("LR")?;
-    }
-    let steps: usize = steps.parse().context("STEPS")?;
-    let ds = Dataset::open(data_dir.as_ref())?;
-    let samples = ds.load_all()?;
-    let (mut t, data, train_idx, val_idx) = start(&run, &ds.meta, &samples, &Device::Cpu)?;
-    let targets = match rest.get(1).map(String::as_str) {
+    let (mut p, samples) =
+        Probe::from_args("image_probe CONFIG DATA_DIR STEPS [LR] [end|objects]")?;
+    let targets = match p.extra.first().map(String::as_str) {
         None | Some("end") => endpoints(&samples)?,
         Some("objects") => objects(&samples)?,
         Some(other) => anyhow::bail!("unknown target {other:?}: end or objects"),
     };
-    let val: Vec<usize> = val_idx.into_iter().take(VAL_ROWS).collect();
-    let val_cm = |t: &Trainer| validation_cm(t, &data, &targets, &val);
-    println!("step 0: validation error {:.2} cm", val_cm(&t)?);
-    let mut noise = Noise::new(run.train.seed, 7);
-    for step in 1..=steps {
-        let idx: Vec<usize> = (0..BATCH)
-            .map(|_| train_idx[noise.below(train_idx.len())])
-            .collect();
-        let loss = errors(&t, &data, &targets, &idx)?.mean_all()?;
-        t.opt.step(&loss.backward()?)?;
-        if step % 100 == 0 {
-            println!("step {step}: validation error {:.2} cm", val_cm(&t)?);
-        }
-    }
-    Ok(())
+    p.fit(
+        |t, data, idx| Ok(errors(t, data, &targets, idx)?.mean_all()?),
+        |t, data, rows| Ok(validation_cm(t, data, &targets, rows)? as f64),
+    )
 }

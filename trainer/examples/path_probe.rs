@@ -8,44 +8,29 @@
 //!
 //! `cargo run -p mmvae-trainer --example path_probe -- CONFIG DATA_DIR STEPS [LR]`
 
+#[path = "common/probe.rs"]
+mod probe;
+
 use anyhow::Context;
-use candle_core::Device;
-use mmvae_sim::dataset::Dataset;
-use mmvae_trainer::config::RunConfig;
+use candle_core::Tensor;
+use mmvae_trainer::data::Tensors;
 use mmvae_trainer::mixing::Gaussian;
 use mmvae_trainer::model::Inputs;
-use mmvae_trainer::noise::Noise;
 use mmvae_trainer::objective::logvar_excess;
-use mmvae_trainer::train::start;
-
-const BATCH: usize = 16;
-const VAL_ROWS: usize = 100;
+use mmvae_trainer::train::Trainer;
+use probe::Probe;
 
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let [config, data_dir, steps, rest @ ..] = args.as_slice() else {
-        anyhow::bail!("usage: path_probe CONFIG DATA_DIR STEPS [LR]");
-    };
-    let mut run = RunConfig::from_file(config.as_ref())?;
-    if let Some(lr) = rest.first() {
-        run.train.lr = lr.parse().context("LR")?;
-    }
-    let steps: usize = steps.parse().context("STEPS")?;
-    let ds = Dataset::open(data_dir.as_ref())?;
-    let samples = ds.load_all()?;
-    let (mut t, data, train_idx, val_idx) = start(&run, &ds.meta, &samples, &Device::Cpu)?;
-    let val: Vec<usize> = val_idx.into_iter().take(VAL_ROWS).collect();
-    let val_cm = |t: &mmvae_trainer::train::Trainer| -> anyhow::Result<f64> {
-        let e = t.trajectory_error(&data, &val)?;
-        Ok(100.0 * e.context("the config has no image or no trajectory")?)
-    };
-    println!("step 0: validation error {:.2} cm", val_cm(&t)?);
-    let mut noise = Noise::new(run.train.seed, 7);
-    for step in 1..=steps {
-        let idx: Vec<usize> = (0..BATCH)
-            .map(|_| train_idx[noise.below(train_idx.len())])
-            .collect();
-        let b = data.batch(&idx)?;
+    let usage = "path_probe CONFIG DATA_DIR STEPS [LR]";
+    let (mut p, _) = Probe::from_args(usage)?;
+    anyhow::ensure!(
+        p.extra.is_empty(),
+        "unexpected {:?}; usage: {usage}",
+        p.extra
+    );
+    let ceiling = p.run.train.logvar_ceiling;
+    let loss = |t: &Trainer, data: &Tensors, idx: &[usize]| -> anyhow::Result<Tensor> {
+        let b = data.batch(idx)?;
         let experts = t.model.experts(&Inputs {
             traj: None,
             ..b.inputs()
@@ -55,13 +40,14 @@ fn main() -> anyhow::Result<()> {
         let pred = t.model.decode_trajectory(&mean)?;
         let truth = b.traj.as_ref().context("the dataset has no trajectories")?;
         let mut loss = (pred - truth)?.sqr()?.mean_all()?;
-        if let Some(ceiling) = run.train.logvar_ceiling {
+        if let Some(ceiling) = ceiling {
             loss = (loss + logvar_excess(&experts, ceiling)?)?;
         }
-        t.opt.step(&loss.backward()?)?;
-        if step % 100 == 0 {
-            println!("step {step}: validation error {:.2} cm", val_cm(&t)?);
-        }
-    }
-    Ok(())
+        Ok(loss)
+    };
+    let val_cm = |t: &Trainer, data: &Tensors, rows: &[usize]| -> anyhow::Result<f64> {
+        let e = t.trajectory_error(data, rows)?;
+        Ok(100.0 * e.context("the config has no image or no trajectory")?)
+    };
+    p.fit(loss, val_cm)
 }
