@@ -15,11 +15,11 @@ const VAL_ROWS: usize = 100;
 
 pub struct Probe {
     pub run: RunConfig,
-    pub trainer: Trainer,
-    pub data: Tensors,
+    trainer: Trainer,
+    data: Tensors,
     train_idx: Vec<usize>,
     /// The first `VAL_ROWS` validation rows.
-    pub val: Vec<usize>,
+    val: Vec<usize>,
     steps: usize,
     /// The arguments after `LR`.
     pub extra: Vec<String>,
