@@ -5,8 +5,7 @@
 
 use mmvae::{GenerateOptions, Model, Session};
 use mmvae_sim::presets::Preset;
-use mmvae_sim::settings::SimSettings;
-use mmvae_sim::world::{ArmDrive, WorldOptions};
+use mmvae_sim::settings::{ArmDrive, SimSettings};
 
 const TRIALS: usize = 50;
 /// Seed of the test scene stream: the scenes of the figures in docs/results.md.
@@ -15,9 +14,9 @@ const SEED: u64 = 2026;
 /// Accuracy (paper's criterion) of `models/<file>` on `TRIALS` unseen scenes of `preset`, the
 /// trajectories executed by `arm`.
 fn accuracy(file: &str, preset: &str, arm: ArmDrive) -> f64 {
-    let world = WorldOptions {
+    let settings = SimSettings {
         arm,
-        ..WorldOptions::default()
+        ..SimSettings::default()
     };
     let path = format!("{}/models/{file}", env!("CARGO_MANIFEST_DIR"));
     let model = Model::from_path(&path).expect("the shipped model loads");
@@ -43,8 +42,7 @@ fn accuracy(file: &str, preset: &str, arm: ArmDrive) -> f64 {
             .chunks_exact(4)
             .map(|c| [c[0], c[1], c[2], c[3]])
             .collect();
-        let verdict =
-            mmvae_sim::replay::replay_in(&scene, &steps, 70, &SimSettings::default(), &world);
+        let verdict = mmvae_sim::replay::replay_with(&scene, &steps, 70, &settings);
         successes += verdict.paper as usize;
     }
     successes as f64 / TRIALS as f64
@@ -53,11 +51,7 @@ fn accuracy(file: &str, preset: &str, arm: ArmDrive) -> f64 {
 /// The default model, one fixed object: measured 100 % on these scenes.
 #[test]
 fn shipped_fixed_scene_model_reaches_in_simulation() {
-    let a = accuracy(
-        "reach-fixed.safetensors",
-        "reach-fixed",
-        ArmDrive::Kinematic,
-    );
+    let a = accuracy("reach-fixed.safetensors", "reach-fixed", ArmDrive::Motors);
     assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
 }
 
@@ -66,18 +60,18 @@ fn shipped_fixed_scene_model_reaches_in_simulation() {
 /// mean trajectory scores 11-14 % (docs/results.md).
 #[test]
 fn shipped_random_scene_model_reaches_wherever_the_object_lies() {
+    let a = accuracy("reach-random.safetensors", "reach-random", ArmDrive::Motors);
+    assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
+}
+
+/// The same, executed by the kinematic arm (an ideal joint servo) that generated this model's
+/// training data. Measured 100 % on these scenes (as with the motor-driven arm).
+#[test]
+fn shipped_random_scene_model_reaches_with_the_kinematic_arm() {
     let a = accuracy(
         "reach-random.safetensors",
         "reach-random",
         ArmDrive::Kinematic,
     );
-    assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
-}
-
-/// The same, executed by the Rapier multibody on joint motors instead of the ideal servo that
-/// generated the training data. Measured 100 % on these scenes (as with the kinematic arm).
-#[test]
-fn shipped_random_scene_model_reaches_with_the_motor_driven_arm() {
-    let a = accuracy("reach-random.safetensors", "reach-random", ArmDrive::MOTORS);
     assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
 }

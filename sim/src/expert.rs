@@ -7,7 +7,6 @@ use crate::replay::Execution;
 use crate::scene::{Scene, Task};
 use crate::settings::SimSettings;
 use crate::success::Verdict;
-use crate::world::WorldOptions;
 
 /// Height of the approach above the object (SPEC §4).
 pub const APPROACH_Z: f32 = 0.25;
@@ -73,12 +72,7 @@ impl Script {
 
 /// Run the expert on `scene` (already settled) and judge the result.
 pub fn demonstrate(scene: &Scene, settings: &SimSettings) -> Demo {
-    demonstrate_with(scene, settings, &WorldOptions::default())
-}
-
-/// [`demonstrate`] in a world built with `opts` (the arm drive, grip, ...).
-pub fn demonstrate_with(scene: &Scene, settings: &SimSettings, opts: &WorldOptions) -> Demo {
-    let ex = Execution::with_options(scene, settings, opts);
+    let ex = Execution::new(scene, settings);
     let o = ex.object();
     let drawer = ex.world.drawer_points();
     let opening = ex.world.drawer_opening().unwrap_or(0.0);

@@ -17,7 +17,7 @@ use crate::expert::demonstrate;
 use crate::language::{tokens, MAX_SENTENCE_LEN, VOCAB};
 use crate::presets::{Preset, Stream};
 use crate::scene::Scene;
-use crate::settings::SimSettings;
+use crate::settings::{ArmDrive, SimSettings};
 use crate::world::{World, WorldOptions, SETTLE_STEPS};
 
 /// Samples per shard.
@@ -50,9 +50,19 @@ pub enum GenerateError {
     Settings(String),
 }
 
+/// The settings objects settle and are rendered under: the kinematic arm, which stands still
+/// at its neutral pose as the multibody does, so a scene and its image are the same whichever
+/// drive then executes it.
+fn still_arm(settings: &SimSettings) -> SimSettings {
+    SimSettings {
+        arm: ArmDrive::Kinematic,
+        ..settings.clone()
+    }
+}
+
 /// Drop the scene's objects and let them settle; the scene with their resting poses.
 pub fn settle(raw: &Scene, settings: &SimSettings) -> Scene {
-    let mut world = World::new(raw, settings, &WorldOptions::default());
+    let mut world = World::new(raw, &still_arm(settings), &WorldOptions::default());
     for _ in 0..SETTLE_STEPS {
         world.step_physics();
     }
@@ -65,7 +75,7 @@ pub fn settle(raw: &Scene, settings: &SimSettings) -> Scene {
 
 /// The dataset image of a (settled) scene: built, collision view refreshed, rendered.
 pub fn render_scene(scene: &Scene, settings: &SimSettings) -> Vec<u8> {
-    let mut world = World::new(scene, settings, &WorldOptions::default());
+    let mut world = World::new(scene, &still_arm(settings), &WorldOptions::default());
     world.update_queries();
     crate::camera::render_world(&world, settings.render_size as usize)
 }

@@ -23,12 +23,7 @@ pub struct Execution {
 impl Execution {
     /// Build `scene`'s world and record its starting state.
     pub fn new(scene: &Scene, settings: &SimSettings) -> Self {
-        Self::with_options(scene, settings, &WorldOptions::default())
-    }
-
-    /// [`Execution::new`] with explicit world options (the arm drive, grip, ...).
-    pub fn with_options(scene: &Scene, settings: &SimSettings, opts: &WorldOptions) -> Self {
-        let world = World::new(scene, settings, opts);
+        let world = World::new(scene, settings, &WorldOptions::default());
         let target = scene.target;
         let o = world.object_pose(target);
         let rollout = Rollout {
@@ -92,25 +87,14 @@ pub fn replay(scene: &Scene, trajectory: &[[f32; 4]], steps: usize) -> Verdict {
     replay_with(scene, trajectory, steps, &SimSettings::default())
 }
 
-/// [`replay`] under explicit settings (those stored with a dataset).
+/// [`replay`] under explicit settings (those stored with a dataset, another arm drive, ...).
 pub fn replay_with(
     scene: &Scene,
     trajectory: &[[f32; 4]],
     steps: usize,
     settings: &SimSettings,
 ) -> Verdict {
-    replay_in(scene, trajectory, steps, settings, &WorldOptions::default())
-}
-
-/// [`replay_with`] in a world built with explicit options (the motor-driven arm, ...).
-pub fn replay_in(
-    scene: &Scene,
-    trajectory: &[[f32; 4]],
-    steps: usize,
-    settings: &SimSettings,
-    opts: &WorldOptions,
-) -> Verdict {
-    let mut ex = Execution::with_options(scene, settings, opts);
+    let mut ex = Execution::new(scene, settings);
     if let Some(&last) = trajectory.last() {
         for i in 0..steps {
             ex.step(*trajectory.get(i).unwrap_or(&last));

@@ -2,6 +2,52 @@
 
 use serde::{Deserialize, Serialize};
 
+/// How the arm's joints follow the IK path (docs/sim.md, "Arm drives").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ArmDrive {
+    /// A Rapier multibody on the fixed base whose joint position motors track the path.
+    Motors,
+    /// Links are kinematic bodies posed by forward kinematics every physics step: an ideal
+    /// joint servo, the drive of every dataset made before the motors were the default.
+    Kinematic,
+}
+
+impl ArmDrive {
+    /// What a `dataset.json` without `arm` means: datasets were generated with the kinematic
+    /// arm until the drive was recorded.
+    fn unrecorded() -> Self {
+        ArmDrive::Kinematic
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ArmDrive::Motors => "motors",
+            ArmDrive::Kinematic => "kinematic",
+        }
+    }
+}
+
+impl std::str::FromStr for ArmDrive {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "motors" => Ok(ArmDrive::Motors),
+            "kinematic" => Ok(ArmDrive::Kinematic),
+            _ => Err(format!(
+                "unknown arm drive {s:?}: expected motors or kinematic"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for ArmDrive {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Defaults are LANRO's as the paper's authors used it (SPEC §4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -16,6 +62,9 @@ pub struct SimSettings {
     pub render_size: u32,
     /// Welds a grasped object to the hand. Off by default; every result reports it.
     pub grasp_assist: bool,
+    /// How the arm is driven (motors).
+    #[serde(default = "ArmDrive::unrecorded")]
+    pub arm: ArmDrive,
 }
 
 impl Default for SimSettings {
@@ -26,6 +75,7 @@ impl Default for SimSettings {
             max_step_m: 0.04,
             render_size: 84,
             grasp_assist: false,
+            arm: ArmDrive::Motors,
         }
     }
 }
@@ -62,5 +112,18 @@ mod tests {
             ..SimSettings::default()
         };
         assert!(zero.check().unwrap_err().contains("sim.substeps"));
+    }
+
+    #[test]
+    fn the_drive_reads_back_by_name_and_an_unrecorded_one_was_kinematic() {
+        for arm in [ArmDrive::Motors, ArmDrive::Kinematic] {
+            assert_eq!(arm.name().parse::<ArmDrive>(), Ok(arm));
+        }
+        assert!("servo".parse::<ArmDrive>().unwrap_err().contains("servo"));
+        let old = r#"{"physics_hz":500,"substeps":20,"max_step_m":0.04,"render_size":84,"grasp_assist":false}"#;
+        let read: SimSettings = serde_json::from_str(old).unwrap();
+        assert_eq!(read.arm, ArmDrive::Kinematic);
+        let now = serde_json::to_string(&SimSettings::default()).unwrap();
+        assert!(now.contains(r#""arm":"motors""#), "{now}");
     }
 }

@@ -1,10 +1,10 @@
 //! The Rapier world of one scene, built by one small function per mechanism (table, panda,
 //! object, cabinet), and its 25 Hz control step.
 //!
-//! The arm (from the URDF) is driven one of two ways ([`ArmDrive`]): by default its links are
-//! kinematic bodies posed every physics step by forward kinematics of the interpolated IK joint
-//! targets (an ideal joint position servo); or it is a Rapier multibody whose joint motors track
-//! the same path, 3.5x slower (docs/sim.md). The fingers are dynamic bodies on prismatic impulse
+//! The arm (from the URDF) is driven one of two ways (`SimSettings::arm`): by default it is a
+//! Rapier multibody whose joint position motors track the interpolated IK joint targets; or its
+//! links are kinematic bodies posed every physics step by forward kinematics of those targets
+//! (an ideal joint servo; docs/sim.md). The fingers are dynamic bodies on prismatic impulse
 //! joints driven by force-based position motors, so grasps hold by friction only.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -12,7 +12,7 @@ use rapier3d::prelude::*;
 
 use crate::kinematics::{origin_iso, ArmJoint, Chain, IkOptions, ARM_DOF, NEUTRAL};
 use crate::scene::{ObjectKind, Scene};
-use crate::settings::SimSettings;
+use crate::settings::{ArmDrive, SimSettings};
 
 /// What a collider is, for the camera's colours (stored in `Collider::user_data`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -62,33 +62,17 @@ pub(crate) fn groups(member: Group, filter: Group) -> InteractionGroups {
     InteractionGroups::new(member, filter, InteractionTestMode::And)
 }
 
-/// How the arm's joints follow the IK path.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ArmDrive {
-    /// Links are kinematic bodies placed by forward kinematics every physics step.
-    Kinematic,
-    /// Links are a multibody on the fixed `panda_link0`, weightless (the Panda's controller
-    /// compensates gravity), each joint's acceleration-based motor given the path's position
-    /// and velocity every physics step; torque uncapped (at the URDF efforts the expert's
-    /// 1 m/s steps lagged 8 cm, docs/sim.md).
-    Motors { stiffness: f32, damping: f32 },
-}
-
-impl ArmDrive {
-    /// The motor gains measured to track within 5 mm with grasps that hold (docs/sim.md):
-    /// softness 1/(dt^2 k + dt c) = 0.003 and position correction k / (dt k + c) = 190 /s at
-    /// 500 Hz. Stiffer motors made held objects burst out of the fingers; softer ones lag.
-    pub const MOTORS: ArmDrive = ArmDrive::Motors {
-        stiffness: 3e7,
-        damping: 1e5,
-    };
-}
+/// Gains of the arm's joint motors (`ArmDrive::Motors`), measured to track within 5 mm with
+/// grasps that hold (docs/sim.md): softness 1/(dt^2 k + dt c) = 0.003 and position correction
+/// k / (dt k + c) = 190 /s at 500 Hz. Stiffer motors made held objects burst out of the fingers;
+/// softer ones lag. The links are weightless (the Panda's controller compensates gravity) and
+/// the torque uncapped (at the URDF efforts the expert's 1 m/s steps lagged 8 cm).
+const MOTOR_STIFFNESS: f32 = 3e7;
+const MOTOR_DAMPING: f32 = 1e5;
 
 /// Physical constants of the world; defaults in the field docs.
 #[derive(Debug, Clone, Copy)]
 pub struct WorldOptions {
-    /// How the arm is driven (Kinematic: 3.5x faster than Motors, and what datasets use).
-    pub arm: ArmDrive,
     /// Grip force of each finger when closed on an object, N (20).
     pub grip_force: f32,
     /// Table friction (0.2, SPEC §4); objects and fingers use 1.0.
@@ -101,7 +85,6 @@ pub struct WorldOptions {
 impl Default for WorldOptions {
     fn default() -> Self {
         Self {
-            arm: ArmDrive::Kinematic,
             grip_force: 20.0,
             table_friction: 0.2,
             finger_extra_mass: 0.1,
@@ -230,12 +213,13 @@ fn urdf_link<'a>(chain: &'a Chain, name: &str) -> &'a urdf_rs::Link {
         .expect("the chain was read from this robot")
 }
 
-/// The Panda at `base` in joint configuration `q`, fingers open.
+/// The Panda at `base` in joint configuration `q`, driven by `arm`, fingers open.
 pub fn panda(
     physics: &mut PhysicsWorld,
     chain: &Chain,
     base: &Isometry3<f64>,
     q: &[f64; ARM_DOF],
+    arm: ArmDrive,
     opts: &WorldOptions,
 ) -> RobotHandles {
     let poses = chain.link_poses(q);
@@ -244,10 +228,10 @@ pub fn panda(
         groups(G_ARM, G_OBJECT | G_CABINET | G_DRAWER),
     );
     let links: [RigidBodyHandle; ARM_DOF + 1] = std::array::from_fn(|i| {
-        let builder = match (i, opts.arm) {
+        let builder = match (i, arm) {
             (0, _) => RigidBodyBuilder::fixed(),
             (_, ArmDrive::Kinematic) => RigidBodyBuilder::kinematic_position_based(),
-            (_, ArmDrive::Motors { .. }) => RigidBodyBuilder::dynamic()
+            (_, ArmDrive::Motors) => RigidBodyBuilder::dynamic()
                 .gravity_scale(0.0)
                 .can_sleep(false),
         };
@@ -268,15 +252,9 @@ pub fn panda(
         &chain.hand,
         arm_look,
     );
-    let arm_joints = match opts.arm {
+    let arm_joints = match arm {
         ArmDrive::Kinematic => None,
-        ArmDrive::Motors { stiffness, damping } => Some(arm_multibody(
-            physics,
-            chain,
-            &links,
-            q,
-            (stiffness, damping),
-        )),
+        ArmDrive::Motors => Some(arm_multibody(physics, chain, &links, q)),
     };
     let hand_pose = base * poses[ARM_DOF] * chain.hand;
     let finger_look = (
@@ -327,17 +305,16 @@ pub fn panda(
     }
 }
 
-/// The arm's seven revolute multibody joints between `links`, motors holding `q` (stiffness,
-/// damping), multibody coordinates set to `q` where the links already are.
+/// The arm's seven revolute multibody joints between `links`, motors holding `q`, multibody
+/// coordinates set to `q` where the links already are.
 fn arm_multibody(
     physics: &mut PhysicsWorld,
     chain: &Chain,
     links: &[RigidBodyHandle; ARM_DOF + 1],
     q: &[f64; ARM_DOF],
-    gains: (f32, f32),
 ) -> [MultibodyJointHandle; ARM_DOF] {
     let handles: [MultibodyJointHandle; ARM_DOF] = std::array::from_fn(|i| {
-        let joint = arm_joint(&chain.joints[i], q[i], gains);
+        let joint = arm_joint(&chain.joints[i], q[i]);
         physics
             .multibody_joints
             .insert(links[i], links[i + 1], joint, true)
@@ -358,12 +335,12 @@ fn arm_multibody(
 
 /// Revolute arm joint `j` (its frame's x axis onto the URDF axis), its motor holding `q0`. No
 /// joint limits: the IK keeps the targets inside them.
-fn arm_joint(j: &ArmJoint, q0: f64, (stiffness, damping): (f32, f32)) -> GenericJoint {
+fn arm_joint(j: &ArmJoint, q0: f64) -> GenericJoint {
     let frame = x_onto(&j.axis);
     GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
         .local_frame1(pose_f32(&(j.origin * frame)))
         .local_frame2(pose_f32(&frame))
-        .motor_position(JointAxis::AngX, q0 as f32, stiffness, damping)
+        .motor_position(JointAxis::AngX, q0 as f32, MOTOR_STIFFNESS, MOTOR_DAMPING)
         .contacts_enabled(false)
         .build()
 }
@@ -437,12 +414,21 @@ pub fn object(physics: &mut PhysicsWorld, kind: ObjectKind, pose: &[f32; 7]) -> 
     physics.insert(body, object_collider(kind)).0
 }
 
-/// The integration parameters measured to hold friction grasps at 500 Hz (NOTES).
+/// The integration parameters measured to hold friction grasps at 500 Hz (NOTES, docs/sim.md).
+/// The multibody arm is solved in one substep of 8 Gauss-Seidel iterations: Rapier rebuilds a
+/// multibody's mass matrix every substep, which made the 4 substeps that the kinematic arm
+/// keeps (so its datasets keep their bytes) 2.4x slower, and held objects slipped 1.0-1.2 mm
+/// in a 0.2 m lift there against at most 0.6 mm here (docs/sim.md).
 pub fn integration_parameters(settings: &SimSettings) -> IntegrationParameters {
+    let (substeps, pgs) = match settings.arm {
+        ArmDrive::Motors => (1, 8),
+        ArmDrive::Kinematic => (4, 1),
+    };
     let mut p = IntegrationParameters {
         dt: 1.0 / settings.physics_hz as Real,
         normalized_prediction_distance: 0.002,
-        num_solver_iterations: 4,
+        num_solver_iterations: substeps,
+        num_internal_pgs_iterations: pgs,
         ..IntegrationParameters::default()
     };
     p.contact_softness.natural_frequency = 1000.0;
@@ -565,7 +551,7 @@ impl World {
         let chain = Chain::panda();
         let [bx, by, bz] = scene.robot_base.map(f64::from);
         let base = Isometry3::translation(bx, by, bz);
-        let robot = panda(&mut physics, chain, &base, &NEUTRAL, opts);
+        let robot = panda(&mut physics, chain, &base, &NEUTRAL, settings.arm, opts);
         let objects = scene
             .objects
             .iter()
@@ -684,9 +670,7 @@ impl World {
     /// Arm motor targets for the next physics step: where the joints should be now, and how
     /// fast they should move.
     fn drive_arm(&mut self, q: &[f64; ARM_DOF], qd: &[f64; ARM_DOF]) {
-        let (ArmDrive::Motors { stiffness, damping }, Some(joints)) =
-            (self.opts.arm, self.robot.arm_joints)
-        else {
+        let Some(joints) = self.robot.arm_joints else {
             return;
         };
         for (i, h) in joints.iter().enumerate() {
@@ -700,8 +684,8 @@ impl World {
                 JointAxis::AngX,
                 q[i] as Real,
                 qd[i] as Real,
-                stiffness,
-                damping,
+                MOTOR_STIFFNESS,
+                MOTOR_DAMPING,
             );
         }
     }
@@ -749,9 +733,9 @@ impl World {
         let qd: [f64; ARM_DOF] =
             std::array::from_fn(|i| (sol.q[i] - self.q_cmd[i]) / (n as f64 * dt));
         for s in 0..n {
-            match self.opts.arm {
+            match self.settings.arm {
                 ArmDrive::Kinematic => self.set_arm(&at((s + 1) as f64 / n as f64)),
-                ArmDrive::Motors { .. } => self.drive_arm(&at(s as f64 / n as f64), &qd),
+                ArmDrive::Motors => self.drive_arm(&at(s as f64 / n as f64), &qd),
             }
             self.step_physics();
         }

@@ -1,17 +1,15 @@
 //! The scripted expert succeeds on at least 98 % of 200 seeded scenes of every task type, under
-//! both protocols: in CI one preset per task set (its hardest layout), and all 36 presets in an
-//! ignored test whose figures docs/sim.md records. The same with the motor-driven multibody arm,
-//! which must also track the commanded grasp point within 5 mm: 20 scenes per task set in CI,
-//! 200 in an ignored test.
+//! both protocols, and the motor-driven arm tracks the commanded grasp point within 5 mm: in CI
+//! one preset per task set (its hardest layout), and all 36 presets in an ignored test whose
+//! figures docs/sim.md records. The same with the kinematic arm on 20 scenes per task set.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use mmvae_sim::expert::demonstrate_with;
+use mmvae_sim::expert::demonstrate;
 use mmvae_sim::generate::settle;
 use mmvae_sim::presets::{Preset, Stream};
-use mmvae_sim::settings::SimSettings;
+use mmvae_sim::settings::{ArmDrive, SimSettings};
 use mmvae_sim::success::Distances;
-use mmvae_sim::world::{ArmDrive, WorldOptions};
 
 /// One preset per task set of the issue, each in its hardest layout (two distractors, var3).
 const HARDEST: [&str; 9] = [
@@ -40,8 +38,7 @@ struct Tally {
 
 /// Run scenes 0..n of `preset` (seed 2024, training stream) on every core, scenes dealt out
 /// through a shared counter; the tally does not depend on which thread ran which scene.
-fn run_scenes(preset: &Preset, n: u64, opts: &WorldOptions) -> Tally {
-    let settings = SimSettings::default();
+fn run_scenes(preset: &Preset, n: u64, settings: &SimSettings) -> Tally {
     let next = AtomicU64::new(0);
     let threads = std::thread::available_parallelism().map_or(2, |t| t.get());
     let mut results: Vec<_> = std::thread::scope(|s| {
@@ -54,9 +51,8 @@ fn run_scenes(preset: &Preset, n: u64, opts: &WorldOptions) -> Tally {
                         if i >= n {
                             return out;
                         }
-                        let scene =
-                            settle(&preset.draw_scene(Stream::Train, 2024, i, 0), &settings);
-                        out.push((i, demonstrate_with(&scene, &settings, opts)));
+                        let scene = settle(&preset.draw_scene(Stream::Train, 2024, i, 0), settings);
+                        out.push((i, demonstrate(&scene, settings)));
                     }
                 })
             })
@@ -86,13 +82,13 @@ const MAX_TRACKING: f32 = 0.005;
 /// Run `n` scenes of each named preset with `arm`; print the figures, fail any below 98 % on
 /// either protocol or tracking worse than MAX_TRACKING.
 fn check_expert<'a>(names: impl IntoIterator<Item = &'a str>, n: u64, arm: ArmDrive) {
-    let opts = WorldOptions {
+    let settings = SimSettings {
         arm,
-        ..WorldOptions::default()
+        ..SimSettings::default()
     };
     let mut bad = Vec::new();
     for name in names {
-        let t = run_scenes(&Preset::from_name(name).unwrap(), n, &opts);
+        let t = run_scenes(&Preset::from_name(name).unwrap(), n, &settings);
         eprintln!(
             "{name}: paper {}/{n}, code {}/{n}, longest {} steps, worst tracking {:.2} mm",
             t.paper,
@@ -113,27 +109,17 @@ fn check_expert<'a>(names: impl IntoIterator<Item = &'a str>, n: u64, arm: ArmDr
 
 #[test]
 fn expert_succeeds_on_200_scenes_of_every_task_set() {
-    check_expert(HARDEST, 200, ArmDrive::Kinematic);
+    check_expert(HARDEST, 200, ArmDrive::Motors);
 }
 
 #[test]
-fn expert_succeeds_with_the_motor_driven_arm_on_20_scenes_of_every_task_set() {
-    check_expert(HARDEST, 20, ArmDrive::MOTORS);
-}
-
-#[test]
-#[ignore = "motor-driven arm, 200 scenes per task set: minutes; run with --ignored --nocapture"]
-fn expert_succeeds_with_the_motor_driven_arm_on_200_scenes_of_every_task_set() {
-    check_expert(HARDEST, 200, ArmDrive::MOTORS);
+fn expert_succeeds_with_the_kinematic_arm_on_20_scenes_of_every_task_set() {
+    check_expert(HARDEST, 20, ArmDrive::Kinematic);
 }
 
 #[test]
 #[ignore = "all 36 presets x 200 scenes: minutes; run with --ignored --nocapture"]
 fn expert_succeeds_on_200_scenes_of_every_preset() {
     let all = Preset::all();
-    check_expert(
-        all.iter().map(|p| p.name.as_str()),
-        200,
-        ArmDrive::Kinematic,
-    );
+    check_expert(all.iter().map(|p| p.name.as_str()), 200, ArmDrive::Motors);
 }

@@ -8,6 +8,7 @@ use mmvae_sim::dataset::Dataset;
 use mmvae_sim::generate::{generate_with, GenerateOptions};
 use mmvae_sim::presets::Preset;
 use mmvae_sim::replay::replay_with;
+use mmvae_sim::settings::{ArmDrive, SimSettings};
 
 fn opts() -> GenerateOptions {
     GenerateOptions {
@@ -98,22 +99,30 @@ fn fingerprint(dir: &Path) -> u64 {
 
 /// The bytes do not depend on how the workspace is built: `cargo test -p mmvae-sim` and
 /// `cargo test --workspace` (which unifies other crates' features into rapier's dependencies)
-/// must both give this fingerprint. A deliberate generator change updates it and bumps
-/// GENERATOR_VERSION.
+/// must both give these fingerprints, one per arm drive. A deliberate change to what a drive
+/// generates updates its fingerprint and bumps GENERATOR_VERSION.
 #[test]
-fn dataset_bytes_match_the_recorded_fingerprint() {
+fn dataset_bytes_match_the_recorded_fingerprints() {
     let preset = Preset::from_name("lift-1distractor").unwrap();
-    let d = tempfile::tempdir().unwrap();
-    generate_with(&preset, 3, 5, d.path(), &opts(), |_| {}).unwrap();
-    assert_eq!(
-        fingerprint(d.path()),
-        GOLDEN,
-        "fingerprint {:#x}",
-        fingerprint(d.path())
-    );
+    for (arm, golden) in GOLDEN {
+        let d = tempfile::tempdir().unwrap();
+        let opts = GenerateOptions {
+            settings: SimSettings {
+                arm,
+                ..SimSettings::default()
+            },
+            ..opts()
+        };
+        generate_with(&preset, 3, 5, d.path(), &opts, |_| {}).unwrap();
+        let got = fingerprint(d.path());
+        assert_eq!(got, golden, "{arm}: fingerprint {got:#x}");
+    }
 }
 
-const GOLDEN: u64 = 0x0e27_65b7_38bc_9a5f;
+const GOLDEN: [(ArmDrive, u64); 2] = [
+    (ArmDrive::Motors, 0x6cd6_8421_2fa6_9cd6),
+    (ArmDrive::Kinematic, 0x1810_1c1c_7c76_3a9a),
+];
 
 #[test]
 fn replaying_garbage_fails_without_panicking() {

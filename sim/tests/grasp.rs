@@ -2,8 +2,8 @@
 //! arm drive.
 
 use mmvae_sim::scene::{ObjectKind, Placement, Scene, Task};
-use mmvae_sim::settings::SimSettings;
-use mmvae_sim::world::{ArmDrive, World, WorldOptions, SETTLE_STEPS};
+use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_sim::world::{World, WorldOptions, SETTLE_STEPS};
 
 fn one_object(kind: ObjectKind, x: f32, y: f32) -> Scene {
     Scene {
@@ -29,24 +29,24 @@ fn go(w: &mut World, t: [f32; 4], steps: usize) -> [f32; 3] {
 
 #[test]
 fn fingers_close_and_a_grasp_survives_a_lift() {
-    check_grasps(ArmDrive::Kinematic);
+    check_grasps(ArmDrive::Motors);
 }
 
 #[test]
-fn fingers_close_and_a_grasp_survives_a_lift_with_the_motor_driven_arm() {
-    check_grasps(ArmDrive::MOTORS);
+fn fingers_close_and_a_grasp_survives_a_lift_with_the_kinematic_arm() {
+    check_grasps(ArmDrive::Kinematic);
 }
 
 fn check_grasps(arm: ArmDrive) {
-    let opts = WorldOptions {
+    let settings = SimSettings {
         arm,
-        ..WorldOptions::default()
+        ..SimSettings::default()
     };
     for kind in [ObjectKind::Soap, ObjectKind::Apple, ObjectKind::Lemon] {
         let mut w = World::new(
             &one_object(kind, 0.12, 0.05),
-            &SimSettings::default(),
-            &opts,
+            &settings,
+            &WorldOptions::default(),
         );
         for _ in 0..SETTLE_STEPS {
             w.step_physics();

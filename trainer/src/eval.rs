@@ -6,9 +6,8 @@ use anyhow::Context;
 use mmvae_runtime::{GenerateOptions, Model, Session};
 use mmvae_sim::expert::demonstrate;
 use mmvae_sim::presets::Preset;
-use mmvae_sim::settings::SimSettings;
+use mmvae_sim::settings::{ArmDrive, SimSettings};
 use mmvae_sim::success::Verdict;
-use mmvae_sim::world::{ArmDrive, WorldOptions};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -20,30 +19,6 @@ pub const CURVE_THRESHOLDS: [f32; 11] = [
     0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.10, 0.12, 0.15, 0.20,
 ];
 
-/// How the simulated arm executes a generated trajectory.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "snake_case")]
-pub enum Arm {
-    /// Kinematic links posed by forward kinematics every physics step: an ideal joint servo,
-    /// what the datasets are generated with.
-    Kinematic,
-    /// The Rapier multibody driven by joint motors (`ArmDrive::MOTORS`, docs/sim.md): about 4x
-    /// the physics time.
-    Motors,
-}
-
-impl Arm {
-    fn world(self) -> WorldOptions {
-        WorldOptions {
-            arm: match self {
-                Arm::Kinematic => ArmDrive::Kinematic,
-                Arm::Motors => ArmDrive::MOTORS,
-            },
-            ..WorldOptions::default()
-        }
-    }
-}
-
 /// What an evaluation runs: how many test scenes from which seed, how many steps of each
 /// generated trajectory are executed, and by which arm.
 #[derive(Debug, Clone, Copy)]
@@ -51,7 +26,17 @@ pub struct Plan {
     pub trials: usize,
     pub seed: u64,
     pub steps: usize,
-    pub arm: Arm,
+    pub arm: ArmDrive,
+}
+
+impl Plan {
+    /// The simulator settings the trials run under: the defaults with the plan's arm.
+    fn settings(&self) -> SimSettings {
+        SimSettings {
+            arm: self.arm,
+            ..SimSettings::default()
+        }
+    }
 }
 
 /// One test scene's outcome.
@@ -71,7 +56,7 @@ pub struct Report {
     pub trials: usize,
     pub seed: u64,
     pub steps_executed: usize,
-    pub arm: Arm,
+    pub arm: ArmDrive,
     pub grasp_assist: bool,
     /// Fraction of trials that succeed under the paper's text / the authors' code.
     pub accuracy_paper: f64,
@@ -114,16 +99,10 @@ fn run_trial(
         .chunks_exact(4)
         .map(|c| [c[0], c[1], c[2], c[3]])
         .collect();
-    let verdict = mmvae_sim::replay::replay_in(
-        &scene,
-        &traj,
-        plan.steps,
-        &SimSettings::default(),
-        &plan.arm.world(),
-    );
+    let verdict = mmvae_sim::replay::replay_with(&scene, &traj, plan.steps, &plan.settings());
     let caption_correct = match model.config().language {
         Some(_) if preset.has_language() => {
-            let demo = demonstrate(&scene, &SimSettings::default());
+            let demo = demonstrate(&scene, &plan.settings());
             let flat: Vec<f32> = demo
                 .trajectory
                 .iter()
@@ -211,8 +190,8 @@ impl Report {
             self.seed,
             self.steps_executed,
             match self.arm {
-                Arm::Kinematic => "kinematic",
-                Arm::Motors => "motor-driven",
+                ArmDrive::Kinematic => "kinematic",
+                ArmDrive::Motors => "motor-driven",
             },
             if self.grasp_assist { "on" } else { "off" },
             pct(self.accuracy_paper),

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use mmvae_runtime::Mixing;
 use mmvae_sim::presets::Preset;
+use mmvae_sim::settings::{ArmDrive, SimSettings};
 use serde::Deserialize;
 
 use crate::loss::Recon;
@@ -40,6 +41,14 @@ pub struct Budget {
     pub trials: usize,
     pub data_seed: u64,
     pub eval_seed: u64,
+    /// The arm drive that generates the demonstrations and executes the evaluations
+    /// (the simulator's default, motors, when absent).
+    #[serde(default = "default_arm")]
+    pub arm: ArmDrive,
+}
+
+fn default_arm() -> ArmDrive {
+    SimSettings::default().arm
 }
 
 /// One cell of the grid and its folders.
@@ -306,6 +315,7 @@ mod tests {
                 trials: 2,
                 data_seed: 1,
                 eval_seed: 2,
+                arm: ArmDrive::Motors,
             },
         }
     }

@@ -3,7 +3,8 @@
 
 use mmvae_runtime::{synth, Model, ModelConfig};
 use mmvae_sim::presets::Preset;
-use mmvae_trainer::eval::{evaluate, Arm, Plan};
+use mmvae_sim::settings::ArmDrive;
+use mmvae_trainer::eval::{evaluate, Plan};
 
 fn config(vocab: &str) -> ModelConfig {
     ModelConfig::from_json(&format!(
@@ -26,7 +27,7 @@ fn plan(trials: usize, seed: u64, steps: usize) -> Plan {
         trials,
         seed,
         steps,
-        arm: Arm::Kinematic,
+        arm: ArmDrive::Kinematic,
     }
 }
 
@@ -92,13 +93,16 @@ fn the_motor_driven_arm_executes_when_the_plan_names_it() {
         &model,
         &preset,
         &Plan {
-            arm: Arm::Motors,
+            arm: ArmDrive::Motors,
             ..plan(2, 3, 20)
         },
         || {},
     )
     .unwrap();
-    assert_eq!((kinematic.arm, motors.arm), (Arm::Kinematic, Arm::Motors));
+    assert_eq!(
+        (kinematic.arm, motors.arm),
+        (ArmDrive::Kinematic, ArmDrive::Motors)
+    );
     assert!(motors.markdown().contains("motor-driven arm"));
     let reach = |r: &mmvae_trainer::eval::Report| -> Vec<f32> {
         r.per_trial

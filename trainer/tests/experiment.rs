@@ -5,6 +5,8 @@ mod common;
 
 use std::process::Command;
 
+use mmvae_sim::settings::ArmDrive;
+
 fn mmvae(args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_mmvae"))
         .args(args)
@@ -58,6 +60,9 @@ eval_seed = 7
         ] {
             assert!(cell.join(f).exists(), "{} missing", cell.join(f).display());
         }
+        // The grid names no arm: the simulator's default drive generated and executed.
+        let eval = std::fs::read_to_string(cell.join("eval/eval.json")).unwrap();
+        assert!(eval.contains(r#""arm": "motors""#), "{eval}");
         let config = std::fs::read_to_string(cell.join("config.toml")).unwrap();
         assert!(config.contains("epochs = 1"), "{config}");
         assert!(config.contains("batch_size = 4"), "{config}");
@@ -72,6 +77,8 @@ eval_seed = 7
         assert!(row.contains(" / 100 | - / 100 |"), "{row}");
     }
     assert!(!tables.contains("| 1 random |"), "{tables}");
+    let data = std::fs::read_to_string(runs.join("data/reach-fixed/dataset.json")).unwrap();
+    assert!(data.contains(r#""arm": "motors""#), "{data}");
 
     let (ok, err) = mmvae(&["experiment", grid.to_str().unwrap()]);
     assert!(ok, "{err}");
@@ -99,9 +106,13 @@ fn a_grid_with_an_unknown_preset_fails_naming_it() {
 #[test]
 fn the_committed_grids_parse_and_name_real_presets() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
-    for (file, cells) in [("grid-cpu.toml", 28), ("grid-paper.toml", 36 * 3 * 2)] {
+    for (file, cells, arm) in [
+        ("grid-cpu.toml", 28, ArmDrive::Kinematic),
+        ("grid-paper.toml", 36 * 3 * 2, ArmDrive::Motors),
+    ] {
         let grid = mmvae_trainer::experiment::Grid::from_file(&dir.join(file)).unwrap();
         assert_eq!(grid.cells().len(), cells, "{file}");
+        assert_eq!(grid.budget.arm, arm, "{file}");
         mmvae_trainer::config::RunConfig::from_file(&grid.base).unwrap();
     }
 }

@@ -1,5 +1,5 @@
-//! Throughput of the simulator: physics steps per second (both arm drives), demonstrations per
-//! second on one core, dataset generation on all cores, and what that makes of a
+//! Throughput of the simulator under each arm drive: physics steps per second, demonstrations
+//! per second on one core, dataset generation on all cores, and what that makes of a
 //! 10,000-demonstration dataset.
 //! `cargo run [--release] -p mmvae-sim --bin sim-bench -- [PRESET] [N]`.
 //!
@@ -8,11 +8,11 @@
 
 use std::time::Instant;
 
-use mmvae_sim::generate::{generate_dataset, make_sample, settle};
+use mmvae_sim::generate::{generate_with, make_sample, settle, GenerateOptions};
 use mmvae_sim::presets::{Preset, Stream};
 use mmvae_sim::scene::Scene;
-use mmvae_sim::settings::SimSettings;
-use mmvae_sim::world::{ArmDrive, World, WorldOptions};
+use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_sim::world::{World, WorldOptions};
 
 /// Demonstrations of the dataset size the issue's goal names.
 const GOAL_DEMOS: f64 = 10_000.0;
@@ -49,12 +49,8 @@ fn timed<T>(f: impl FnOnce() -> T) -> (T, f64, f64) {
 
 /// Physics steps per wall second and per CPU second in `scene`'s world with the arm moving up
 /// and down (IK every control step), and the steps taken.
-fn physics_rate(scene: &Scene, settings: &SimSettings, arm: ArmDrive) -> (f64, f64, u64) {
-    let opts = WorldOptions {
-        arm,
-        ..WorldOptions::default()
-    };
-    let mut world = World::new(scene, settings, &opts);
+fn physics_rate(scene: &Scene, settings: &SimSettings) -> (f64, f64, u64) {
+    let mut world = World::new(scene, settings, &WorldOptions::default());
     let (_, secs, cpu) = timed(|| {
         for i in 0..500 {
             let z = 0.1 + 0.1 * ((i as f32) * 0.1).sin();
@@ -69,33 +65,47 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let preset = Preset::from_name(&args.next().unwrap_or("right-left-lift-2distractors".into()))?;
     let n: usize = args.next().map(|s| s.parse()).transpose()?.unwrap_or(200);
-    let settings = SimSettings::default();
-    let threads = rayon::current_num_threads();
-
-    // Physics alone: the preset's first world stepped with the arm moving.
-    let scene = settle(&preset.draw_scene(Stream::Train, 0, 0, 0), &settings);
-    for (name, arm) in [
-        ("kinematic arm", ArmDrive::Kinematic),
-        ("motor-driven arm", ArmDrive::MOTORS),
-    ] {
-        let (wall, cpu, steps) = physics_rate(&scene, &settings, arm);
-        println!(
-            "physics, {name}: {wall:.0} physics steps/s, {cpu:.0} per CPU second, over {steps} \
-             (IK every 20; load {})",
-            load()
-        );
+    for arm in [ArmDrive::Motors, ArmDrive::Kinematic] {
+        println!("{arm} arm:");
+        bench(
+            &preset,
+            n,
+            &SimSettings {
+                arm,
+                ..SimSettings::default()
+            },
+        )?;
     }
+    Ok(())
+}
+
+fn bench(
+    preset: &Preset,
+    n: usize,
+    settings: &SimSettings,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let threads = rayon::current_num_threads();
+    // Physics alone: the preset's first world stepped with the arm moving.
+    let scene = settle(&preset.draw_scene(Stream::Train, 0, 0, 0), settings);
+    let (wall, cpu, steps) = physics_rate(&scene, settings);
+    println!(
+        "  physics: {wall:.0} physics steps/s, {cpu:.0} per CPU second, over {steps} (IK every \
+         {}; load {})",
+        settings.substeps,
+        load()
+    );
 
     // One core: whole samples (settle, expert, render).
     let (steps, secs, _) = timed(|| -> Result<usize, Box<dyn std::error::Error>> {
         let mut steps = 0;
         for i in 0..n {
-            steps += make_sample(&preset, 1, i, &settings)?.0.trajectory.len();
+            steps += make_sample(preset, 1, i, settings)?.0.trajectory.len();
         }
         Ok(steps)
     });
     println!(
-        "one core: {n} demonstrations of {} in {secs:.2} s = {:.1} demos/s ({} control steps; load {})",
+        "  one core: {n} demonstrations of {} in {secs:.2} s = {:.1} demos/s ({} control steps; \
+         load {})",
         preset.name,
         n as f64 / secs,
         steps?,
@@ -104,18 +114,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     // All cores: the dataset writer, as `mmvae data gen` runs it.
     let dir = std::env::temp_dir().join(format!("mmvae-sim-bench-{}", std::process::id()));
-    let (written, secs, cpu) = timed(|| generate_dataset(&preset, n, 2, &dir, |_| {}));
+    let opts = GenerateOptions {
+        settings: settings.clone(),
+        ..GenerateOptions::default()
+    };
+    let (written, secs, cpu) = timed(|| generate_with(preset, n, 2, &dir, &opts, |_| {}));
     written?;
     std::fs::remove_dir_all(&dir)?;
     println!(
-        "all cores ({threads} threads): {n} demonstrations in {secs:.2} s = {:.1} demos/s \
+        "  all cores ({threads} threads): {n} demonstrations in {secs:.2} s = {:.1} demos/s \
          ({cpu:.2} CPU s; load {})",
         n as f64 / secs,
         load()
     );
     let per_demo_cpu = cpu / n as f64;
     println!(
-        "10,000 demonstrations: {:.1} min at this load, {:.1} min on {threads} idle cores \
+        "  10,000 demonstrations: {:.1} min at this load, {:.1} min on {threads} idle cores \
          (CPU time / cores)",
         GOAL_DEMOS * secs / n as f64 / 60.0,
         GOAL_DEMOS * per_demo_cpu / threads as f64 / 60.0

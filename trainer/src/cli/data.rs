@@ -6,9 +6,10 @@ use std::path::PathBuf;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use mmvae_sim::dataset::Dataset;
-use mmvae_sim::generate::generate_dataset;
+use mmvae_sim::generate::{generate_with, GenerateOptions};
 use mmvae_sim::language::words;
 use mmvae_sim::presets::Preset;
+use mmvae_sim::settings::{ArmDrive, SimSettings};
 
 #[derive(clap::Args)]
 pub struct DataArgs {
@@ -34,6 +35,10 @@ pub struct GenArgs {
     pub n: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// How the arm is driven: `motors` (the multibody on joint motors) or `kinematic` (an
+    /// ideal joint servo, the drive of datasets made before motors). Recorded in dataset.json.
+    #[arg(long, default_value_t = SimSettings::default().arm)]
+    pub arm: ArmDrive,
     /// Dataset folder; finished shards already there are kept.
     #[arg(long)]
     pub out: PathBuf,
@@ -63,8 +68,17 @@ fn gen(a: &GenArgs) -> anyhow::Result<()> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} demos, {per_sec}, eta {eta}")
             .expect("a valid template"),
     );
-    let meta = generate_dataset(&preset, a.n, a.seed, &a.out, |k| bar.set_position(k as u64))
-        .with_context(|| format!("generating {} into {}", a.preset, a.out.display()))?;
+    let opts = GenerateOptions {
+        settings: SimSettings {
+            arm: a.arm,
+            ..SimSettings::default()
+        },
+        ..GenerateOptions::default()
+    };
+    let meta = generate_with(&preset, a.n, a.seed, &a.out, &opts, |k| {
+        bar.set_position(k as u64)
+    })
+    .with_context(|| format!("generating {} into {}", a.preset, a.out.display()))?;
     bar.finish();
     eprintln!(
         "{}: {} demonstrations in {} shards, {} discarded by the expert's own check",

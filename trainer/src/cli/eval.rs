@@ -5,7 +5,8 @@ use std::path::PathBuf;
 use indicatif::{ProgressBar, ProgressStyle};
 use mmvae_runtime::Model;
 use mmvae_sim::presets::Preset;
-use mmvae_trainer::eval::{evaluate, Arm, Plan, DEFAULT_STEPS};
+use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_trainer::eval::{evaluate, Plan, DEFAULT_STEPS};
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -22,10 +23,10 @@ pub struct EvalArgs {
     /// Steps of each generated trajectory executed.
     #[arg(long, default_value_t = DEFAULT_STEPS)]
     pub steps: usize,
-    /// How the simulated arm executes the trajectories: `kinematic` (an ideal joint servo, as
-    /// the datasets are generated) or `motors` (the multibody on joint motors).
-    #[arg(long, value_enum, default_value_t = Arm::Kinematic)]
-    pub arm: Arm,
+    /// How the simulated arm executes the trajectories: `motors` (the multibody on joint
+    /// motors) or `kinematic` (an ideal joint servo).
+    #[arg(long, default_value_t = SimSettings::default().arm)]
+    pub arm: ArmDrive,
     /// Folder for eval.json, eval.md and reach_curve.png (default: beside the model).
     #[arg(long)]
     pub out: Option<PathBuf>,

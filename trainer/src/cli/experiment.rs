@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use mmvae_trainer::config::RunConfig;
-use mmvae_trainer::eval::{Arm, DEFAULT_STEPS};
+use mmvae_trainer::eval::DEFAULT_STEPS;
 use mmvae_trainer::experiment::{mixing_name, tables, Cell, Grid, Outcome};
 use mmvae_trainer::train::{BEST, CHECKPOINT};
 
@@ -60,7 +60,7 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
         trials: grid.budget.trials,
         seed: grid.budget.eval_seed,
         steps: DEFAULT_STEPS,
-        arm: Arm::Kinematic,
+        arm: grid.budget.arm,
         out: Some(dir.join("eval")),
     })
 }
@@ -102,6 +102,7 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<()> {
                 preset: c.preset.clone(),
                 n: grid.budget.demos,
                 seed: grid.budget.data_seed,
+                arm: grid.budget.arm,
                 out: grid.data_dir(&c.preset),
             }),
         })?;
