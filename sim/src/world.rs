@@ -68,6 +68,7 @@ pub(crate) fn groups(member: Group, filter: Group) -> InteractionGroups {
 /// softer ones lag. The links are weightless (the Panda's controller compensates gravity) and
 /// the torque uncapped (at the URDF efforts the expert's 1 m/s steps lagged 8 cm).
 const MOTOR_STIFFNESS: f32 = 3e7;
+/// The damping paired with [`MOTOR_STIFFNESS`].
 const MOTOR_DAMPING: f32 = 1e5;
 
 /// Physical constants of the world; defaults in the field docs.
