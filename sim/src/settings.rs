@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-/// How the arm's joints follow the IK path (docs/sim.md, "Arm drives").
+/// How the arm's joints follow the IK path (docs/sim.md, "World" and "Multibody arm").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ArmDrive {
@@ -20,6 +20,7 @@ impl ArmDrive {
         ArmDrive::Kinematic
     }
 
+    /// The drive's name in `--arm` and `dataset.json`.
     pub fn name(self) -> &'static str {
         match self {
             ArmDrive::Motors => "motors",
@@ -118,6 +119,8 @@ mod tests {
     fn the_drive_reads_back_by_name_and_an_unrecorded_one_was_kinematic() {
         for arm in [ArmDrive::Motors, ArmDrive::Kinematic] {
             assert_eq!(arm.name().parse::<ArmDrive>(), Ok(arm));
+            let json = serde_json::to_string(&arm).unwrap();
+            assert_eq!(json, format!("\"{}\"", arm.name()));
         }
         assert!("servo".parse::<ArmDrive>().unwrap_err().contains("servo"));
         let old = r#"{"physics_hz":500,"substeps":20,"max_step_m":0.04,"render_size":84,"grasp_assist":false}"#;
