@@ -165,19 +165,6 @@ fn resume_meta(out_dir: &Path, fresh: DatasetMeta, n: usize) -> Result<DatasetMe
     Ok(old)
 }
 
-/// Generate (or resume) `n` demonstrations of `preset` from `seed` into `out_dir`.
-/// `on_progress` receives the number of demonstrations finished so far.
-pub fn generate_dataset(
-    preset: &Preset,
-    n: usize,
-    seed: u64,
-    out_dir: &Path,
-    on_progress: impl Fn(usize) + Sync,
-) -> Result<DatasetMeta, GenerateError> {
-    let opts = GenerateOptions::default();
-    generate_with(preset, n, seed, out_dir, &opts, on_progress)
-}
-
 /// Knobs of [`generate_with`]; defaults in the field docs.
 #[derive(Debug, Clone, Default)]
 pub struct GenerateOptions {
@@ -187,7 +174,8 @@ pub struct GenerateOptions {
     pub shard_size: Option<usize>,
 }
 
-/// [`generate_dataset`] under explicit settings.
+/// Generate (or resume) `n` demonstrations of `preset` from `seed` into `out_dir` under
+/// `opts`. `on_progress` receives the number of demonstrations finished so far.
 pub fn generate_with(
     preset: &Preset,
     n: usize,
