@@ -24,6 +24,19 @@ fn default_k() -> usize {
     1
 }
 
+/// How the learning rate moves over the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LrSchedule {
+    /// `lr` throughout.
+    #[default]
+    Constant,
+    /// Cosine annealing from `lr` to 0 over `epochs`, step by step (Loshchilov & Hutter 2017,
+    /// without restarts): the last epochs take small steps, so the weights settle instead of
+    /// ending wherever Adam's noise left them.
+    Cosine,
+}
+
 /// `[train]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -33,6 +46,8 @@ pub struct TrainConfig {
     pub epochs: usize,
     pub batch_size: usize,
     pub lr: f64,
+    #[serde(default)]
+    pub lr_schedule: LrSchedule,
     /// Decoupled weight decay (AdamW); 0 = Adam.
     #[serde(default)]
     pub weight_decay: f64,
@@ -71,6 +86,17 @@ impl TrainConfig {
         match self.kl_warmup_epochs {
             w if w > 0.0 => self.beta * (progress / w).min(1.0),
             _ => self.beta,
+        }
+    }
+
+    /// The learning rate after `progress` epochs (fractional) of `epochs`.
+    pub fn lr_at(&self, progress: f64) -> f64 {
+        match self.lr_schedule {
+            LrSchedule::Constant => self.lr,
+            LrSchedule::Cosine => {
+                let f = (progress / self.epochs as f64).clamp(0.0, 1.0);
+                0.5 * self.lr * (1.0 + (std::f64::consts::PI * f).cos())
+            }
         }
     }
 

@@ -33,12 +33,13 @@ pub fn meta(count: usize, image_size: usize, max_traj_len: usize) -> DatasetMeta
     }
 }
 
-/// Sample `i` (deterministic): a square of side `size / 4` at a pseudo-random cell; the
-/// trajectory has 6 steps (reach) or 8 (lift), at most `max_len`.
+/// Sample `i` (deterministic): a square of side `size / 4` at a pseudo-random cell, a cell of
+/// its own for each of the first `cells^2` samples (so no two of them share an image while their
+/// instructions differ); the trajectory has 6 steps (reach) or 8 (lift), at most `max_len`.
 pub fn sample(i: usize, size: usize, max_len: usize) -> Sample {
     let side = size / 4;
     let cells = size - side + 1;
-    let (px, py) = ((i * 7 + 3) % cells, (i * 5 + 1) % cells);
+    let (px, py) = ((i * 7 + 3) % cells, (i * 5 + 1 + i / cells) % cells);
     let lift = i.is_multiple_of(2);
     let mut image = vec![128u8; size * size * 3];
     for r in py..py + side {
@@ -76,4 +77,22 @@ pub fn sample(i: usize, size: usize, max_len: usize) -> Sample {
 
 pub fn samples(n: usize, size: usize, max_len: usize) -> Vec<Sample> {
     (0..n).map(|i| sample(i, size, max_len)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_first_cells_squared_samples_have_images_of_their_own() {
+        let (size, cells) = (16, 13);
+        let images: std::collections::HashSet<Vec<u8>> = (0..cells * cells)
+            .map(|i| sample(i, size, 8).image)
+            .collect();
+        assert_eq!(images.len(), cells * cells);
+        assert_eq!(
+            sample(cells * cells, size, 8).image,
+            sample(0, size, 8).image
+        );
+    }
 }

@@ -106,9 +106,9 @@ impl Trainer {
             (0f64, Vec::<(String, f64)>::new(), 0usize);
         let per_epoch = order.len().div_ceil(self.train.batch_size).max(1);
         for (i, chunk) in order.chunks(self.train.batch_size).enumerate() {
-            obj.beta = self
-                .train
-                .beta_at(epoch as f64 + i as f64 / per_epoch as f64);
+            let progress = epoch as f64 + i as f64 / per_epoch as f64;
+            obj.beta = self.train.beta_at(progress);
+            self.opt.lr = self.train.lr_at(progress);
             let batch = data.batch(chunk)?;
             let e = evaluate(&self.model, &batch, &obj, &mut noise)?;
             let grads = e.gradients()?;

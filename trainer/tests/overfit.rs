@@ -1,7 +1,6 @@
 //! Each mixing method overfits 32 samples of the synthetic dataset: the image + instruction ->
-//! trajectory error (posterior mean, metres) falls. The default tests are short and check that
-//! the map is being learnt; the `#[ignore]`d ones train up to the 1 cm of issue 4:
-//! `cargo test -p mmvae-trainer --test overfit -- --ignored --nocapture`.
+//! trajectory error (the point estimate, metres) falls under 1 cm, the bar of issue 4
+//! (`cargo test --release -p mmvae-trainer --test overfit -- --nocapture` prints the curves).
 
 mod common;
 
@@ -11,21 +10,19 @@ use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::data::{split, trajectory_error};
 use mmvae_trainer::train::{start, EpochMetrics};
 
-/// The tiny config with image head `head`, or a wider one (16-channel convolutions, latent 16,
-/// d_model 32).
-fn config(mixing: &str, wide: bool, head: &str) -> RunConfig {
+/// The tiny config made wider (16-channel convolutions, latent 16, d_model 32), with image head
+/// `head`.
+fn wide_config(mixing: &str, head: &str) -> RunConfig {
     let mut t = common::tiny_toml(mixing, true, head, "");
-    if wide {
-        for (a, b) in [
-            ("latent_dim = 8", "latent_dim = 16"),
-            ("out = 8, kernel = 4", "out = 16, kernel = 4"),
-            ("out = 8, kernel = 3", "out = 16, kernel = 3"),
-            ("enc_hidden = 32", "enc_hidden = 64"),
-            ("d_model = 16", "d_model = 32"),
-            ("ff = 32", "ff = 64"),
-        ] {
-            t = t.replace(a, b);
-        }
+    for (a, b) in [
+        ("latent_dim = 8", "latent_dim = 16"),
+        ("out = 8, kernel = 4", "out = 16, kernel = 4"),
+        ("out = 8, kernel = 3", "out = 16, kernel = 3"),
+        ("enc_hidden = 32", "enc_hidden = 64"),
+        ("d_model = 16", "d_model = 32"),
+        ("ff = 32", "ff = 64"),
+    ] {
+        t = t.replace(a, b);
     }
     RunConfig::parse(&t).unwrap()
 }
@@ -68,6 +65,18 @@ fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<
     let raw = t.model.denormalise(&pred).unwrap();
     let image_only = trajectory_error(&raw, b.traj_raw.as_ref().unwrap(), &b.traj_len).unwrap();
     eprintln!("image alone -> trajectory: {:.2} cm", image_only * 100.0);
+    // The trajectory's own reconstruction: how much of the error is the decoder's.
+    let traj = b.traj_raw.as_ref().unwrap();
+    let (mean, _) = t
+        .model
+        .encode(None, Some((traj, &b.traj_len)), None)
+        .unwrap();
+    let raw = t
+        .model
+        .denormalise(&t.model.decode_trajectory(&mean).unwrap())
+        .unwrap();
+    let own = trajectory_error(&raw, traj, &b.traj_len).unwrap();
+    eprintln!("trajectory alone -> trajectory: {:.2} cm", own * 100.0);
     let cm: Vec<f64> = errs
         .iter()
         .step_by(10)
@@ -82,32 +91,6 @@ fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<
     errs
 }
 
-/// Short run: the error must fall well below where it started.
-fn learns(mixing: &str) {
-    let errs = overfit(config(mixing, false, "spatial_softmax"), 1e-2, 40, 0.0);
-    let best = errs.iter().copied().fold(f64::INFINITY, f64::min);
-    assert!(
-        best < 0.7 * errs[0] && best < 0.085,
-        "{mixing}: first {} m, best {best} m",
-        errs[0]
-    );
-}
-
-#[test]
-fn mvae_learns_image_and_instruction_to_trajectory() {
-    learns("mvae");
-}
-
-#[test]
-fn mmvae_learns_image_and_instruction_to_trajectory() {
-    learns("mmvae");
-}
-
-#[test]
-fn mopoe_learns_image_and_instruction_to_trajectory() {
-    learns("mopoe");
-}
-
 fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
     std::env::var(key)
         .ok()
@@ -115,18 +98,25 @@ fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
         .unwrap_or(default)
 }
 
-/// Long run: under 1 cm within `MAX_EPOCHS` (default 1000) epochs; `BETA` and `LR` override
-/// the KL weight (default 0.3: at beta = 1, MVAE stayed at 1.5-1.8 cm for 600 epochs) and the
-/// learning rate (default 3e-3); `RESCALE=true` turns on `rescale_image`; `HEAD` picks the
-/// image head (default `spatial_softmax`; `flatten` as cpu-small); `CEILING` sets
-/// `logvar_ceiling` (default none); `K` the importance samples of MMVAE (default the tiny
-/// config's 2).
+/// Under 1 cm within `MAX_EPOCHS` (default 1000) epochs: the wider tiny model with
+/// `cpu-small.toml`'s training recipe (flatten head, `mvae_cross`, `rescale_image`,
+/// `logvar_ceiling = 2`) at beta 0.3 (at beta = 1, MVAE stayed at 1.5-1.8 cm for 600 epochs).
+/// Overrides: `BETA`, `LR` (default 3e-3), `HEAD` (`spatial_softmax`), `CROSS`, `RESCALE`,
+/// `CEILING` (`none`), `K` (MMVAE's importance samples, default the tiny config's 2),
+/// `LR_SCHEDULE` (`cosine`).
 fn overfits(mixing: &str) {
-    let mut run = config(mixing, true, &env_or("HEAD", "spatial_softmax".to_string()));
+    let mut run = wide_config(mixing, &env_or("HEAD", "flatten".to_string()));
     run.train.beta = env_or("BETA", 0.3);
-    run.train.rescale_image = env_or("RESCALE", false);
-    run.train.logvar_ceiling = std::env::var("CEILING").ok().and_then(|v| v.parse().ok());
+    run.train.mvae_cross = env_or("CROSS", true);
+    run.train.rescale_image = env_or("RESCALE", true);
+    run.train.logvar_ceiling = match std::env::var("CEILING").as_deref() {
+        Ok("none") => None,
+        c => Some(c.ok().and_then(|v| v.parse().ok()).unwrap_or(2.0)),
+    };
     run.train.k = env_or("K", run.train.k);
+    if std::env::var("LR_SCHEDULE").as_deref() == Ok("cosine") {
+        run.train.lr_schedule = mmvae_trainer::config::LrSchedule::Cosine;
+    }
     let errs = overfit(run, env_or("LR", 3e-3), env_or("MAX_EPOCHS", 1000), 0.01);
     assert!(
         errs[errs.len() - 1] < 0.01,
@@ -137,19 +127,16 @@ fn overfits(mixing: &str) {
 }
 
 #[test]
-#[ignore]
 fn mvae_overfits_32_samples_under_1cm() {
     overfits("mvae");
 }
 
 #[test]
-#[ignore]
 fn mmvae_overfits_32_samples_under_1cm() {
     overfits("mmvae");
 }
 
 #[test]
-#[ignore]
 fn mopoe_overfits_32_samples_under_1cm() {
     overfits("mopoe");
 }

@@ -136,6 +136,32 @@ fn the_kl_weight_ramps_from_zero_to_beta_over_the_warmup() {
 }
 
 #[test]
+fn the_cosine_schedule_anneals_the_learning_rate_to_zero_over_the_run() {
+    let text = common::tiny_toml("mvae", false, "flatten", "lr_schedule = \"cosine\"");
+    let run = mmvae_trainer::config::RunConfig::parse(&text).unwrap();
+    let at = |p: f64| run.train.lr_at(p);
+    // tiny_toml: lr 3e-3 over 2 epochs.
+    let half_way = 3e-3 * 0.5 * (1.0 + std::f64::consts::FRAC_1_SQRT_2);
+    assert_eq!((at(0.0), at(2.0), at(5.0)), (3e-3, 0.0, 0.0));
+    assert!((at(1.0) - 1.5e-3).abs() < 1e-12 && (at(0.5) - half_way).abs() < 1e-12);
+    let plain =
+        mmvae_trainer::config::RunConfig::parse(&common::tiny_toml("mvae", false, "flatten", ""));
+    assert_eq!(plain.unwrap().train.lr_at(1.5), 3e-3);
+    // The trainer steps with it: 18 training rows in batches of 16, so an epoch's last step
+    // is taken at progress 0.5.
+    let samples = common::samples(20);
+    let meta = common::meta(20, common::SIZE, common::T);
+    let (mut t, data, tr, _) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
+    assert_eq!((tr.len(), run.train.batch_size), (18, 16));
+    t.train_epoch(&data, &tr, &indicatif::ProgressBar::hidden())
+        .unwrap();
+    assert_eq!(t.opt.lr, at(0.5));
+    let bad = common::tiny_toml("mvae", false, "flatten", "lr_schedule = \"linear\"");
+    let err = mmvae_trainer::config::RunConfig::parse(&bad).unwrap_err();
+    assert!(format!("{err:#}").contains("lr_schedule"), "{err:#}");
+}
+
+#[test]
 fn cli_trains_exports_and_infers() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
