@@ -27,20 +27,22 @@ fn wide_config(mixing: &str, head: &str) -> RunConfig {
     RunConfig::parse(&t).unwrap()
 }
 
-/// Train on 32 samples (no validation, batches of 8) until the error is under `bound_m` or
-/// `max_epochs` pass; returns the error (m) after each epoch.
-fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<f64> {
+/// The bar of issue 4: 1 cm.
+const BOUND_M: f64 = 0.01;
+
+/// Train on 32 samples (no validation, batches of 8) until the error is under `BOUND_M` or
+/// `run.train.epochs` pass; returns the error (m) after each epoch.
+fn overfit(mut run: RunConfig) -> Vec<f64> {
     let samples = common::samples(32);
     let meta = common::meta(32, common::SIZE, common::T);
     run.train.val_fraction = 0.0;
     run.train.batch_size = 8;
-    run.train.lr = lr;
-    run.train.epochs = max_epochs;
+    let max_epochs = run.train.epochs;
     let (mut t, data, train_idx, _) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
     assert_eq!(train_idx.len(), 32);
     let all: Vec<usize> = (0..32).collect();
     let mut errs = Vec::new();
-    while errs.last().is_none_or(|&e| e >= bound_m) && errs.len() < max_epochs {
+    while errs.last().is_none_or(|&e| e >= BOUND_M) && errs.len() < max_epochs {
         let (train_loss, parts) = t
             .train_epoch(&data, &train_idx, &ProgressBar::hidden())
             .unwrap();
@@ -58,25 +60,20 @@ fn overfit(mut run: RunConfig, lr: f64, max_epochs: usize, bound_m: f64) -> Vec<
             eprintln!("epoch {}: {:.2} cm", errs.len(), err * 100.0);
         }
     }
-    // The image expert alone, beside the joint (image + instruction) above.
+    // The image expert alone, beside the joint (image + instruction) above, and the
+    // trajectory's own reconstruction: how much of the error is the decoder's.
     let b = data.batch(&all).unwrap();
-    let (mean, _) = t.model.encode(b.images.as_ref(), None, None).unwrap();
-    let pred = t.model.decode_trajectory(&mean).unwrap();
-    let raw = t.model.denormalise(&pred).unwrap();
-    let image_only = trajectory_error(&raw, b.traj_raw.as_ref().unwrap(), &b.traj_len).unwrap();
-    eprintln!("image alone -> trajectory: {:.2} cm", image_only * 100.0);
-    // The trajectory's own reconstruction: how much of the error is the decoder's.
-    let traj = b.traj_raw.as_ref().unwrap();
-    let (mean, _) = t
-        .model
-        .encode(None, Some((traj, &b.traj_len)), None)
-        .unwrap();
-    let raw = t
-        .model
-        .denormalise(&t.model.decode_trajectory(&mean).unwrap())
-        .unwrap();
-    let own = trajectory_error(&raw, traj, &b.traj_len).unwrap();
-    eprintln!("trajectory alone -> trajectory: {:.2} cm", own * 100.0);
+    let truth = b.traj_raw.as_ref().unwrap();
+    let decoded_error = |images, traj| {
+        let (mean, _) = t.model.encode(images, traj, None).unwrap();
+        let pred = t.model.decode_trajectory(&mean).unwrap();
+        let raw = t.model.denormalise(&pred).unwrap();
+        trajectory_error(&raw, truth, &b.traj_len).unwrap() * 100.0
+    };
+    let image_only = decoded_error(b.images.as_ref(), None);
+    let own = decoded_error(None, Some((truth, b.traj_len.as_slice())));
+    eprintln!("image alone -> trajectory: {image_only:.2} cm");
+    eprintln!("trajectory alone -> trajectory: {own:.2} cm");
     let cm: Vec<f64> = errs
         .iter()
         .step_by(10)
@@ -117,9 +114,11 @@ fn overfits(mixing: &str) {
     if std::env::var("LR_SCHEDULE").as_deref() == Ok("cosine") {
         run.train.lr_schedule = mmvae_trainer::config::LrSchedule::Cosine;
     }
-    let errs = overfit(run, env_or("LR", 3e-3), env_or("MAX_EPOCHS", 1000), 0.01);
+    run.train.lr = env_or("LR", 3e-3);
+    run.train.epochs = env_or("MAX_EPOCHS", 1000);
+    let errs = overfit(run);
     assert!(
-        errs[errs.len() - 1] < 0.01,
+        errs[errs.len() - 1] < BOUND_M,
         "{mixing}: {} m after {} epochs",
         errs[errs.len() - 1],
         errs.len()
