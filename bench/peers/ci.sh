@@ -32,6 +32,7 @@ small-mmvae cpu-small mmvae
 small-mopoe cpu-small mopoe
 small-mopoe-no-language cpu-small mopoe language
 small-mmvae-no-image cpu-small mmvae image
+small-mvae-memory4 cpu-small mvae memory=4
 paper-mvae paper mvae
 LIST
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
-"""Write a variant of a model config: another mixing, optionally without one modality.
+"""Write a variant of a model config: another mixing, optionally without one modality or with
+decoder memories of N tokens (`memory=N`, both sequence decoders).
 
-Usage: config_variant.py CONFIG.json MIXING [image|language] OUT.json
+Usage: config_variant.py CONFIG.json MIXING [image|language|memory=N] OUT.json
 """
 
 import json
@@ -16,9 +17,14 @@ def main(argv):
         sys.exit(f"unknown mixing {argv[2]!r}: use mvae, mmvae or mopoe")
     cfg["mixing"] = argv[2]
     if len(argv) == 5:
-        if argv[3] not in ("image", "language"):
+        if argv[3].startswith("memory="):
+            tokens = int(argv[3].removeprefix("memory="))
+            for modality in ("trajectory", "language"):
+                cfg[modality]["memory_tokens"] = tokens
+        elif argv[3] in ("image", "language"):
+            del cfg[argv[3]]
+        else:
             sys.exit(f"cannot drop {argv[3]!r}: only image or language")
-        del cfg[argv[3]]
     with open(argv[-1], "w") as f:
         json.dump(cfg, f, indent=1)
 

@@ -181,8 +181,9 @@ def encoder_stack(g, x, prefix, c):
 
 
 def decoder_stack(g, z, prefix, c):
-    """(max_len, out): queries pe[:max_len], memory the one token latent_proj(z), no masks."""
-    mem = linear(g, z, f"{prefix}.latent_proj")
+    """(max_len, out): queries pe[:max_len], memory latent_proj(z) as memory_tokens rows, no masks."""
+    mem = g.op("Reshape", linear(g, z, f"{prefix}.latent_proj"),
+               g.const(np.array([-1, c["d_model"]], np.int64)))
     x = g.const(positional_encoding(c["max_len"], c["d_model"]), "pe")
     for i in range(c["dec_layers"]):
         x = decoder_layer(g, x, mem, f"{prefix}.layers.{i}", c["heads"])

@@ -71,7 +71,7 @@ class SeqEncoder(nn.Module):
 
 
 class SeqDecoder(nn.Module):
-    """Queries pe[:max_len], memory the one token latent_proj(z), no masks."""
+    """Queries pe[:max_len], memory latent_proj(z) as memory_tokens rows, no masks."""
 
     def __init__(self, c, t, prefix):
         super().__init__()
@@ -79,9 +79,10 @@ class SeqDecoder(nn.Module):
         self.layers = nn.ModuleList(transformer_layer(c, t, f"{prefix}.layers.{i}", True)
                                     for i in range(c["dec_layers"]))
         self.pe = torch.from_numpy(onnx_export.positional_encoding(c["max_len"], c["d_model"]))
+        self.d = c["d_model"]
 
     def forward(self, z):
-        mem, x = self.latent_proj(z)[None], self.pe[None]
+        mem, x = self.latent_proj(z).reshape(1, -1, self.d), self.pe[None]
         for layer in self.layers:
             x = layer(x, mem)
         return self.output(x[0])

@@ -120,16 +120,17 @@ class SeqEncoder(nn.Module):
 
 
 class SeqDecoder(nn.Module):
-    """Queries pe[:max_len] for every row, memory the one token latent_proj(z), no masks."""
+    """Queries pe[:max_len] for every row, memory latent_proj(z) as memory_tokens rows, no masks."""
 
     def __init__(self, c, prefix, ld):
         super().__init__()
         self.latent_proj, self.output = ld.linear(f"{prefix}.latent_proj"), ld.linear(f"{prefix}.output")
         self.layers = nn.ModuleList(ld.layer(c, f"{prefix}.layers.{i}", True) for i in range(c["dec_layers"]))
         self.register_buffer("pe", torch.from_numpy(onnx_export.positional_encoding(c["max_len"], c["d_model"])))
+        self.d = c["d_model"]
 
     def forward(self, z):
-        mem = self.latent_proj(z)[:, None]
+        mem = self.latent_proj(z).reshape(z.shape[0], -1, self.d)
         x = self.pe[None].expand(z.shape[0], -1, -1)
         for layer in self.layers:
             x = layer(x, mem)

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 
 /// Format version this runtime writes and reads: "MAJOR.MINOR". A file whose major differs is refused.
-pub const FORMAT_VERSION: &str = "1.0";
+pub const FORMAT_VERSION: &str = "1.1";
 
 /// How the unimodal posteriors are combined into the joint one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -88,6 +88,9 @@ pub struct TrajectoryConfig {
     pub ff: usize,
     pub enc_layers: usize,
     pub dec_layers: usize,
+    /// Tokens of the decoder's memory, `latent_proj(z)` split in `d_model` slices (the paper: 1).
+    #[serde(default = "one_token")]
+    pub memory_tokens: usize,
     /// Per-value normalisation: the model sees (x - mean) / std.
     pub mean: Vec<f32>,
     pub std: Vec<f32>,
@@ -104,6 +107,14 @@ pub struct LanguageConfig {
     pub ff: usize,
     pub enc_layers: usize,
     pub dec_layers: usize,
+    /// As the trajectory's.
+    #[serde(default = "one_token")]
+    pub memory_tokens: usize,
+}
+
+/// The decoders' memory in files written before `memory_tokens` existed.
+fn one_token() -> usize {
+    1
 }
 
 /// The whole model configuration, as stored in the file.
@@ -247,19 +258,30 @@ impl ImageConfig {
     }
 }
 
+/// Decoder memories longer than this are not a design anyone needs, and stay cheap to bound.
+const MAX_MEMORY_TOKENS: usize = 64;
+
+#[allow(clippy::too_many_arguments)]
 fn check_transformer(
-    prefix: &'static [&'static str; 5],
+    prefix: &'static [&'static str; 6],
     d_model: usize,
     heads: usize,
     ff: usize,
     enc_layers: usize,
     dec_layers: usize,
+    memory_tokens: usize,
 ) -> Result<(), Error> {
     check_dim(prefix[0], d_model)?;
     check_dim(prefix[1], heads)?;
     check_dim(prefix[2], ff)?;
     check_dim(prefix[3], enc_layers)?;
     check_dim(prefix[4], dec_layers)?;
+    if memory_tokens == 0 || memory_tokens > MAX_MEMORY_TOKENS {
+        return Err(invalid(
+            prefix[5],
+            format!("{memory_tokens} is outside 1..={MAX_MEMORY_TOKENS}"),
+        ));
+    }
     if !d_model.is_multiple_of(heads) {
         return Err(invalid(
             prefix[1],
@@ -280,12 +302,14 @@ impl TrajectoryConfig {
                 "trajectory.ff",
                 "trajectory.enc_layers",
                 "trajectory.dec_layers",
+                "trajectory.memory_tokens",
             ],
             self.d_model,
             self.heads,
             self.ff,
             self.enc_layers,
             self.dec_layers,
+            self.memory_tokens,
         )?;
         if self.mean.len() != self.dim || !self.mean.iter().all(|v| v.is_finite()) {
             return Err(invalid("trajectory.mean", "needs `dim` finite values"));
@@ -310,12 +334,14 @@ impl LanguageConfig {
                 "language.ff",
                 "language.enc_layers",
                 "language.dec_layers",
+                "language.memory_tokens",
             ],
             self.d_model,
             self.heads,
             self.ff,
             self.enc_layers,
             self.dec_layers,
+            self.memory_tokens,
         )?;
         if self.vocab.len() < 2 || self.vocab.len() > MAX_DIM {
             return Err(invalid(

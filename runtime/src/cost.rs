@@ -2,7 +2,7 @@
 //! them (benches divide it by a latency to report GFLOP/s).
 //!
 //! A multiply-add counts 2. Element-wise work (LayerNorm, GELU, softmax, exp) is not counted, so
-//! the figure is a lower bound of the work done. Cross-attention on the one-token memory costs
+//! the figure is a lower bound of the work done. Cross-attention on a one-token memory costs
 //! `v_proj` + `o_proj` of that token only (see `forward::transformer`).
 
 use crate::config::ModelConfig;
@@ -11,6 +11,14 @@ use crate::config::ModelConfig;
 /// one post-LN layer over `rows` positions.
 fn layer_flops(rows: usize, d: usize, ff: usize) -> usize {
     8 * rows * d * d + 4 * rows * rows * d + 4 * rows * d * ff
+}
+
+/// Cross-attention of `rows` queries on a memory of `tokens` rows.
+fn cross_flops(rows: usize, tokens: usize, d: usize) -> usize {
+    if tokens == 1 {
+        return 4 * d * d;
+    }
+    4 * rows * d * d + 4 * tokens * d * d + 4 * rows * tokens * d
 }
 
 /// The image encoder: convolutions, `fc`, and the `mu` / `logvar` heads.
@@ -34,9 +42,9 @@ pub fn generate_flops(cfg: &ModelConfig, words: usize) -> u64 {
         f += l.enc_layers * layer_flops(words, l.d_model, l.ff) + 4 * l.d_model * z;
     }
     if let Some(t) = &cfg.trajectory {
-        let (rows, d) = (t.max_len, t.d_model);
-        let dec_layer = layer_flops(rows, d, t.ff) + 4 * d * d;
-        f += 2 * z * d + t.dec_layers * dec_layer + 2 * rows * d * t.dim;
+        let (rows, d, m) = (t.max_len, t.d_model, t.memory_tokens);
+        let dec_layer = layer_flops(rows, d, t.ff) + cross_flops(rows, m, d);
+        f += 2 * z * d * m + t.dec_layers * dec_layer + 2 * rows * d * t.dim;
     }
     f as u64
 }
@@ -65,5 +73,10 @@ mod tests {
         // decoder 360: latent_proj 8; 3 rows: attention 96 + 72, ff 120, cross v + o 16;
         // output 2 -> 4 over 3 rows 48
         assert_eq!(generate_flops(&cfg, 1), 136 + 80 + 360);
+        // A memory of 2 tokens: latent_proj 16 (not 8); cross-attention q 24, k + v 32, scores +
+        // values 48, o 24 = 128 (not v + o 16).
+        let mut two = cfg.clone();
+        two.trajectory.as_mut().unwrap().memory_tokens = 2;
+        assert_eq!(generate_flops(&two, 1), 136 + 80 + 360 + 8 + 112);
     }
 }

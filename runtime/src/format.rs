@@ -99,7 +99,7 @@ impl Specs {
             self.transformer_layer(&format!("traj_enc.layers.{i}"), c.d_model, c.ff, false);
         }
         self.posterior_heads("traj_enc", c.d_model, latent);
-        self.linear("traj_dec.latent_proj", latent, c.d_model);
+        self.linear("traj_dec.latent_proj", latent, c.memory_tokens * c.d_model);
         for i in 0..c.dec_layers {
             self.transformer_layer(&format!("traj_dec.layers.{i}"), c.d_model, c.ff, true);
         }
@@ -113,7 +113,7 @@ impl Specs {
             self.transformer_layer(&format!("lang_enc.layers.{i}"), c.d_model, c.ff, false);
         }
         self.posterior_heads("lang_enc", c.d_model, latent);
-        self.linear("lang_dec.latent_proj", latent, c.d_model);
+        self.linear("lang_dec.latent_proj", latent, c.memory_tokens * c.d_model);
         for i in 0..c.dec_layers {
             self.transformer_layer(&format!("lang_dec.layers.{i}"), c.d_model, c.ff, true);
         }

@@ -169,10 +169,12 @@ impl Encoder {
     }
 }
 
-/// A transformer decoder: memory `latent_proj(z)`, queries = positions, `output` per position.
+/// A transformer decoder: memory `latent_proj(z)` as `memory_tokens` rows of width `d`,
+/// queries = positions, `output` per position.
 #[derive(Debug, Clone)]
 pub struct Decoder {
     pub width: Width,
+    pub memory_tokens: usize,
     pub latent_proj: Linear,
     pub layers: Vec<DecoderLayer>,
     pub output: Linear,
@@ -183,16 +185,18 @@ impl Decoder {
         t: &mut Tensors,
         prefix: &str,
         w: Width,
-        n_layers: usize,
+        (n_layers, memory_tokens): (usize, usize),
         latent: usize,
         out: usize,
     ) -> Result<Self, Error> {
         let layers = (0..n_layers)
             .map(|i| DecoderLayer::load(t, &format!("{prefix}.layers.{i}"), w))
             .collect::<Result<Vec<_>, _>>()?;
+        let memory = memory_tokens * w.d;
         Ok(Decoder {
             width: w,
-            latent_proj: Linear::load(t, &format!("{prefix}.latent_proj"), latent, w.d)?,
+            memory_tokens,
+            latent_proj: Linear::load(t, &format!("{prefix}.latent_proj"), latent, memory)?,
             layers,
             output: Linear::load(t, &format!("{prefix}.output"), w.d, out)?,
         })

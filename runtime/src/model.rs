@@ -147,7 +147,14 @@ impl Model {
                 Some(TrajectoryWeights {
                     input: Linear::load(&mut t, "traj_enc.input", c.dim, c.d_model)?,
                     encoder: Encoder::load(&mut t, "traj_enc", w, c.enc_layers, z)?,
-                    decoder: Decoder::load(&mut t, "traj_dec", w, c.dec_layers, z, c.dim)?,
+                    decoder: Decoder::load(
+                        &mut t,
+                        "traj_dec",
+                        w,
+                        (c.dec_layers, c.memory_tokens),
+                        z,
+                        c.dim,
+                    )?,
                 })
             }
             None => None,
@@ -178,7 +185,14 @@ impl Model {
         Ok(LanguageWeights {
             embed: t.take("lang_enc.embed.weight")?,
             encoder: Encoder::load(t, "lang_enc", w, c.enc_layers, z)?,
-            decoder: Decoder::load(t, "lang_dec", w, c.dec_layers, z, c.vocab.len())?,
+            decoder: Decoder::load(
+                t,
+                "lang_dec",
+                w,
+                (c.dec_layers, c.memory_tokens),
+                z,
+                c.vocab.len(),
+            )?,
         })
     }
 

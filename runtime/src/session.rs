@@ -171,6 +171,9 @@ impl Session {
         let rows = t.map_or(0, |c| c.max_len).max(l.map_or(0, |c| c.max_len));
         let d = t.map_or(0, |c| c.d_model).max(l.map_or(0, |c| c.d_model));
         let ff = t.map_or(0, |c| c.ff).max(l.map_or(0, |c| c.ff));
+        let memory = t
+            .map_or(0, |c| c.memory_tokens)
+            .max(l.map_or(0, |c| c.memory_tokens));
         let pe = |rows, d| {
             let mut p = vec![0.0; rows * d];
             positional_encoding(&mut p, rows, d);
@@ -179,7 +182,7 @@ impl Session {
         let mut s = Session {
             fingerprint: model.fingerprint(),
             latent: z,
-            seq: TransformerBuffers::new(rows, d, ff),
+            seq: TransformerBuffers::new(rows, d, ff, memory),
             image: match (&cfg.image, &model.image) {
                 (Some(c), Some(w)) => Some(ImageBuffers::new(c, w)),
                 _ => None,

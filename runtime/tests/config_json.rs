@@ -72,3 +72,29 @@ fn single_modality_is_refused() {
         })
     ));
 }
+
+#[test]
+fn memory_tokens_default_to_one_and_out_of_range_names_the_field() {
+    // A 1.0 file has no `memory_tokens`: its decoders read one memory token, the paper's.
+    let cfg = ModelConfig::from_json(common::SMALL_CONFIG_JSON).unwrap();
+    assert_eq!(cfg.trajectory.as_ref().unwrap().memory_tokens, 1);
+    assert_eq!(cfg.language.as_ref().unwrap().memory_tokens, 1);
+    for (tokens, ok) in [(0, false), (4, true), (64, true), (65, false)] {
+        let json = common::SMALL_CONFIG_JSON.replacen(
+            "\"dec_layers\": ",
+            &format!("\"memory_tokens\": {tokens}, \"dec_layers\": "),
+            1,
+        );
+        match ModelConfig::from_json(&json) {
+            Ok(cfg) => {
+                assert!(ok, "{tokens} memory tokens were accepted");
+                assert_eq!(cfg.trajectory.unwrap().memory_tokens, tokens);
+            }
+            Err(Error::ConfigInvalid { field, .. }) => {
+                assert!(!ok, "{tokens} memory tokens were refused");
+                assert_eq!(field, "trajectory.memory_tokens");
+            }
+            Err(e) => panic!("unexpected error {e:?}"),
+        }
+    }
+}

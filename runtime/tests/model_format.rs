@@ -89,8 +89,10 @@ fn symbol(cfg: &ModelConfig, sym: &str, idx: usize) -> usize {
         "d" => t.unwrap().d_model,
         "ff" => t.unwrap().ff,
         "n" => t.unwrap().dim,
+        "M" => t.unwrap().memory_tokens * t.unwrap().d_model,
         "dl" => l.unwrap().d_model,
         "ffl" => l.unwrap().ff,
+        "Ml" => l.unwrap().memory_tokens * l.unwrap().d_model,
         "V" => l.unwrap().vocab.len(),
         other => panic!("unknown symbol {other} in docs/model-format.md"),
     }
@@ -172,6 +174,11 @@ fn assert_doc_matches(cfg: &ModelConfig) {
 #[test]
 fn model_format_doc_matches_tensor_specs() {
     let mut cfg = common::small_config();
+    assert_doc_matches(&cfg);
+    // Decoder memories of several tokens (another width of `latent_proj`).
+    cfg.trajectory.as_mut().unwrap().memory_tokens = 3;
+    cfg.language.as_mut().unwrap().memory_tokens = 2;
+    cfg.validate().unwrap();
     assert_doc_matches(&cfg);
     // The other head, no coordinate channels, and no language modality.
     let img = cfg.image.as_mut().unwrap();

@@ -157,14 +157,22 @@ impl DecoderLayer {
         })
     }
 
-    /// `x` (1 or b, t, d) queries; `mem` (b, 1, d) the single memory token. A batch of one
-    /// (the positional encodings of the first layer) is computed once and broadcast.
+    /// `x` (1 or b, t, d) queries; `mem` (b, m, d) the memory tokens. A batch of one (the
+    /// positional encodings of the first layer) is computed once and broadcast.
     pub fn forward(&self, x: &Tensor, mem: &Tensor) -> Result<Tensor> {
         let x = self
             .norm1
             .forward(&(x + self.self_attn.forward(x, x, None)?)?)?;
-        let ca = self.cross_attn.forward_single_memory(mem)?;
-        let x = self.norm2.forward(&x.broadcast_add(&ca)?)?;
+        let (b, m, _) = mem.dims3()?;
+        let x = if m == 1 {
+            let ca = self.cross_attn.forward_single_memory(mem)?;
+            self.norm2.forward(&x.broadcast_add(&ca)?)?
+        } else {
+            let (_, t, d) = x.dims3()?;
+            let x = x.broadcast_as((b, t, d))?.contiguous()?;
+            let ca = self.cross_attn.forward(&x, mem, None)?;
+            self.norm2.forward(&(x + ca)?)?
+        };
         self.norm3.forward(&(&x + self.ff.forward(&x)?)?)
     }
 }

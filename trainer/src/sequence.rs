@@ -1,6 +1,7 @@
 //! Transformer encoders and decoders for the sequence modalities (trajectory, language):
 //! masked encoder + mean pool into a Gaussian, and the ACTOR-style decoder whose queries are
-//! positional encodings and whose memory is `latent_proj(z)` as one token.
+//! positional encodings and whose memory is `latent_proj(z)`, cut into `memory_tokens` tokens
+//! (the paper: one).
 
 use candle_core::{Result, Tensor};
 use candle_nn::{embedding, linear, Embedding, Linear, Module, VarBuilder};
@@ -17,6 +18,7 @@ pub struct SeqDims {
     pub ff: usize,
     pub enc_layers: usize,
     pub dec_layers: usize,
+    pub memory_tokens: usize,
 }
 
 impl From<&mmvae_runtime::TrajectoryConfig> for SeqDims {
@@ -28,6 +30,7 @@ impl From<&mmvae_runtime::TrajectoryConfig> for SeqDims {
             ff: c.ff,
             enc_layers: c.enc_layers,
             dec_layers: c.dec_layers,
+            memory_tokens: c.memory_tokens,
         }
     }
 }
@@ -41,6 +44,7 @@ impl From<&mmvae_runtime::LanguageConfig> for SeqDims {
             ff: c.ff,
             enc_layers: c.enc_layers,
             dec_layers: c.dec_layers,
+            memory_tokens: c.memory_tokens,
         }
     }
 }
@@ -109,6 +113,7 @@ impl SeqEncoder {
 
 pub struct SeqDecoder {
     latent_proj: Linear,
+    memory_tokens: usize,
     layers: Vec<DecoderLayer>,
     output: Linear,
     queries: Tensor, // (1, max_len, d): the positional encodings
@@ -121,7 +126,8 @@ impl SeqDecoder {
             .map(|i| DecoderLayer::load(d, dims.heads, dims.ff, vb.pp(format!("layers.{i}"))))
             .collect::<Result<Vec<_>>>()?;
         Ok(Self {
-            latent_proj: linear(latent, d, vb.pp("latent_proj"))?,
+            latent_proj: linear(latent, d * dims.memory_tokens, vb.pp("latent_proj"))?,
+            memory_tokens: dims.memory_tokens,
             layers,
             output: linear(d, out_dim, vb.pp("output"))?,
             queries: positional_encoding(dims.max_len, d, vb.device())?.unsqueeze(0)?,
@@ -131,7 +137,11 @@ impl SeqDecoder {
     /// z (b, latent) -> (b, max_len, out_dim): normalised steps or logits. The config has at
     /// least one layer, whose cross-attention gives the queries their batch axis.
     pub fn forward(&self, z: &Tensor) -> Result<Tensor> {
-        let mem = self.latent_proj.forward(z)?.unsqueeze(1)?;
+        let (b, _) = z.dims2()?;
+        let mem = self
+            .latent_proj
+            .forward(z)?
+            .reshape((b, self.memory_tokens, ()))?;
         let mut x = self.queries.clone();
         for layer in &self.layers {
             x = layer.forward(&x, &mem)?;

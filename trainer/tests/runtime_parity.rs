@@ -9,7 +9,7 @@ use mmvae_trainer::model::MultimodalVae;
 
 const B: usize = 4;
 
-fn config(mixing: &str, head: &str) -> ModelConfig {
+fn config(mixing: &str, head: &str, memory: usize) -> ModelConfig {
     ModelConfig::from_json(&format!(
         r#"{{"format_version": "1.0", "mixing": "{mixing}", "latent_dim": 8,
   "image": {{"size": 16, "channels": 3, "coord_conv": true,
@@ -17,9 +17,10 @@ fn config(mixing: &str, head: &str) -> ModelConfig {
     "enc_head": "{head}", "enc_hidden": 12, "dec_hidden": [32], "dec_channels": 2, "dec_size": 4,
     "dec_convs": [{{"out": 3, "kernel": 4, "stride": 2, "padding": 1}}, {{"out": 3, "kernel": 4, "stride": 2, "padding": 1}}]}},
   "trajectory": {{"max_len": 10, "dim": 4, "d_model": 8, "heads": 2, "ff": 16, "enc_layers": 2, "dec_layers": 2,
-    "mean": [0.1, 0.0, 0.2, 0.0], "std": [0.1, 0.1, 0.05, 1.0]}},
+    "memory_tokens": {memory}, "mean": [0.1, 0.0, 0.2, 0.0], "std": [0.1, 0.1, 0.05, 1.0]}},
   "language": {{"vocab": ["<pad>", "move", "left", "right", "lift", "reach", "the", "lemon", "apple", "soap"],
-    "max_len": 4, "d_model": 6, "heads": 2, "ff": 10, "enc_layers": 1, "dec_layers": 1}}}}"#
+    "max_len": 4, "d_model": 6, "heads": 2, "ff": 10, "enc_layers": 1, "dec_layers": 1,
+    "memory_tokens": {memory}}}}}"#
     ))
     .unwrap()
 }
@@ -63,13 +64,17 @@ fn batch(seed: u64) -> Batch {
     }
 }
 
-fn check(mixing: &str, head: &str) {
-    let cfg = config(mixing, head);
+fn check(mixing: &str, head: &str, memory: usize) {
+    let cfg = config(mixing, head, memory);
     let bytes = synth::random_model_bytes(&cfg, 42);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model.safetensors");
     std::fs::write(&path, &bytes).unwrap();
-    compare(&path, &batch(7), &format!("{mixing}/{head}"));
+    compare(
+        &path,
+        &batch(7),
+        &format!("{mixing}/{head}/{memory} tokens"),
+    );
 }
 
 /// Candle and the runtime on the model file at `path`, for every sample of `x`.
@@ -204,16 +209,24 @@ fn runtime_matches_candle_on_the_shipped_trained_model() {
 
 #[test]
 fn runtime_matches_candle_mvae() {
-    check("mvae", "flatten");
-    check("mvae", "spatial_softmax");
+    check("mvae", "flatten", 1);
+    check("mvae", "spatial_softmax", 1);
+}
+
+/// Decoder memories of several tokens: 3 (fewer than either decoder's queries) and 12 (more than
+/// the longest sequence, so the key buffers outgrow the query rows).
+#[test]
+fn runtime_matches_candle_with_memories_of_several_tokens() {
+    check("mvae", "flatten", 3);
+    check("mopoe", "flatten", 12);
 }
 
 #[test]
 fn runtime_matches_candle_mmvae() {
-    check("mmvae", "spatial_softmax");
+    check("mmvae", "spatial_softmax", 1);
 }
 
 #[test]
 fn runtime_matches_candle_mopoe() {
-    check("mopoe", "flatten");
+    check("mopoe", "flatten", 1);
 }

@@ -18,32 +18,34 @@ use crate::layers::{
 pub struct TransformerBuffers {
     x: Vec<f32>,       // (rows, d): the running activations
     q: Vec<f32>,       // (rows, d)
-    k: Vec<f32>,       // (rows, d)
-    v: Vec<f32>,       // (rows, d)
+    k: Vec<f32>,       // (keys, d): keys = max(rows, memory tokens)
+    v: Vec<f32>,       // (keys, d)
     a: Vec<f32>,       // (rows, d): concatenated heads, before o_proj
     s: Vec<f32>,       // (rows, d): sublayer output, then plus the residual
     h: Vec<f32>,       // (rows, ff): feed-forward hidden
-    mem: Vec<f32>,     // (d,): decoder memory latent_proj(z); encoder mean-pooled output
-    mem_v: Vec<f32>,   // (d,): v_proj(mem)
+    mem: Vec<f32>,     // (memory, d): decoder memory latent_proj(z); encoder mean-pooled output
+    mem_v: Vec<f32>,   // (d,): v_proj(mem) of a one-token memory
     cross: Vec<f32>,   // (d,): o_proj(v_proj(mem)), the cross-attention output of every query
-    scratch: Vec<f32>, // attention_scratch(rows, rows)
+    scratch: Vec<f32>, // attention_scratch(rows, keys)
 }
 
 impl TransformerBuffers {
-    pub fn new(rows: usize, d: usize, ff: usize) -> Self {
-        let act = || vec![0.0; rows * d];
+    /// For sequences of up to `rows` positions of width up to `d`, and decoder memories of up
+    /// to `memory` tokens.
+    pub fn new(rows: usize, d: usize, ff: usize, memory: usize) -> Self {
+        let keys = rows.max(memory);
         TransformerBuffers {
-            x: act(),
-            q: act(),
-            k: act(),
-            v: act(),
-            a: act(),
-            s: act(),
+            x: vec![0.0; rows * d],
+            q: vec![0.0; rows * d],
+            k: vec![0.0; keys * d],
+            v: vec![0.0; keys * d],
+            a: vec![0.0; rows * d],
+            s: vec![0.0; rows * d],
             h: vec![0.0; rows * ff],
-            mem: vec![0.0; d],
+            mem: vec![0.0; memory.max(1) * d],
             mem_v: vec![0.0; d],
             cross: vec![0.0; d],
-            scratch: vec![0.0; attention_scratch(rows, rows)],
+            scratch: vec![0.0; attention_scratch(rows, keys)],
         }
     }
 
@@ -97,14 +99,42 @@ fn self_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, w: W
     apply(&mut b.s, &b.a, &att.o, rows);
 }
 
-/// Cross-attention on a one-token memory: the softmax over a single key is exactly 1, so every
-/// query receives `o_proj(v_proj(mem))` and the q / k projections cannot change the result.
-fn cross_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, d: usize) {
-    apply(&mut b.mem_v, &b.mem, &att.v, 1);
-    apply(&mut b.cross, &b.mem_v, &att.o, 1);
-    for row in b.s[..rows * d].chunks_exact_mut(d) {
-        row.copy_from_slice(&b.cross[..d]);
+/// `s = o_proj(attention(q_proj(x), k_proj(mem), v_proj(mem)))` over `rows` queries and the
+/// `tokens` memory rows. On a one-token memory the softmax over a single key is exactly 1, so
+/// every query receives `o_proj(v_proj(mem))`: the q / k projections cannot change the result
+/// and are skipped.
+fn cross_attention(
+    b: &mut TransformerBuffers,
+    att: &Attention,
+    rows: usize,
+    tokens: usize,
+    w: Width,
+) {
+    let d = w.d;
+    if tokens == 1 {
+        apply(&mut b.mem_v, &b.mem, &att.v, 1);
+        apply(&mut b.cross, &b.mem_v, &att.o, 1);
+        for row in b.s[..rows * d].chunks_exact_mut(d) {
+            row.copy_from_slice(&b.cross[..d]);
+        }
+        return;
     }
+    apply(&mut b.q, &b.x, &att.q, rows);
+    apply(&mut b.k, &b.mem, &att.k, tokens);
+    apply(&mut b.v, &b.mem, &att.v, tokens);
+    attention(
+        &mut b.a,
+        &b.q,
+        &b.k,
+        &b.v,
+        PAR,
+        &mut b.scratch,
+        rows,
+        tokens,
+        d,
+        w.heads,
+    );
+    apply(&mut b.s, &b.a, &att.o, rows);
 }
 
 /// `s = linear2(gelu(linear1(x)))`; linear1's bias is added in the GELU pass.
@@ -132,12 +162,18 @@ fn encoder_layer(b: &mut TransformerBuffers, l: &EncoderLayer, rows: usize, w: W
     add_and_norm(b, &l.norm2, rows, w.d);
 }
 
-fn decoder_layer(b: &mut TransformerBuffers, l: &DecoderLayer, rows: usize, w: Width) {
+fn decoder_layer(
+    b: &mut TransformerBuffers,
+    l: &DecoderLayer,
+    rows: usize,
+    tokens: usize,
+    w: Width,
+) {
     // x = norm1(x + SA(x))
     self_attention(b, &l.self_attn, rows, w);
     add_and_norm(b, &l.norm1, rows, w.d);
     // x = norm2(x + CA(x, mem))
-    cross_attention(b, &l.cross_attn, rows, w.d);
+    cross_attention(b, &l.cross_attn, rows, tokens, w);
     add_and_norm(b, &l.norm2, rows, w.d);
     // x = norm3(x + FF(x))
     feed_forward(b, &l.linear1, &l.linear2, rows);
@@ -183,11 +219,11 @@ pub fn decode(
     out: &mut [f32],
 ) {
     let d = dec.width.d;
-    // memory = one token latent_proj(z); queries = positional encodings
+    // memory = latent_proj(z), read as `memory_tokens` rows of d; queries = positional encodings
     apply(&mut b.mem, z, &dec.latent_proj, 1);
     b.x[..rows * d].copy_from_slice(&pe[..rows * d]);
     for l in &dec.layers {
-        decoder_layer(b, l, rows, dec.width);
+        decoder_layer(b, l, rows, dec.memory_tokens, dec.width);
     }
     apply(out, &b.x, &dec.output, rows);
 }
