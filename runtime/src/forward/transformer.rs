@@ -79,11 +79,8 @@ fn apply(out: &mut [f32], x: &[f32], l: &Linear, rows: usize) {
     linear(out, x, &l.weight, &l.bias, PAR, rows, l.inp, l.out);
 }
 
-/// `s = o_proj(attention(q_proj(x), k_proj(x), v_proj(x)))` over `rows` queries and keys.
-fn self_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, w: Width) {
-    apply(&mut b.q, &b.x, &att.q, rows);
-    apply(&mut b.k, &b.x, &att.k, rows);
-    apply(&mut b.v, &b.x, &att.v, rows);
+/// `s = o_proj(attention(q, k, v))` over `rows` queries and `keys` keys already projected.
+fn attend(b: &mut TransformerBuffers, att: &Attention, rows: usize, keys: usize, w: Width) {
     attention(
         &mut b.a,
         &b.q,
@@ -92,11 +89,19 @@ fn self_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, w: W
         PAR,
         &mut b.scratch,
         rows,
-        rows,
+        keys,
         w.d,
         w.heads,
     );
     apply(&mut b.s, &b.a, &att.o, rows);
+}
+
+/// `s = o_proj(attention(q_proj(x), k_proj(x), v_proj(x)))` over `rows` queries and keys.
+fn self_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, w: Width) {
+    apply(&mut b.q, &b.x, &att.q, rows);
+    apply(&mut b.k, &b.x, &att.k, rows);
+    apply(&mut b.v, &b.x, &att.v, rows);
+    attend(b, att, rows, rows, w);
 }
 
 /// `s = o_proj(attention(q_proj(x), k_proj(mem), v_proj(mem)))` over `rows` queries and the
@@ -122,19 +127,7 @@ fn cross_attention(
     apply(&mut b.q, &b.x, &att.q, rows);
     apply(&mut b.k, &b.mem, &att.k, tokens);
     apply(&mut b.v, &b.mem, &att.v, tokens);
-    attention(
-        &mut b.a,
-        &b.q,
-        &b.k,
-        &b.v,
-        PAR,
-        &mut b.scratch,
-        rows,
-        tokens,
-        d,
-        w.heads,
-    );
-    apply(&mut b.s, &b.a, &att.o, rows);
+    attend(b, att, rows, tokens, w);
 }
 
 /// `s = linear2(gelu(linear1(x)))`; linear1's bias is added in the GELU pass.
