@@ -195,17 +195,7 @@ impl Trainer {
     /// Rebuild a trainer from a checkpoint written by `save_checkpoint`.
     pub fn load_checkpoint(path: &Path, device: &Device) -> anyhow::Result<Self> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)?;
-        let meta = header
-            .metadata()
-            .clone()
-            .context("checkpoint has no metadata")?;
-        let get = |k: &str| {
-            meta.get(k)
-                .with_context(|| format!("checkpoint has no `{k}`"))
-        };
-        let cfg = ModelConfig::from_json(get(CONFIG_KEY)?).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let state: State = serde_json::from_str(get(STATE_KEY)?)?;
+        let (cfg, state) = checkpoint_meta(&bytes)?;
         let mut t = Self::new(&cfg, &state.train, device)?;
         let mut stored = candle_core::safetensors::load_buffer(&bytes, device)?;
         let mut take = |k: String| {
@@ -226,6 +216,27 @@ impl Trainer {
         t.history = state.history;
         Ok(t)
     }
+}
+
+/// The model config and training state a checkpoint's metadata holds.
+fn checkpoint_meta(bytes: &[u8]) -> anyhow::Result<(ModelConfig, State)> {
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes)?;
+    let meta = header
+        .metadata()
+        .clone()
+        .context("checkpoint has no metadata")?;
+    let get = |k: &str| {
+        meta.get(k)
+            .with_context(|| format!("checkpoint has no `{k}`"))
+    };
+    let cfg = ModelConfig::from_json(get(CONFIG_KEY)?).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok((cfg, serde_json::from_str(get(STATE_KEY)?)?))
+}
+
+/// How many epochs the checkpoint at `path` has trained.
+pub fn checkpoint_epochs(path: &Path) -> anyhow::Result<usize> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(checkpoint_meta(&bytes)?.1.history.len())
 }
 
 /// Write the metrics CSV from the whole history (so a resumed run keeps one consistent file).

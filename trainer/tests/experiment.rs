@@ -1,5 +1,6 @@
 //! `mmvae experiment` end to end on a tiny grid: datasets from the simulator, training, export,
-//! closed-loop evaluation and the tables; a second run resumes and redoes nothing.
+//! closed-loop evaluation and the tables; a second run resumes and redoes nothing, a third with
+//! more epochs continues every cell.
 
 mod common;
 
@@ -87,6 +88,31 @@ eval_seed = 7
         std::fs::read_to_string(runs.join("tables.md")).unwrap(),
         tables
     );
+
+    // A raised budget continues every cell's training from its checkpoint and evaluates again.
+    let raised = std::fs::read_to_string(&grid)
+        .unwrap()
+        .replace("epochs = 1", "epochs = 2");
+    std::fs::write(&grid, raised).unwrap();
+    let evaluated_at = |cell: &str| {
+        let eval = runs.join("reach-fixed").join(cell).join("eval/eval.json");
+        std::fs::metadata(eval).unwrap().modified().unwrap()
+    };
+    let before = ["mvae-sigma", "mopoe-sigma"].map(evaluated_at);
+    let (ok, err) = mmvae(&["experiment", grid.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    assert_eq!(err.matches(": done").count(), 0, "{err}");
+    for (cell, before) in ["mvae-sigma", "mopoe-sigma"].into_iter().zip(before) {
+        let metrics =
+            std::fs::read_to_string(runs.join("reach-fixed").join(cell).join("run/metrics.csv"))
+                .unwrap();
+        // The header, epoch 0 from the first run and epoch 1 from this one.
+        assert_eq!(metrics.lines().count(), 3, "{metrics}");
+        assert!(
+            evaluated_at(cell) > before,
+            "{cell} was not evaluated again"
+        );
+    }
 }
 
 #[test]

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::eval::DEFAULT_STEPS;
 use mmvae_trainer::experiment::{mixing_name, tables, Cell, Grid, Outcome};
-use mmvae_trainer::train::{BEST, CHECKPOINT};
+use mmvae_trainer::train::{checkpoint_epochs, BEST, CHECKPOINT};
 
 use super::{data, eval, export, train};
 
@@ -22,6 +22,14 @@ const EVAL_JSON: &str = "eval/eval.json";
 fn outcome(grid: &Grid, c: &Cell) -> Option<Outcome> {
     let text = std::fs::read_to_string(grid.cell_dir(c).join(EVAL_JSON)).ok()?;
     Outcome::from_eval_json(&text).ok()
+}
+
+/// A cell is done when it has been evaluated after training for the budget's epochs; one with
+/// fewer (the budget was raised) continues its training and is evaluated again.
+fn is_done(grid: &Grid, c: &Cell) -> bool {
+    let checkpoint = grid.cell_dir(c).join("run").join(CHECKPOINT);
+    outcome(grid, c).is_some()
+        && checkpoint_epochs(&checkpoint).is_ok_and(|e| e >= grid.budget.epochs)
 }
 
 /// Train (or resume), export and evaluate one cell.
@@ -92,7 +100,7 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<()> {
     let cells = grid.cells();
     for (i, c) in cells.iter().enumerate() {
         let name = grid.cell_dir(c);
-        if outcome(&grid, c).is_some() {
+        if is_done(&grid, c) {
             eprintln!("[{}/{}] {}: done", i + 1, cells.len(), name.display());
             continue;
         }
