@@ -74,6 +74,10 @@ pub struct TrainConfig {
     /// a gradient again; the ceiling keeps it in the game (docs/training.md).
     #[serde(default)]
     pub logvar_ceiling: Option<f64>,
+    /// Weight of the test-time path's own term: the trajectory decoded from the point estimate
+    /// of image (+ instruction), no draw, no KL (0: none; docs/training.md).
+    #[serde(default)]
+    pub test_path_weight: f64,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert for MMVAE.
     #[serde(default = "default_k")]
@@ -108,6 +112,7 @@ impl TrainConfig {
             mvae_cross: self.mvae_cross,
             rescale_image: self.rescale_image,
             logvar_ceiling: self.logvar_ceiling,
+            test_path_weight: self.test_path_weight,
             mmvae_objective: self.mmvae_objective,
             k: self.k,
         }
@@ -138,6 +143,10 @@ impl TrainConfig {
             (
                 self.logvar_ceiling.is_none_or(f64::is_finite),
                 "train.logvar_ceiling must be finite",
+            ),
+            (
+                self.test_path_weight >= 0.0 && self.test_path_weight.is_finite(),
+                "train.test_path_weight must be finite and not negative",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {

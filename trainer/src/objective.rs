@@ -48,6 +48,8 @@ pub struct ObjectiveConfig {
     pub rescale_image: bool,
     /// Squared penalty on encoder log-variances above this value.
     pub logvar_ceiling: Option<f64>,
+    /// Weight of `test_path_nll` in the loss (0: not computed).
+    pub test_path_weight: f64,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert (MMVAE).
     pub k: usize,
@@ -152,7 +154,41 @@ pub fn evaluate(
         e.loss = (&e.loss + &excess)?;
         e.parts.push(("logvar_excess", excess));
     }
+    if cfg.test_path_weight > 0.0 {
+        let rows = test_path_nll(model, batch, &experts, cfg.recon)?;
+        let mean = rows.mean_all()?;
+        e.loss = (&e.loss + (&mean * cfg.test_path_weight)?)?;
+        e.parts.push(("test_path", mean));
+    }
     Ok(e)
+}
+
+/// Per-row trajectory reconstruction loss (b,) from the point estimate that generation decodes
+/// (`MultimodalVae::joint` of every expert but the trajectory's), not a draw: every subset ELBO
+/// decodes draws, and with distractors a draw's noise hides the image's few useful dimensions
+/// for longer than the budget lasts, while the mean path learns them (docs/results.md).
+pub fn test_path_nll(
+    model: &MultimodalVae,
+    batch: &Batch,
+    experts: &[(Modality, Gaussian)],
+    kind: Recon,
+) -> anyhow::Result<Tensor> {
+    let given: Vec<Gaussian> = experts
+        .iter()
+        .filter(|(m, _)| *m != Modality::Trajectory)
+        .map(|(_, q)| q.clone())
+        .collect();
+    anyhow::ensure!(
+        !given.is_empty(),
+        "test_path_weight needs a modality besides the trajectory"
+    );
+    let (mean, _) = model.joint(&given)?;
+    let target = batch.traj.as_ref().context("batch has no trajectories")?;
+    Ok(gaussian_recon(
+        target,
+        &model.decode_trajectory(&mean)?,
+        kind,
+    )?)
 }
 
 /// Batch mean over rows of sum over experts and latent dimensions of relu(logvar - ceiling)^2.
