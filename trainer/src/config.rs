@@ -177,6 +177,19 @@ impl RunConfig {
         Ok(run)
     }
 
+    /// This config with the given `[train]` keys replaced, checked as a config file's are
+    /// (an unknown key or a bad value is named).
+    pub fn with_train(&self, overrides: &toml::Table) -> anyhow::Result<Self> {
+        let mut train = toml::Table::try_from(&self.train)?;
+        train.extend(overrides.clone());
+        let train: TrainConfig = train.try_into().context("[train] overrides")?;
+        train.validate().context("[train] overrides")?;
+        Ok(Self {
+            model: self.model.clone(),
+            train,
+        })
+    }
+
     /// The model config: `[model]` plus what the dataset decides (sequence lengths, the
     /// vocabulary, the trajectory statistics). Language is dropped for a dataset without it.
     /// `steps` is the longest demonstration: the decoder generates that many steps, not the

@@ -24,6 +24,9 @@ pub struct Grid {
     pub mixings: Vec<Mixing>,
     pub recons: Vec<Recon>,
     pub budget: Budget,
+    /// `[train]` keys that replace the base config's in every cell (none when absent).
+    #[serde(default)]
+    pub train: toml::Table,
 }
 
 /// What every cell gets: the same data, epochs and test scenes.
@@ -317,6 +320,7 @@ mod tests {
                 eval_seed: 2,
                 arm: ArmDrive::Motors,
             },
+            train: toml::Table::new(),
         }
     }
 

@@ -45,6 +45,8 @@ batch_size = 4
 trials = 3
 data_seed = 1
 eval_seed = 7
+[train]
+test_path_weight = 0.5
 "#,
     )
     .unwrap();
@@ -67,6 +69,7 @@ eval_seed = 7
         let config = std::fs::read_to_string(cell.join("config.toml")).unwrap();
         assert!(config.contains("epochs = 1"), "{config}");
         assert!(config.contains("batch_size = 4"), "{config}");
+        assert!(config.contains("test_path_weight = 0.5"), "{config}");
     }
     let tables = std::fs::read_to_string(runs.join("tables.md")).unwrap();
     // Both cells have a number beside the paper's 100; no other row is printed.

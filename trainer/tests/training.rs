@@ -123,6 +123,31 @@ fn bad_train_options_are_named() {
 }
 
 #[test]
+fn train_overrides_replace_the_named_keys_and_bad_ones_are_named() {
+    let run = common::tiny_run("mvae");
+    let mut overrides = toml::Table::new();
+    overrides.insert("test_path_weight".into(), 4.0.into());
+    overrides.insert("logvar_ceiling".into(), (-1.0).into());
+    let changed = run.with_train(&overrides).unwrap();
+    assert_eq!(changed.train.test_path_weight, 4.0);
+    assert_eq!(changed.train.logvar_ceiling, Some(-1.0));
+    let mut rest = changed.train.clone();
+    (rest.test_path_weight, rest.logvar_ceiling) =
+        (run.train.test_path_weight, run.train.logvar_ceiling);
+    assert_eq!(rest, run.train, "only the named keys change");
+    let bad = |key: &str, value: toml::Value| {
+        let t = toml::Table::from_iter([(key.to_string(), value)]);
+        format!("{:#}", run.with_train(&t).unwrap_err())
+    };
+    let e = bad("test_path_wieght", 4.0.into());
+    assert!(e.contains("test_path_wieght"), "{e}");
+    let e = bad("test_path_weight", (-4.0).into());
+    assert!(e.contains("test_path_weight"), "{e}");
+    let e = bad("epochs", "many".into());
+    assert!(e.contains("epochs"), "{e}");
+}
+
+#[test]
 fn the_kl_weight_ramps_from_zero_to_beta_over_the_warmup() {
     let text = common::tiny_toml(
         "mvae",

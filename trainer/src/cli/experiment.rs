@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use anyhow::Context;
 use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::eval::DEFAULT_STEPS;
 use mmvae_trainer::experiment::{mixing_name, tables, Cell, Grid, Outcome};
@@ -95,7 +96,9 @@ fn write_tables(grid: &Grid, path: &Path) -> anyhow::Result<()> {
 
 pub fn run(a: &ExperimentArgs) -> anyhow::Result<()> {
     let grid = Grid::from_file(&a.grid)?;
-    let base = RunConfig::from_file(&grid.base)?;
+    let base = RunConfig::from_file(&grid.base)?
+        .with_train(&grid.train)
+        .with_context(|| format!("grid {}", a.grid.display()))?;
     let table = grid.out.join("tables.md");
     let cells = grid.cells();
     for (i, c) in cells.iter().enumerate() {
