@@ -137,11 +137,15 @@ fn the_committed_grids_parse_and_name_real_presets() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
     for (file, cells, arm) in [
         ("grid-cpu.toml", 28, ArmDrive::Kinematic),
+        ("grid-distractors.toml", 12, ArmDrive::Kinematic),
         ("grid-paper.toml", 36 * 3 * 2, ArmDrive::Motors),
     ] {
         let grid = mmvae_trainer::experiment::Grid::from_file(&dir.join(file)).unwrap();
         assert_eq!(grid.cells().len(), cells, "{file}");
         assert_eq!(grid.budget.arm, arm, "{file}");
-        mmvae_trainer::config::RunConfig::from_file(&grid.base).unwrap();
+        mmvae_trainer::config::RunConfig::from_file(&grid.base)
+            .unwrap()
+            .with_train(&grid.train)
+            .unwrap();
     }
 }
