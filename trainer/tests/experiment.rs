@@ -138,6 +138,7 @@ fn the_committed_grids_parse_and_name_real_presets() {
     for (file, cells, arm) in [
         ("grid-cpu.toml", 28, ArmDrive::Kinematic),
         ("grid-distractors.toml", 12, ArmDrive::Kinematic),
+        ("grid-distractors-3k.toml", 2, ArmDrive::Kinematic),
         ("grid-paper.toml", 36 * 3 * 2, ArmDrive::Motors),
     ] {
         let grid = mmvae_trainer::experiment::Grid::from_file(&dir.join(file)).unwrap();
