@@ -2,7 +2,9 @@
 //! on synthetic 64x64 images (trajectories stored with a 100-step cap; the model trains at its
 //! `max_len`, the longest synthetic demonstration: 8 steps). Timed over BENCH_STEPS optimiser steps
 //! (default 3) of BENCH_BATCH samples (default 32) after one warm-up step; BENCH_PRESETS picks
-//! presets (default "cpu-small,paper").
+//! presets (default "cpu-small,paper"), BENCH_MIXINGS the mixings (default "mvae,mmvae,mopoe"),
+//! BENCH_WORKERS the data-parallel workers of a step (default 1; with more, run it with
+//! RAYON_NUM_THREADS=1 so that each worker's kernels stay on its own core).
 
 use std::path::Path;
 use std::time::Instant;
@@ -11,7 +13,7 @@ use candle_core::Device;
 use mmvae_runtime::Mixing;
 use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::noise::Noise;
-use mmvae_trainer::objective::evaluate;
+use mmvae_trainer::parallel::{self, worker_stream};
 use mmvae_trainer::synthetic;
 
 // The allocator of the `mmvae` binary, so the figures are those of `mmvae train`.
@@ -26,7 +28,10 @@ fn env_or(key: &str, default: usize) -> usize {
 }
 
 fn main() -> anyhow::Result<()> {
+    mmvae_trainer::alloc::keep_freed_pages();
     let (steps, batch) = (env_or("BENCH_STEPS", 3), env_or("BENCH_BATCH", 32));
+    let workers = env_or("BENCH_WORKERS", 1);
+    let mixings = std::env::var("BENCH_MIXINGS").unwrap_or("mvae,mmvae,mopoe".into());
     let presets = std::env::var("BENCH_PRESETS").unwrap_or("cpu-small,paper".into());
     let device = if cfg!(feature = "cuda") {
         Device::cuda_if_available(0)?
@@ -36,24 +41,25 @@ fn main() -> anyhow::Result<()> {
     let samples = synthetic::samples(batch, 64, 100);
     let meta = synthetic::meta(batch, 64, 100);
     let idx: Vec<usize> = (0..batch).collect();
-    println!("device {device:?}, batch {batch}, {steps} timed steps");
+    println!("device {device:?}, batch {batch}, {steps} timed steps, {workers} workers");
     for preset in presets.split(',') {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("configs")
             .join(format!("{preset}.toml"));
         let mut run = RunConfig::from_file(&path)?;
         run.train.val_fraction = 0.0;
-        for mixing in [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe] {
-            let name = serde_json::to_string(&mixing)?;
-            run.model
-                .insert("mixing".into(), name.trim_matches('"').into());
+        for name in mixings.split(',') {
+            let mixing: Mixing = serde_json::from_str(&format!("\"{name}\""))?;
+            run.model.insert("mixing".into(), name.into());
             let (mut t, data, _, _) = mmvae_trainer::train::start(&run, &meta, &samples, &device)?;
-            let b = data.batch(&idx)?;
             let obj = t.train.objective();
-            let mut noise = Noise::new(0, 0);
+            let mut noises: Vec<Noise> = (0..workers)
+                .map(|w| Noise::new(0, worker_stream(0, w)))
+                .collect();
+            let vars = t.vars();
             let mut step = |t: &mut mmvae_trainer::train::Trainer| -> anyhow::Result<()> {
-                let g = evaluate(&t.model, &b, &obj, &mut noise)?.gradients()?;
-                t.opt.step(&g)?;
+                let s = parallel::step(&t.model, &vars, &data, &idx, &obj, &mut noises)?;
+                t.opt.step(&s.grads)?;
                 Ok(())
             };
             step(&mut t)?;

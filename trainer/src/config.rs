@@ -23,6 +23,9 @@ fn default_beta() -> f64 {
 fn default_k() -> usize {
     1
 }
+fn default_workers() -> usize {
+    1
+}
 
 /// How the learning rate moves over the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -82,6 +85,10 @@ pub struct TrainConfig {
     /// Importance samples per expert for MMVAE.
     #[serde(default = "default_k")]
     pub k: usize,
+    /// Threads of a data-parallel step, each on its share of the batch (`parallel`): the
+    /// weights are bit-identical run to run for one worker count, not across counts.
+    #[serde(default = "default_workers")]
+    pub workers: usize,
 }
 
 impl TrainConfig {
@@ -140,6 +147,7 @@ impl TrainConfig {
                 "train.kl_warmup_epochs must not be negative",
             ),
             (self.k > 0, "train.k must be positive"),
+            (self.workers > 0, "train.workers must be positive"),
             (
                 self.logvar_ceiling.is_none_or(f64::is_finite),
                 "train.logvar_ceiling must be finite",

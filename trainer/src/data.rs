@@ -7,6 +7,7 @@ use mmvae_sim::dataset::{Sample, STEP_DIM};
 
 use crate::model::{Inputs, MultimodalVae};
 use crate::noise::Noise;
+use crate::parallel::Shard;
 
 /// Every sample of a dataset, stacked (N rows), trajectories normalised by the model's stats.
 pub struct Tensors {
@@ -26,6 +27,8 @@ pub struct Batch {
     pub traj_len: Vec<usize>,
     pub tokens: Option<Tensor>,
     pub tok_len: Vec<usize>,
+    /// This batch's place in a data-parallel step (None: the whole batch).
+    pub shard: Option<Shard>,
 }
 
 impl Batch {
@@ -163,6 +166,7 @@ impl Tensors {
             traj_len: lens(&self.traj_len),
             tokens: sel(&self.tokens)?,
             tok_len: lens(&self.tok_len),
+            shard: None,
         })
     }
 }

@@ -5,7 +5,7 @@ use candle_core::{DType, Device, Result, Tensor, D};
 use candle_nn::{linear, Linear, Module, VarBuilder};
 use mmvae_runtime::{ImageConfig, ImageHead};
 
-use crate::conv::{Conv, ConvTranspose};
+use crate::conv::{Activation, Conv, ConvTranspose};
 use crate::mixing::Gaussian;
 
 /// `n` values evenly spaced over [-1, 1] (0 for a single value).
@@ -66,7 +66,7 @@ impl ImageEncoder {
             x = Tensor::cat(&[&x, &c.broadcast_as((b, 2, c.dim(2)?, c.dim(3)?))?], 1)?;
         }
         for conv in &self.convs {
-            x = conv.forward(&x)?.relu()?;
+            x = conv.forward(&x, Activation::Relu)?;
         }
         let feats = match self.head {
             ImageHead::Flatten => x.flatten_from(1)?,
@@ -82,7 +82,7 @@ impl ImageEncoder {
     /// (b, c, h, w) -> (b, 2c): expected x and y of each channel's softmax map, x0, y0, x1, ...
     fn spatial_softmax(&self, x: &Tensor) -> Result<Tensor> {
         let (b, c, _, _) = x.dims4()?;
-        let p = crate::nn::softmax_last(&x.flatten_from(2)?)?;
+        let p = crate::fused::softmax::softmax_last(&x.flatten_from(2)?)?;
         let ex = p.broadcast_mul(&self.grid.0)?.sum_keepdim(D::Minus1)?;
         let ey = p.broadcast_mul(&self.grid.1)?.sum_keepdim(D::Minus1)?;
         Tensor::cat(&[ex, ey], D::Minus1)?.reshape((b, 2 * c))
@@ -141,12 +141,18 @@ impl ImageDecoder {
         }
         let (c, s) = self.map;
         x = x.reshape((x.dim(0)?, c, s, s))?;
-        for (j, d) in self.deconvs.iter().enumerate() {
-            x = d.forward(&x)?;
-            if j + 1 < self.deconvs.len() {
-                x = x.relu()?;
-            }
+        if self.deconvs.is_empty() {
+            return candle_nn::ops::sigmoid(&x);
         }
-        candle_nn::ops::sigmoid(&x)
+        for (j, d) in self.deconvs.iter().enumerate() {
+            let last = j + 1 == self.deconvs.len();
+            let act = if last {
+                Activation::Sigmoid
+            } else {
+                Activation::Relu
+            };
+            x = d.forward(&x, act)?;
+        }
+        Ok(x)
     }
 }

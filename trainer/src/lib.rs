@@ -10,12 +10,14 @@
 //!   grid of runs and the paper-layout tables.
 //! - [`synthetic`]: a small synthetic dataset for tests and benches.
 
+pub mod alloc;
 pub mod config;
 pub mod conv;
 pub mod data;
 pub mod eval;
 pub mod experiment;
 pub mod export;
+pub mod fused;
 pub mod image;
 pub mod init;
 pub mod loss;
@@ -25,6 +27,7 @@ pub mod nn;
 pub mod noise;
 pub mod objective;
 pub mod optim;
+pub mod parallel;
 pub mod plot;
 pub mod sequence;
 pub mod synthetic;

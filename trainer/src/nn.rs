@@ -1,15 +1,15 @@
 //! Transformer building blocks (post-LayerNorm, exact GELU) as plain structs with `forward`.
 //!
-//! Everything here is differentiable: candle-nn's fused LayerNorm and softmax ops have no
-//! backward pass, so both are written out of elementary ops.
+//! LayerNorm, the attention softmax and GELU are the `fused` ops (candle-nn's fused LayerNorm
+//! and softmax have no backward pass).
 
-use candle_core::{Device, Result, Tensor, D};
+use candle_core::{Device, Result, Tensor};
 use candle_nn::{linear, Linear, Module, VarBuilder};
+
+use crate::fused::{gelu::gelu_erf, layer_norm::layer_norm, softmax::masked_softmax};
 
 /// LayerNorm eps of torch's default, as docs/model-format.md fixes it.
 pub const LN_EPS: f64 = 1e-5;
-/// Additive attention mask value for padded keys: finite, so a fully masked row stays finite.
-const MASKED: f32 = -1e9;
 
 /// LayerNorm over the last axis with weight and bias.
 pub struct LayerNorm {
@@ -26,17 +26,8 @@ impl LayerNorm {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let x = x.broadcast_sub(&x.mean_keepdim(D::Minus1)?)?;
-        let var = x.sqr()?.mean_keepdim(D::Minus1)?;
-        x.broadcast_div(&(var + LN_EPS)?.sqrt()?)?
-            .broadcast_mul(&self.weight)?
-            .broadcast_add(&self.bias)
+        layer_norm(x, &self.weight, &self.bias, LN_EPS)
     }
-}
-
-/// Softmax over the last axis from elementary (differentiable) ops.
-pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
-    candle_nn::ops::softmax(x, D::Minus1)
 }
 
 /// Multi-head attention with q/k/v/o projections; heads are contiguous slices of `d`.
@@ -67,18 +58,21 @@ impl Attention {
             .contiguous()
     }
 
-    /// `q_in` (b, tq, d) attends to `kv_in` (b, tk, d); `mask` (b, 1, 1, tk) is added to scores.
-    pub fn forward(&self, q_in: &Tensor, kv_in: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+    /// `q_in` (b, tq, d) attends to `kv_in` (b, tk, d); with `lengths`, sample i to its first
+    /// `lengths[i]` keys only.
+    pub fn forward(
+        &self,
+        q_in: &Tensor,
+        kv_in: &Tensor,
+        lengths: Option<&[usize]>,
+    ) -> Result<Tensor> {
         let (b, tq, d) = q_in.dims3()?;
         let q = self.split(&self.q_proj.forward(q_in)?)?;
         let k = self.split(&self.k_proj.forward(kv_in)?)?;
         let v = self.split(&self.v_proj.forward(kv_in)?)?;
         let scale = 1.0 / ((d / self.heads) as f64).sqrt();
-        let mut scores = (q.matmul(&k.t()?.contiguous()?)? * scale)?;
-        if let Some(m) = mask {
-            scores = scores.broadcast_add(m)?;
-        }
-        let out = softmax_last(&scores)?.matmul(&v)?;
+        let scores = q.matmul(&k.t()?.contiguous()?)?;
+        let out = masked_softmax(&scores, scale, lengths)?.matmul(&v)?;
         let out = out.transpose(1, 2)?.contiguous()?.reshape((b, tq, d))?;
         self.o_proj.forward(&out)
     }
@@ -105,7 +99,7 @@ impl FeedForward {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.linear2.forward(&self.linear1.forward(x)?.gelu_erf()?)
+        self.linear2.forward(&gelu_erf(&self.linear1.forward(x)?)?)
     }
 }
 
@@ -127,10 +121,11 @@ impl EncoderLayer {
         })
     }
 
-    pub fn forward(&self, x: &Tensor, mask: &Tensor) -> Result<Tensor> {
+    /// `x` (b, t, d), sample i of `lengths[i]` steps (its padding attends but is not attended).
+    pub fn forward(&self, x: &Tensor, lengths: &[usize]) -> Result<Tensor> {
         let x = self
             .norm1
-            .forward(&(x + self.self_attn.forward(x, x, Some(mask))?)?)?;
+            .forward(&(x + self.self_attn.forward(x, x, Some(lengths))?)?)?;
         self.norm2.forward(&(&x + self.ff.forward(&x)?)?)
     }
 }
@@ -188,15 +183,6 @@ pub fn positional_encoding(t: usize, d: usize, device: &Device) -> Result<Tensor
         }
     }
     Tensor::from_vec(pe, (t, d), device)
-}
-
-/// Key padding mask (b, 1, 1, t): 0 for the first `lengths[i]` steps, a large negative after.
-pub fn key_padding_mask(lengths: &[usize], t: usize, device: &Device) -> Result<Tensor> {
-    let m: Vec<f32> = lengths
-        .iter()
-        .flat_map(|&n| (0..t).map(move |j| if j < n { 0.0 } else { MASKED }))
-        .collect();
-    Tensor::from_vec(m, (lengths.len(), 1, 1, t), device)
 }
 
 /// Mean over the first `lengths[i]` steps of `x` (b, t, d) -> (b, d).

@@ -9,8 +9,9 @@ use mmvae_runtime::{Mixing, Modality};
 use serde::{Deserialize, Serialize};
 
 use crate::data::Batch;
+use crate::fused::gaussian_nll::gaussian_nll;
 use crate::image::to_chw_unit;
-use crate::loss::{gaussian_recon, token_ce, Recon};
+use crate::loss::{token_ce, Recon};
 use crate::mixing::{log_standard_normal, nonempty_subsets, product_of_experts, Gaussian};
 use crate::model::MultimodalVae;
 use crate::noise::Noise;
@@ -82,35 +83,33 @@ impl Evaluated {
     }
 }
 
-/// Per-row reconstruction loss of modality `m` from latents `z` (reps * b, Z): the batch's
-/// targets are repeated `reps` times along the rows.
+/// Per-row reconstruction loss of modality `m` from latents `z` (reps * b, Z), scored against
+/// the batch's targets (b rows, never repeated); with the sigma-VAE loss the rows form `groups`
+/// consecutive blocks, each its own batch with its own sigma.
 pub fn recon_nll(
     model: &MultimodalVae,
     m: Modality,
     z: &Tensor,
     batch: &Batch,
-    reps: usize,
+    groups: usize,
     kind: Recon,
 ) -> anyhow::Result<Tensor> {
-    let rep = |t: &Tensor| -> candle_core::Result<Tensor> {
-        let t = t.unsqueeze(0)?;
-        let mut dims = vec![reps];
-        dims.extend(std::iter::repeat_n(1, t.rank() - 1));
-        t.repeat(dims)?.flatten_to(1)
-    };
+    let shard = batch.shard.as_ref();
     Ok(match m {
         Modality::Image => {
             let target = to_chw_unit(batch.images.as_ref().context("batch has no images")?)?;
-            gaussian_recon(&rep(&target)?, &model.decode_image(z)?, kind)?
+            gaussian_nll(&target, &model.decode_image(z)?, kind, groups, shard)?
         }
         Modality::Trajectory => {
             let target = batch.traj.as_ref().context("batch has no trajectories")?;
-            gaussian_recon(&rep(target)?, &model.decode_trajectory(z)?, kind)?
+            gaussian_nll(target, &model.decode_trajectory(z)?, kind, groups, shard)?
         }
         Modality::Language => {
             let tokens = batch.tokens.as_ref().context("batch has no tokens")?;
+            let reps = z.dim(0)? / batch.len().max(1);
             let lengths: Vec<usize> = batch.tok_len.repeat(reps);
-            token_ce(&model.decode_language(z)?, &rep(tokens)?, &lengths)?
+            let rep = tokens.unsqueeze(0)?.repeat((reps, 1, 1))?.flatten_to(1)?;
+            token_ce(&model.decode_language(z)?, &rep, &lengths)?
         }
     })
 }
@@ -184,11 +183,8 @@ pub fn test_path_nll(
     );
     let (mean, _) = model.joint(&given)?;
     let target = batch.traj.as_ref().context("batch has no trajectories")?;
-    Ok(gaussian_recon(
-        target,
-        &model.decode_trajectory(&mean)?,
-        kind,
-    )?)
+    let pred = model.decode_trajectory(&mean)?;
+    Ok(gaussian_nll(target, &pred, kind, 1, batch.shard.as_ref())?)
 }
 
 /// Batch mean over rows of sum over experts and latent dimensions of relu(logvar - ceiling)^2.
@@ -242,7 +238,10 @@ fn mvae(
             .filter(|&k| cfg.mvae_cross || subsets[k].contains(&i))
             .collect();
         let z = Tensor::cat(&holding.iter().map(|&k| &zs[k]).collect::<Vec<_>>(), 0)?;
-        let decoded_rows = recon_nll_chunked(model, *m, &z, batch, holding.len(), cfg.recon)?;
+        // One decoder pass over every subset's latents; each subset its own sigma batch.
+        let decoded_rows = recon_nll(model, *m, &z, batch, holding.len(), cfg.recon)?
+            .reshape((holding.len(), b))?
+            .sum(0)?;
         parts.push((part_name(*m), decoded_rows.mean_all()?));
         total = (total + (decoded_rows * recon_weight(model, *m, cfg))?)?;
     }
@@ -252,39 +251,6 @@ fn mvae(
         parts,
         dreg: None,
     })
-}
-
-/// Reconstruction of `chunks` stacked batches, each its own sigma-VAE batch: summed per row (b,).
-fn recon_nll_chunked(
-    model: &MultimodalVae,
-    m: Modality,
-    z: &Tensor,
-    batch: &Batch,
-    chunks: usize,
-    kind: Recon,
-) -> anyhow::Result<Tensor> {
-    let b = batch.len();
-    // Decode all chunks at once, then score each chunk separately.
-    let per_row = match (m, kind) {
-        (Modality::Language, _) | (_, Recon::Mse) => {
-            recon_nll(model, m, z, batch, chunks, kind)?.reshape((chunks, b))?
-        }
-        (_, Recon::Sigma) => {
-            let pred = match m {
-                Modality::Image => model.decode_image(z)?,
-                _ => model.decode_trajectory(z)?,
-            };
-            let target = match m {
-                Modality::Image => to_chw_unit(batch.images.as_ref().context("no images")?)?,
-                _ => batch.traj.clone().context("no trajectories")?,
-            };
-            let rows = (0..chunks)
-                .map(|c| gaussian_recon(&target, &pred.narrow(0, c * b, b)?, kind))
-                .collect::<candle_core::Result<Vec<_>>>()?;
-            Tensor::stack(&rows, 0)?
-        }
-    };
-    Ok(per_row.sum(0)?)
 }
 
 /// ELBO under the uniform mixture of the PoEs of every non-empty subset: each row draws its
@@ -363,7 +329,7 @@ fn mmvae(
     let mut log_px = Tensor::zeros((nm * k * b,), candle_core::DType::F32, dev)?;
     let mut parts = Vec::with_capacity(nm + 1);
     for (m, _) in experts {
-        let nll = recon_nll(model, *m, &rows, batch, nm * k, cfg.recon)?;
+        let nll = recon_nll(model, *m, &rows, batch, 1, cfg.recon)?;
         parts.push((part_name(*m), nll.mean_all()?));
         log_px = (log_px - (nll * recon_weight(model, *m, cfg))?)?;
     }
@@ -420,7 +386,7 @@ fn dreg_surrogate(
 /// DReG's normalised importance weights: softmax of log w (M, K, b) over the K samples,
 /// detached from the graph.
 pub fn importance_weights(log_w: &Tensor) -> candle_core::Result<Tensor> {
-    let w = crate::nn::softmax_last(&log_w.transpose(1, 2)?.contiguous()?)?;
+    let w = crate::fused::softmax::softmax_last(&log_w.transpose(1, 2)?.contiguous()?)?;
     Ok(w.transpose(1, 2)?.contiguous()?.detach())
 }
 

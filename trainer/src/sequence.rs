@@ -7,7 +7,7 @@ use candle_core::{Result, Tensor};
 use candle_nn::{embedding, linear, Embedding, Linear, Module, VarBuilder};
 
 use crate::mixing::Gaussian;
-use crate::nn::{key_padding_mask, masked_mean, positional_encoding, DecoderLayer, EncoderLayer};
+use crate::nn::{masked_mean, positional_encoding, DecoderLayer, EncoderLayer};
 
 /// Sizes shared by both sequence modalities.
 #[derive(Debug, Clone, Copy)]
@@ -99,9 +99,8 @@ impl SeqEncoder {
             SeqInput::Embed(e) => e.forward(x)?,
         };
         let mut h = h.broadcast_add(&self.pe.narrow(0, 0, t)?)?;
-        let mask = key_padding_mask(lengths, t, x.device())?;
         for layer in &self.layers {
-            h = layer.forward(&h, &mask)?;
+            h = layer.forward(&h, lengths)?;
         }
         let pooled = masked_mean(&h, lengths)?;
         Ok(Gaussian {

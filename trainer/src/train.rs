@@ -7,7 +7,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use candle_core::{DType, Device};
+use candle_core::{DType, Device, Var};
 use candle_nn::{VarBuilder, VarMap};
 use indicatif::{ProgressBar, ProgressStyle};
 use mmvae_runtime::{ModelConfig, CONFIG_KEY};
@@ -18,7 +18,7 @@ use crate::data::{trajectory_error, Tensors};
 use crate::export::write_tensors;
 use crate::model::MultimodalVae;
 use crate::noise::Noise;
-use crate::objective::{evaluate, part_values};
+use crate::objective::evaluate;
 use crate::optim::Adam;
 
 /// Checkpoint, metrics and plot file names inside a run folder.
@@ -62,7 +62,7 @@ pub struct Trainer {
     pub history: Vec<EpochMetrics>,
 }
 
-fn sorted_vars(varmap: &VarMap) -> Vec<(String, candle_core::Var)> {
+fn sorted_vars(varmap: &VarMap) -> Vec<(String, Var)> {
     let data = varmap.data().lock().expect("VarMap lock");
     let mut v: Vec<_> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     v.sort_by(|a, b| a.0.cmp(&b.0));
@@ -90,6 +90,14 @@ impl Trainer {
         })
     }
 
+    /// The trained variables in name order.
+    pub fn vars(&self) -> Vec<Var> {
+        sorted_vars(&self.varmap)
+            .into_iter()
+            .map(|(_, v)| v)
+            .collect()
+    }
+
     /// One pass over `train_idx` in a seeded order; returns (mean loss, mean parts).
     pub fn train_epoch(
         &mut self,
@@ -98,10 +106,18 @@ impl Trainer {
         pb: &ProgressBar,
     ) -> anyhow::Result<(f64, Vec<(String, f64)>)> {
         let epoch = self.history.len();
-        let mut noise = Noise::new(self.train.seed, epoch as u64 + 1);
+        let stream = epoch as u64 + 1;
+        let mut noise = Noise::new(self.train.seed, stream);
         let mut order = train_idx.to_vec();
         noise.shuffle(&mut order);
         let mut obj = self.train.objective();
+        let mut noises: Vec<Noise> =
+            std::iter::once(noise)
+                .chain((1..self.train.workers).map(|w| {
+                    Noise::new(self.train.seed, crate::parallel::worker_stream(stream, w))
+                }))
+                .collect();
+        let vars = self.vars();
         let (mut loss_sum, mut parts_sum, mut batches) =
             (0f64, Vec::<(String, f64)>::new(), 0usize);
         let per_epoch = order.len().div_ceil(self.train.batch_size).max(1);
@@ -109,15 +125,13 @@ impl Trainer {
             let progress = epoch as f64 + i as f64 / per_epoch as f64;
             obj.beta = self.train.beta_at(progress);
             self.opt.lr = self.train.lr_at(progress);
-            let batch = data.batch(chunk)?;
-            let e = evaluate(&self.model, &batch, &obj, &mut noise)?;
-            let grads = e.gradients()?;
-            self.opt.step(&grads)?;
-            let loss = e.loss.to_scalar::<f32>()? as f64;
+            let step = crate::parallel::step(&self.model, &vars, data, chunk, &obj, &mut noises)?;
+            self.opt.step(&step.grads)?;
+            let loss = step.loss;
             if !loss.is_finite() {
                 bail!("epoch {epoch}: the loss became {loss}");
             }
-            let parts = part_values(&e)?;
+            let parts = step.parts;
             if parts_sum.is_empty() {
                 parts_sum = parts.iter().map(|(n, _)| (n.to_string(), 0.0)).collect();
             }

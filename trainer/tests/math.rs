@@ -2,6 +2,7 @@
 //! the sigma-VAE loss and its gradient, the masked cross-entropy, DReG's weights.
 
 use candle_core::{Device, Tensor, Var};
+use mmvae_trainer::fused::gaussian_nll::gaussian_nll;
 use mmvae_trainer::loss::{gaussian_recon, token_ce, Recon};
 use mmvae_trainer::mixing::{mixture_mode, product_of_experts, Gaussian};
 use mmvae_trainer::objective::importance_weights;
@@ -144,17 +145,24 @@ fn sigma_vae_by_hand(x: &[f64], m: &[f64], rows: usize) -> (Vec<f64>, Vec<f64>) 
     (loss, grad)
 }
 
+/// The elementary composition and the fused pass both against the hand computation; returns
+/// the fused pass's gradient.
 fn check_sigma_vae(x: &[f32], m: &[f32]) -> Vec<f32> {
     let xt = Tensor::from_slice(x, (2, x.len() / 2), &Device::Cpu).unwrap();
     let mv =
         Var::from_tensor(&Tensor::from_slice(m, (2, m.len() / 2), &Device::Cpu).unwrap()).unwrap();
-    let rows = gaussian_recon(&xt, mv.as_tensor(), Recon::Sigma).unwrap();
-    let grad = rows.sum_all().unwrap().backward().unwrap();
-    let g = vec(grad.get(mv.as_tensor()).unwrap());
     let f = |v: &[f32]| v.iter().map(|&a| a as f64).collect::<Vec<_>>();
     let (loss, want) = sigma_vae_by_hand(&f(x), &f(m), 2);
-    close(&vec(&rows), &loss, 1e-5);
-    close(&g, &want, 1e-4);
+    let mut g = Vec::new();
+    for rows in [
+        gaussian_recon(&xt, mv.as_tensor(), Recon::Sigma).unwrap(),
+        gaussian_nll(&xt, mv.as_tensor(), Recon::Sigma, 1, None).unwrap(),
+    ] {
+        let grad = rows.sum_all().unwrap().backward().unwrap();
+        g = vec(grad.get(mv.as_tensor()).unwrap());
+        close(&vec(&rows), &loss, 1e-5);
+        close(&g, &want, 1e-4);
+    }
     g
 }
 
@@ -183,11 +191,12 @@ fn sigma_vae_value_and_gradient_match_a_hand_computation() {
 fn mse_is_the_row_sum_of_squares() {
     let x = Tensor::from_slice(&[1f32, 2.0, 3.0, 4.0], (2, 2), &Device::Cpu).unwrap();
     let m = Tensor::from_slice(&[0f32, 2.0, 1.0, 1.0], (2, 2), &Device::Cpu).unwrap();
-    close(
-        &vec(&gaussian_recon(&x, &m, Recon::Mse).unwrap()),
-        &[1.0, 13.0],
-        1e-6,
-    );
+    for rows in [
+        gaussian_recon(&x, &m, Recon::Mse).unwrap(),
+        gaussian_nll(&x, &m, Recon::Mse, 1, None).unwrap(),
+    ] {
+        close(&vec(&rows), &[1.0, 13.0], 1e-6);
+    }
 }
 
 #[test]

@@ -1,0 +1,459 @@
+//! Convolution and transposed convolution layers (bias and activation included) as single ops:
+//! per sample, an im2col / col2im unfold into one scratch buffer around one matrix product,
+//! forward and back, so neither the unfolded columns nor the pre-activation map ever become
+//! tensors (the columns of the last decoder layer are 4x its output).
+//!
+//! candle's own CPU backward of `conv2d` runs a direct loop of short dot products; profiled on
+//! `cpu-small`, that was about 60 % of a training step. The two unfolds are each other's
+//! adjoints, so each is the other's backward.
+
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
+
+use super::{float_dispatch, input, matmul, output, with_data, Form};
+
+/// The geometry shared by a convolution from a `size` x `size` map with `channels` channels
+/// down to `out` x `out` cells, and by its adjoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Unfold {
+    pub channels: usize,
+    pub size: usize,
+    pub kernel: usize,
+    pub stride: usize,
+    pub padding: usize,
+    pub out: usize,
+}
+
+impl Unfold {
+    /// Values of one column (one output cell's receptive field).
+    pub fn patch(&self) -> usize {
+        self.channels * self.kernel * self.kernel
+    }
+
+    fn cells(&self) -> usize {
+        self.out * self.out
+    }
+
+    fn plane(&self) -> usize {
+        self.channels * self.size * self.size
+    }
+
+    /// Calls `f(column run, image run, length)` for every run of column entries of one sample
+    /// that read consecutive pixels of one image row (taps in the padding read nothing): the one
+    /// map both directions share.
+    fn for_each_run(&self, mut f: impl FnMut(usize, usize, usize)) {
+        let (k, plane, patch) = (self.kernel, self.size * self.size, self.patch());
+        let (s, p, n) = (self.stride, self.padding, self.size);
+        for oy in 0..self.out {
+            for ox in 0..self.out {
+                let row = (oy * self.out + ox) * patch;
+                // Kernel columns kx in [kx0, kx1) land inside the image row.
+                let x0 = ox * s;
+                let kx0 = p.saturating_sub(x0);
+                let kx1 = k.min((n + p).saturating_sub(x0));
+                if kx0 >= kx1 {
+                    continue;
+                }
+                for ky in 0..k {
+                    let Some(y) = (oy * s + ky).checked_sub(p).filter(|&y| y < n) else {
+                        continue;
+                    };
+                    for c in 0..self.channels {
+                        let col = row + (c * k + ky) * k + kx0;
+                        f(col, c * plane + y * n + x0 + kx0 - p, kx1 - kx0);
+                    }
+                }
+            }
+        }
+    }
+
+    /// One sample: image (channels, size, size) -> columns (out * out, channels * k * k).
+    pub fn im2col<T: WithDType>(&self, img: &[T], cols: &mut [T]) {
+        cols.fill(T::zero());
+        self.for_each_run(|col, at, len| {
+            cols[col..col + len].copy_from_slice(&img[at..at + len]);
+        });
+    }
+
+    /// One sample: columns -> image, summing every column entry into the pixel it reads.
+    pub fn col2im<T: WithDType>(&self, cols: &[T], img: &mut [T]) {
+        img.fill(T::zero());
+        self.for_each_run(|col, at, len| {
+            for (d, v) in img[at..at + len].iter_mut().zip(&cols[col..col + len]) {
+                *d += *v;
+            }
+        });
+    }
+}
+
+/// What follows the bias.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    Identity,
+    Relu,
+    Sigmoid,
+}
+
+impl Activation {
+    fn apply<T: WithDType>(self, v: &mut [T]) {
+        match self {
+            Activation::Identity => {}
+            Activation::Relu => v.iter_mut().for_each(|x| {
+                if *x < T::zero() {
+                    *x = T::zero()
+                }
+            }),
+            Activation::Sigmoid => v
+                .iter_mut()
+                .for_each(|x| *x = T::from_f64(1.0 / (1.0 + (-x.to_f64()).exp()))),
+        }
+    }
+
+    /// dy times the derivative, from the activation's output y.
+    fn back<T: WithDType>(self, y: T, dy: T) -> T {
+        match self {
+            Activation::Identity => dy,
+            Activation::Relu if y > T::zero() => dy,
+            Activation::Relu => T::zero(),
+            Activation::Sigmoid => dy * y * (T::one() - y),
+        }
+    }
+}
+
+/// Adds `bias[c]` to every value of channel c of one sample's (channels, cells) map.
+fn add_bias<T: WithDType>(map: &mut [T], bias: &[T]) {
+    let cells = map.len() / bias.len();
+    for (plane, &b) in map.chunks_exact_mut(cells).zip(bias) {
+        plane.iter_mut().for_each(|v| *v += b);
+    }
+}
+
+/// Scales `dy` by the activation's derivative into `dpre` and adds its channel sums to `db`.
+fn pre_activation_grad<T: WithDType>(
+    act: Activation,
+    y: &[T],
+    dy: &[T],
+    dpre: &mut [T],
+    db: &mut [f64],
+) {
+    let cells = y.len() / db.len();
+    for (c, acc) in db.iter_mut().enumerate() {
+        let r = c * cells..(c + 1) * cells;
+        for ((d, &yv), &g) in dpre[r.clone()].iter_mut().zip(&y[r.clone()]).zip(&dy[r]) {
+            *d = act.back(yv, g);
+            *acc += d.to_f64();
+        }
+    }
+}
+
+/// `act(conv2d(x, weight) + bias)`: x (b, channels, size, size), weight (out, channels, k, k),
+/// bias (out) -> (b, out, g.out, g.out).
+pub fn conv2d(x: &Tensor, w: &Tensor, b: &Tensor, g: Unfold, act: Activation) -> Result<Tensor> {
+    let op = LayerOp {
+        g,
+        act,
+        transposed: false,
+    };
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, op)
+}
+
+/// `act(conv_transpose2d(x, weight) + bias)`: x (b, in, g.out, g.out), weight (in, g.channels,
+/// k, k), bias (g.channels) -> (b, g.channels, g.size, g.size); `g` is the geometry of the
+/// convolution this layer is the adjoint of.
+pub fn conv_transpose2d(
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    g: Unfold,
+    act: Activation,
+) -> Result<Tensor> {
+    let op = LayerOp {
+        g,
+        act,
+        transposed: true,
+    };
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, op)
+}
+
+struct LayerOp {
+    g: Unfold,
+    act: Activation,
+    transposed: bool,
+}
+
+impl LayerOp {
+    /// (input channels, output channels, input values, output values) per sample.
+    fn sizes(&self, w: &Shape) -> Result<(usize, usize, usize, usize)> {
+        let g = self.g;
+        // Both weights are (.., g.channels, k, k): the unfolded side's channels come second.
+        let (w0, w1, k1, k2) = w.dims4()?;
+        if (w1, k1, k2) != (g.channels, g.kernel, g.kernel) {
+            candle_core::bail!("{}: weight {w:?} does not match {g:?}", self.name());
+        }
+        Ok(if self.transposed {
+            (w0, w1, w0 * g.cells(), g.plane())
+        } else {
+            (w1, w0, g.plane(), w0 * g.cells())
+        })
+    }
+
+    fn name(&self) -> &'static str {
+        if self.transposed {
+            "conv_transpose2d"
+        } else {
+            "conv2d"
+        }
+    }
+
+    fn forward<T: WithDType>(&self, x: &[T], w: &[T], bias: &[T], per_in: usize) -> Vec<T> {
+        let g = self.g;
+        let (cells, patch) = (g.cells(), g.patch());
+        let mut cols = vec![T::zero(); cells * patch];
+        let per_out = if self.transposed {
+            g.plane()
+        } else {
+            bias.len() * cells
+        };
+        let mut y = vec![T::zero(); x.len() / per_in * per_out];
+        for (xs, ys) in x.chunks_exact(per_in).zip(y.chunks_exact_mut(per_out)) {
+            if self.transposed {
+                // cols (cells, patch) = x_s^T (cells, in) * W (in, patch), folded into the map.
+                let inp = per_in / cells;
+                let dims = (cells, patch, inp);
+                matmul(&mut cols, xs, Form::Transposed, w, Form::AsIs, dims, false);
+                g.col2im(&cols, ys);
+            } else {
+                // y_s (out, cells) = W (out, patch) * cols^T (patch, cells).
+                g.im2col(xs, &mut cols);
+                let dims = (bias.len(), cells, patch);
+                matmul(ys, w, Form::AsIs, &cols, Form::Transposed, dims, false);
+            }
+            add_bias(ys, bias);
+            self.act.apply(ys);
+        }
+        y
+    }
+
+    /// (dx, dw, db) from the input, the weight, the output and its gradient.
+    fn backward<T: WithDType>(
+        &self,
+        (x, w, y, dy): (&[T], &[T], &[T], &[T]),
+        (per_in, outs): (usize, usize),
+    ) -> [Vec<T>; 3] {
+        let g = self.g;
+        let (cells, patch) = (g.cells(), g.patch());
+        let per_out = y.len() / (x.len() / per_in);
+        let mut cols = vec![T::zero(); cells * patch];
+        let mut dcols = vec![T::zero(); cells * patch];
+        let mut dpre = vec![T::zero(); per_out];
+        let mut db = vec![0f64; outs];
+        let mut dw = vec![T::zero(); w.len()];
+        let mut dx = vec![T::zero(); x.len()];
+        let samples = x
+            .chunks_exact(per_in)
+            .zip(dx.chunks_exact_mut(per_in))
+            .zip(y.chunks_exact(per_out).zip(dy.chunks_exact(per_out)));
+        for ((xs, dxs), (ys, dys)) in samples {
+            pre_activation_grad(self.act, ys, dys, &mut dpre, &mut db);
+            if self.transposed {
+                let inp = per_in / cells;
+                g.im2col(&dpre, &mut dcols);
+                // dW (in, patch) += x_s (in, cells) * dcols (cells, patch)
+                let dims = (inp, patch, cells);
+                matmul(&mut dw, xs, Form::AsIs, &dcols, Form::AsIs, dims, true);
+                // dx_s (in, cells) = W (in, patch) * dcols^T (patch, cells)
+                let dims = (inp, cells, patch);
+                matmul(dxs, w, Form::AsIs, &dcols, Form::Transposed, dims, false);
+            } else {
+                g.im2col(xs, &mut cols);
+                // dW (out, patch) += dpre (out, cells) * cols (cells, patch)
+                let dims = (outs, patch, cells);
+                matmul(&mut dw, &dpre, Form::AsIs, &cols, Form::AsIs, dims, true);
+                // dcols (cells, patch) = dpre^T (cells, out) * W (out, patch)
+                let dims = (cells, patch, outs);
+                matmul(
+                    &mut dcols,
+                    &dpre,
+                    Form::Transposed,
+                    w,
+                    Form::AsIs,
+                    dims,
+                    false,
+                );
+                g.col2im(&dcols, dxs);
+            }
+        }
+        [dx, dw, db.into_iter().map(T::from_f64).collect()]
+    }
+
+    fn grads<T: WithDType>(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        y: &Tensor,
+        dy: &Tensor,
+    ) -> Result<[Tensor; 3]> {
+        let (_, outs, per_in, _) = self.sizes(w.shape())?;
+        let name = self.name();
+        let [dx, dw, db] = with_data::<T, _>(name, x, |xs| {
+            with_data(name, w, |ws| {
+                with_data(name, y, |ys| {
+                    with_data(name, dy, |g| {
+                        Ok(self.backward((xs, ws, ys, g), (per_in, outs)))
+                    })
+                })
+            })
+        })?;
+        Ok([
+            output(dx, x.dims())?,
+            output(dw, w.dims())?,
+            output(db, &[outs])?,
+        ])
+    }
+}
+
+impl CustomOp3 for LayerOp {
+    fn name(&self) -> &'static str {
+        LayerOp::name(self)
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sb: &CpuStorage,
+        lb: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = self.g;
+        let (inp, outs, per_in, _) = self.sizes(lw.shape())?;
+        let (b, c, h, w) = lx.shape().dims4()?;
+        let side = if self.transposed { g.out } else { g.size };
+        if (c, h, w) != (inp, side, side) || lb.shape().elem_count() != outs {
+            candle_core::bail!(
+                "{}: input {:?}, bias {:?} do not match {g:?}",
+                self.name(),
+                lx.shape(),
+                lb.shape()
+            );
+        }
+        let out_side = if self.transposed { g.size } else { g.out };
+        float_dispatch!(self.name(), sx, T => {
+            let y = self.forward::<T>(
+                input(self.name(), sx, lx)?,
+                input(self.name(), sw, lw)?,
+                input(self.name(), sb, lb)?,
+                per_in,
+            );
+            Ok((T::to_cpu_storage_owned(y), Shape::from((b, outs, out_side, out_side))))
+        })
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        y: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let [dx, dw, db] = match x.dtype() {
+            candle_core::DType::F32 => self.grads::<f32>(x, w, y, dy)?,
+            candle_core::DType::F64 => self.grads::<f64>(x, w, y, dy)?,
+            other => candle_core::bail!("{}: unsupported dtype {other:?}", self.name()),
+        };
+        Ok((Some(dx), Some(dw), Some(db)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fused::testing::{check_gradients, random_f64};
+
+    #[test]
+    fn unfold_directions_are_adjoint() {
+        // <im2col(x), c> = <x, col2im(c)> for random x and c: the property both backwards use.
+        let g = Unfold {
+            channels: 2,
+            size: 7,
+            kernel: 3,
+            stride: 2,
+            padding: 1,
+            out: 4,
+        };
+        let x: Vec<f64> = random_f64(&[g.plane()], 5).as_tensor().to_vec1().unwrap();
+        let c: Vec<f64> = random_f64(&[g.cells() * g.patch()], 6)
+            .as_tensor()
+            .to_vec1()
+            .unwrap();
+        let (mut cols, mut img) = (vec![0f64; c.len()], vec![0f64; x.len()]);
+        g.im2col(&x, &mut cols);
+        g.col2im(&c, &mut img);
+        let lhs: f64 = cols.iter().zip(&c).map(|(a, b)| a * b).sum();
+        let rhs: f64 = img.iter().zip(&x).map(|(a, b)| a * b).sum();
+        assert!(
+            (lhs - rhs).abs() < 1e-12 * lhs.abs().max(1.0),
+            "{lhs} vs {rhs}"
+        );
+    }
+
+    #[test]
+    fn gradients_match_finite_differences_for_every_activation() {
+        let g = Unfold {
+            channels: 2,
+            size: 5,
+            kernel: 3,
+            stride: 2,
+            padding: 1,
+            out: 3,
+        };
+        for act in [Activation::Identity, Activation::Relu, Activation::Sigmoid] {
+            let conv = [
+                random_f64(&[2, 2, 5, 5], 1),
+                random_f64(&[3, 2, 3, 3], 2),
+                random_f64(&[3], 3),
+            ];
+            check_gradients(
+                &conv,
+                &|t| conv2d(&t[0], &t[1], &t[2], g, act).unwrap(),
+                1e-6,
+            );
+            let deconv = [
+                random_f64(&[2, 3, 3, 3], 4),
+                random_f64(&[3, 2, 3, 3], 5),
+                random_f64(&[2], 6),
+            ];
+            check_gradients(
+                &deconv,
+                &|t| conv_transpose2d(&t[0], &t[1], &t[2], g, act).unwrap(),
+                1e-6,
+            );
+        }
+    }
+
+    #[test]
+    fn inputs_that_do_not_match_the_geometry_are_named() {
+        let g = Unfold {
+            channels: 3,
+            size: 8,
+            kernel: 4,
+            stride: 2,
+            padding: 1,
+            out: 4,
+        };
+        let x = random_f64(&[1, 2, 8, 8], 7);
+        let w = random_f64(&[4, 3, 4, 4], 8);
+        let b = random_f64(&[4], 9);
+        let err = conv2d(&x, &w, &b, g, Activation::Relu)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("conv2d"), "{err}");
+        let err = conv_transpose2d(&x, &w, &b, g, Activation::Relu)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("conv_transpose2d"), "{err}");
+    }
+}

@@ -1,0 +1,356 @@
+//! The reconstruction NLL of `loss::gaussian_recon` (MSE, or the sigma-VAE's Gaussian with one
+//! shared, analytically optimal sigma) as one pass forward and one back over the values.
+//!
+//! The predictions may hold several copies of the batch (`reps * b` rows against `b` target
+//! rows, so the target is never repeated) and several sigma groups (consecutive blocks of rows,
+//! each its own sigma-VAE batch). Under data parallelism ([`Shard`]) a group's sigma is that of
+//! the whole batch: its squared-error sum is all-reduced in the forward pass and the sum that its
+//! gradient needs in the backward, so each worker's rows get exactly the single-batch gradient.
+
+use std::sync::OnceLock;
+
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, WithDType};
+
+use super::{float_dispatch, input, output, with_data};
+use crate::loss::{gaussian_recon, Recon, LOG_SIGMA_FLOOR};
+use crate::parallel::Shard;
+
+const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
+/// Added to the MSE inside the log, as `loss::gaussian_recon` does.
+const MSE_EPS: f64 = 1e-12;
+
+/// Per-row NLL (reps * b,) of predictions `mean` (reps * b, ..) against `target` (b, ..): row r
+/// is scored against target row r % b; with `Recon::Sigma`, the rows form `groups` consecutive
+/// blocks of equal size, each with its own sigma. `shard`: this worker's part of a batch split
+/// across workers (the sums that sigma needs are reduced over the whole batch).
+pub fn gaussian_nll(
+    target: &Tensor,
+    mean: &Tensor,
+    kind: Recon,
+    groups: usize,
+    shard: Option<&Shard>,
+) -> Result<Tensor> {
+    let (b, rows) = (target.dim(0)?, mean.dim(0)?);
+    let values = target.elem_count() / b.max(1);
+    if b == 0 || rows % b != 0 || groups == 0 || (rows / b) % groups != 0 {
+        candle_core::bail!(
+            "gaussian_nll: {rows} prediction rows for {b} targets in {groups} groups"
+        );
+    }
+    if mean.elem_count() != rows * values {
+        candle_core::bail!(
+            "gaussian_nll: predictions {:?} against targets {:?}",
+            mean.shape(),
+            target.shape()
+        );
+    }
+    if !mean.device().is_cpu() {
+        return composed(target, mean, kind, groups);
+    }
+    let op = NllOp {
+        kind,
+        b,
+        groups,
+        shard: shard.cloned(),
+        target_grad: target.track_op(),
+        saved: OnceLock::new(),
+    };
+    let flat = |t: &Tensor| t.flatten_from(1)?.contiguous();
+    flat(mean)?.apply_op2(&flat(target)?, op)
+}
+
+/// The elementary ops the fused pass replaces (what other devices run).
+fn composed(target: &Tensor, mean: &Tensor, kind: Recon, groups: usize) -> Result<Tensor> {
+    let (b, rows) = (target.dim(0)?, mean.dim(0)?);
+    let reps = rows / b;
+    let mut dims = vec![reps];
+    dims.extend(std::iter::repeat_n(1, target.rank() - 1));
+    let target = target.unsqueeze(0)?.repeat(dims)?.flatten_to(1)?;
+    let per = rows / groups;
+    let parts = (0..groups)
+        .map(|g| {
+            gaussian_recon(
+                &target.narrow(0, g * per, per)?,
+                &mean.narrow(0, g * per, per)?,
+                kind,
+            )
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Tensor::cat(&parts, 0)
+}
+
+struct NllOp {
+    kind: Recon,
+    b: usize,
+    groups: usize,
+    shard: Option<Shard>,
+    target_grad: bool,
+    saved: OnceLock<Saved>,
+}
+
+/// What the backward pass needs from the forward one.
+struct Saved {
+    /// Per row: the sum of squared errors.
+    row_sq: Vec<f64>,
+    /// Per group (sigma only): log sigma, the MSE and the value count of the whole batch.
+    sigma: Vec<(f64, f64, f64)>,
+}
+
+fn softplus(x: f64) -> f64 {
+    x.max(0.0) + (-x.abs()).exp().ln_1p()
+}
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+impl NllOp {
+    /// Rows per sigma group in this worker.
+    fn per_group(&self, rows: usize) -> usize {
+        rows / self.groups
+    }
+
+    /// Sums over the whole batch of the per-group values `local` (the identity alone).
+    fn reduce(&self, local: Vec<f64>) -> Result<Vec<f64>> {
+        match &self.shard {
+            Some(s) => s.all_reduce(&local),
+            None => Ok(local),
+        }
+    }
+
+    fn forward<T: WithDType>(&self, mean: &[T], target: &[T]) -> Result<Vec<T>> {
+        let d = target.len() / self.b;
+        let row_sq: Vec<f64> = mean
+            .chunks_exact(d)
+            .enumerate()
+            .map(|(r, m)| {
+                let t = &target[(r % self.b) * d..][..d];
+                m.iter()
+                    .zip(t)
+                    .map(|(m, t)| (t.to_f64() - m.to_f64()).powi(2))
+                    .sum()
+            })
+            .collect();
+        let (out, sigma) = match self.kind {
+            Recon::Mse => (row_sq.iter().map(|&q| T::from_f64(q)).collect(), Vec::new()),
+            Recon::Sigma => {
+                let per = self.per_group(row_sq.len());
+                let mut local = Vec::with_capacity(2 * self.groups);
+                for g in row_sq.chunks_exact(per) {
+                    local.push(g.iter().sum::<f64>());
+                    local.push((g.len() * d) as f64);
+                }
+                let total = self.reduce(local)?;
+                let sigma: Vec<(f64, f64, f64)> = total
+                    .chunks_exact(2)
+                    .map(|s| {
+                        let mse = s[0] / s[1];
+                        let u = 0.5 * (mse + MSE_EPS).ln() - LOG_SIGMA_FLOOR;
+                        (LOG_SIGMA_FLOOR + softplus(u), mse, s[1])
+                    })
+                    .collect();
+                let out = row_sq
+                    .iter()
+                    .enumerate()
+                    .map(|(r, &q)| {
+                        let (ls, _, _) = sigma[r / per];
+                        T::from_f64(0.5 * q * (-2.0 * ls).exp() + d as f64 * (ls + HALF_LOG_2PI))
+                    })
+                    .collect();
+                (out, sigma)
+            }
+        };
+        self.saved
+            .set(Saved { row_sq, sigma })
+            .map_err(|_| candle_core::Error::Msg("gaussian_nll: forward ran twice".into()))?;
+        Ok(out)
+    }
+
+    /// d loss / d mean (and / d target, its negation) from the row gradients `g`.
+    fn backward<T: WithDType>(&self, mean: &[T], target: &[T], g: &[T]) -> Result<Vec<T>> {
+        let saved = self.saved.get().ok_or_else(|| {
+            candle_core::Error::Msg("gaussian_nll: backward before forward".into())
+        })?;
+        let d = target.len() / self.b;
+        // dL/d(squared error) of each row: the same for every value of the row.
+        let coeff: Vec<f64> = match self.kind {
+            Recon::Mse => g.iter().map(|g| g.to_f64()).collect(),
+            Recon::Sigma => {
+                let per = self.per_group(g.len());
+                // dL/d log sigma per group: sum_r g_r (d - q_r / sigma^2).
+                let local: Vec<f64> = g
+                    .chunks_exact(per)
+                    .zip(saved.row_sq.chunks_exact(per))
+                    .zip(&saved.sigma)
+                    .map(|((gs, qs), &(ls, _, _))| {
+                        let inv = (-2.0 * ls).exp();
+                        gs.iter()
+                            .zip(qs)
+                            .map(|(g, q)| g.to_f64() * (d as f64 - q * inv))
+                            .sum()
+                    })
+                    .collect();
+                let dls = self.reduce(local)?;
+                g.iter()
+                    .enumerate()
+                    .map(|(r, g)| {
+                        let k = r / per;
+                        let (ls, mse, n) = saved.sigma[k];
+                        let u = 0.5 * (mse + MSE_EPS).ln() - LOG_SIGMA_FLOOR;
+                        let dls_dmse = sigmoid(u) * 0.5 / (mse + MSE_EPS);
+                        0.5 * g.to_f64() * (-2.0 * ls).exp() + dls[k] * dls_dmse / n
+                    })
+                    .collect()
+            }
+        };
+        let mut dmean = Vec::with_capacity(mean.len());
+        for (r, m) in mean.chunks_exact(d).enumerate() {
+            let t = &target[(r % self.b) * d..][..d];
+            let c = -2.0 * coeff[r];
+            dmean.extend(
+                m.iter()
+                    .zip(t)
+                    .map(|(m, t)| T::from_f64(c * (t.to_f64() - m.to_f64()))),
+            );
+        }
+        Ok(dmean)
+    }
+
+    /// The target's gradient: minus the predictions', summed over the copies of each row.
+    fn target_grad<T: WithDType>(&self, dmean: &[T], d: usize) -> Vec<T> {
+        let mut dt = vec![0f64; self.b * d];
+        for (r, row) in dmean.chunks_exact(d).enumerate() {
+            for (a, v) in dt[(r % self.b) * d..][..d].iter_mut().zip(row) {
+                *a -= v.to_f64();
+            }
+        }
+        dt.into_iter().map(T::from_f64).collect()
+    }
+
+    fn grads<T: WithDType>(
+        &self,
+        mean: &Tensor,
+        target: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let dmean = with_data::<T, _>("gaussian_nll", mean, |m| {
+            with_data("gaussian_nll", target, |t| {
+                with_data("gaussian_nll", g, |g| self.backward(m, t, g))
+            })
+        })?;
+        let dtarget = self
+            .target_grad
+            .then(|| output(self.target_grad(&dmean, target.dim(1)?), target.dims()))
+            .transpose()?;
+        Ok((Some(output(dmean, mean.dims())?), dtarget))
+    }
+}
+
+impl CustomOp2 for NllOp {
+    fn name(&self) -> &'static str {
+        "gaussian_nll"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sm: &CpuStorage,
+        lm: &Layout,
+        st: &CpuStorage,
+        lt: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let rows = lm.shape().dims()[0];
+        float_dispatch!("gaussian_nll", sm, T => {
+            let out = self.forward::<T>(
+                input("gaussian_nll", sm, lm)?,
+                input("gaussian_nll", st, lt)?,
+            )?;
+            Ok((T::to_cpu_storage_owned(out), Shape::from(rows)))
+        })
+    }
+
+    fn bwd(
+        &self,
+        mean: &Tensor,
+        target: &Tensor,
+        _res: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        match mean.dtype() {
+            candle_core::DType::F32 => self.grads::<f32>(mean, target, g),
+            candle_core::DType::F64 => self.grads::<f64>(mean, target, g),
+            other => candle_core::bail!("gaussian_nll: unsupported dtype {other:?}"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fused::testing::{check_against, check_gradients, random_f64};
+    use candle_core::{DType, Var};
+
+    #[test]
+    fn gradients_match_finite_differences_for_both_losses() {
+        // 2 targets of 2x3 values, 3 copies in 3 sigma groups; then one group of all copies.
+        let vars = [random_f64(&[2, 2, 3], 1), random_f64(&[6, 2, 3], 2)];
+        for (kind, groups) in [(Recon::Sigma, 3), (Recon::Sigma, 1), (Recon::Mse, 1)] {
+            check_gradients(
+                &vars,
+                &|t| gaussian_nll(&t[0], &t[1], kind, groups, None).unwrap(),
+                1e-6,
+            );
+        }
+    }
+
+    #[test]
+    fn a_sigma_at_the_floor_has_the_right_gradient() {
+        // Errors of 1e-4: log sigma = 0.5 ln(1e-8) = -9.2, under the soft floor of -6.
+        let target = random_f64(&[3, 4], 3);
+        let mean = Var::from_tensor(&(target.as_tensor() + 1e-4).unwrap()).unwrap();
+        check_gradients(
+            &[target, mean],
+            &|t| gaussian_nll(&t[0], &t[1], Recon::Sigma, 1, None).unwrap(),
+            1e-5,
+        );
+    }
+
+    #[test]
+    fn matches_the_composition_in_f32_and_f64() {
+        for dtype in [DType::F64, DType::F32] {
+            let vars: Vec<Var> = [(vec![4, 3, 8, 8], 4), (vec![8, 3, 8, 8], 5)]
+                .into_iter()
+                .map(|(s, seed)| {
+                    let t = random_f64(&s, seed).as_tensor().to_dtype(dtype).unwrap();
+                    Var::from_tensor(&t).unwrap()
+                })
+                .collect();
+            for (kind, groups) in [(Recon::Sigma, 2), (Recon::Sigma, 1), (Recon::Mse, 1)] {
+                // f32: the composition's reductions run in f32 over 192 values per row.
+                let tol = if dtype == DType::F64 { 1e-9 } else { 2e-3 };
+                check_against(
+                    &vars,
+                    &|t| gaussian_nll(&t[0], &t[1], kind, groups, None).unwrap(),
+                    &|t| composed(&t[0], &t[1], kind, groups).unwrap(),
+                    tol,
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn mismatched_rows_and_groups_are_named() {
+        let t = random_f64(&[2, 3], 1);
+        let m = random_f64(&[6, 3], 2);
+        for (mean, groups) in [(random_f64(&[5, 3], 3), 1), (m.clone(), 2), (m, 0)] {
+            let err = gaussian_nll(&t, &mean, Recon::Sigma, groups, None)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("gaussian_nll"), "{err}");
+        }
+        let wide = random_f64(&[2, 4], 4);
+        let err = gaussian_nll(&t, &wide, Recon::Mse, 1, None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("against targets"), "{err}");
+    }
+}

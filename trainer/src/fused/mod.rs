@@ -1,0 +1,228 @@
+//! Fused CPU kernels with their own backward passes, as candle custom ops: each replaces a
+//! chain of elementary ops (one pass and one allocation each, forward and back) with one pass
+//! forward and one back. Profiled on `cpu-small`, those chains and the fresh buffers behind them
+//! took about two thirds of a training step (docs/performance.md).
+//!
+//! Every op runs in f32 (training) and f64 (the finite-difference tests). On other devices the
+//! callers use the elementary composition each op replaces, which the tests hold it to.
+
+pub mod conv;
+pub mod gaussian_nll;
+pub mod gelu;
+pub mod layer_norm;
+pub mod softmax;
+
+use candle_core::{CpuStorage, Layout, Result, Storage, Tensor, WithDType};
+
+/// The contiguous data of a CPU op's input.
+fn input<'a, T: WithDType>(op: &str, s: &'a CpuStorage, l: &Layout) -> Result<&'a [T]> {
+    let data = T::cpu_storage_as_slice(s)?;
+    match l.contiguous_offsets() {
+        Some((start, end)) => Ok(&data[start..end]),
+        None => candle_core::bail!("{op}: the input must be contiguous"),
+    }
+}
+
+/// Calls `f` with the contiguous CPU data of `t` (a backward pass reading a saved tensor).
+fn with_data<T: WithDType, R>(
+    op: &str,
+    t: &Tensor,
+    f: impl FnOnce(&[T]) -> Result<R>,
+) -> Result<R> {
+    let t = t.contiguous()?;
+    let (storage, layout) = t.storage_and_layout();
+    let Storage::Cpu(s) = &*storage else {
+        candle_core::bail!("{op}: the backward pass runs on the CPU only");
+    };
+    f(input::<T>(op, s, layout)?)
+}
+
+/// Runs `$body` with `$t` bound to the element type of a CPU storage (f32 or f64).
+macro_rules! float_dispatch {
+    ($op:expr, $storage:expr, $t:ident => $body:expr) => {
+        match $storage {
+            candle_core::CpuStorage::F32(_) => {
+                type $t = f32;
+                $body
+            }
+            candle_core::CpuStorage::F64(_) => {
+                type $t = f64;
+                $body
+            }
+            other => candle_core::bail!(
+                "{}: unsupported dtype {:?}",
+                $op,
+                candle_core::backend::BackendStorage::dtype(other)
+            ),
+        }
+    };
+}
+pub(crate) use float_dispatch;
+
+/// Whether a matrix operand is stored as given or transposed.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Form {
+    /// (rows, cols) row-major.
+    AsIs,
+    /// The transpose stored row-major: (cols, rows).
+    Transposed,
+}
+
+/// `dst (m, n) [+]= a (m, k) * b (k, n)`, all row-major, on this thread (the callers' workers
+/// are the parallelism); `accumulate` adds to `dst` instead of overwriting it.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn matmul<T: WithDType>(
+    dst: &mut [T],
+    a: &[T],
+    a_form: Form,
+    b: &[T],
+    b_form: Form,
+    (m, n, k): (usize, usize, usize),
+    accumulate: bool,
+) {
+    assert!(
+        dst.len() >= m * n && a.len() >= m * k && b.len() >= k * n,
+        "matmul sizes"
+    );
+    let (a_rs, a_cs) = match a_form {
+        Form::AsIs => (k, 1),
+        Form::Transposed => (1, m),
+    };
+    let (b_rs, b_cs) = match b_form {
+        Form::AsIs => (n, 1),
+        Form::Transposed => (1, k),
+    };
+    // SAFETY: the slices hold the m x n, m x k and k x n elements those strides address
+    // (asserted above), and `dst` is borrowed mutably, so it aliases neither input.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            n as isize,
+            accumulate,
+            a.as_ptr(),
+            a_cs as isize,
+            a_rs as isize,
+            b.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            if accumulate { T::one() } else { T::zero() },
+            T::one(),
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        )
+    }
+}
+
+/// A tensor of `shape` from `data`, on the CPU.
+fn output<T: WithDType>(data: Vec<T>, shape: &[usize]) -> Result<Tensor> {
+    Tensor::from_vec(data, shape, &candle_core::Device::Cpu)
+}
+
+#[cfg(test)]
+pub(crate) mod testing {
+    //! Gradient checks shared by the op tests: central finite differences in f64.
+    use candle_core::{DType, Device, Tensor, Var};
+
+    use crate::noise::Noise;
+
+    pub fn random_f64(shape: &[usize], seed: u64) -> Var {
+        let n = shape.iter().product();
+        let v: Vec<f64> = Noise::new(seed, 7)
+            .normal_vec(n)
+            .into_iter()
+            .map(f64::from)
+            .collect();
+        Var::from_tensor(&Tensor::from_vec(v, shape, &Device::Cpu).unwrap()).unwrap()
+    }
+
+    /// `<f(inputs), probe>` for a fixed random probe of the output's shape.
+    pub fn functional(out: &Tensor, seed: u64) -> Tensor {
+        let probe = random_f64(out.dims(), seed);
+        (out * probe.as_tensor()).unwrap().sum_all().unwrap()
+    }
+
+    /// Holds the analytic gradient of `<f(inputs), probe>` for every input to central
+    /// differences (step 1e-6, f64) within `tol` of the gradient's largest entry.
+    pub fn check_gradients(inputs: &[Var], f: &dyn Fn(&[Tensor]) -> Tensor, tol: f64) {
+        let xs: Vec<Tensor> = inputs.iter().map(|v| v.as_tensor().clone()).collect();
+        let grads = functional(&f(&xs), 11).backward().unwrap();
+        for (i, v) in inputs.iter().enumerate() {
+            let analytic: Vec<f64> = grads
+                .get(v.as_tensor())
+                .unwrap_or_else(|| panic!("no gradient for input {i}"))
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            let base: Vec<f64> = v.as_tensor().flatten_all().unwrap().to_vec1().unwrap();
+            let scale = analytic.iter().fold(1e-12f64, |m, g| m.max(g.abs()));
+            for j in 0..base.len() {
+                let at = |delta: f64| {
+                    let mut p = base.clone();
+                    p[j] += delta;
+                    let mut moved = xs.clone();
+                    moved[i] = Tensor::from_vec(p, v.as_tensor().dims(), &Device::Cpu).unwrap();
+                    functional(&f(&moved), 11).to_scalar::<f64>().unwrap()
+                };
+                let h = 1e-6;
+                let numeric = (at(h) - at(-h)) / (2.0 * h);
+                assert!(
+                    (numeric - analytic[j]).abs() <= tol * scale,
+                    "input {i}[{j}]: analytic {} vs finite differences {numeric}",
+                    analytic[j]
+                );
+            }
+        }
+    }
+
+    /// Largest absolute difference of two tensors of one shape, as f64.
+    pub fn max_diff(a: &Tensor, b: &Tensor) -> f64 {
+        assert_eq!(a.dims(), b.dims());
+        let d = (a.to_dtype(DType::F64).unwrap() - b.to_dtype(DType::F64).unwrap()).unwrap();
+        d.abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar()
+            .unwrap()
+    }
+
+    /// Output and every input's gradient of `fused` against `composed` (the elementary ops it
+    /// replaces), in the inputs' dtype, within `tol` absolute.
+    pub fn check_against(
+        inputs: &[Var],
+        fused: &dyn Fn(&[Tensor]) -> Tensor,
+        composed: &dyn Fn(&[Tensor]) -> Tensor,
+        tol: f64,
+    ) {
+        let xs: Vec<Tensor> = inputs.iter().map(|v| v.as_tensor().clone()).collect();
+        let (a, b) = (fused(&xs), composed(&xs));
+        assert!(
+            max_diff(&a, &b) <= tol,
+            "forward differs by {}",
+            max_diff(&a, &b)
+        );
+        let to_probe = |t: &Tensor| t.to_dtype(DType::F64).unwrap();
+        let ga = functional(&to_probe(&a), 5).backward().unwrap();
+        let gb = functional(&to_probe(&b), 5).backward().unwrap();
+        for (i, v) in inputs.iter().enumerate() {
+            let (da, db) = (
+                ga.get(v.as_tensor()).unwrap(),
+                gb.get(v.as_tensor()).unwrap(),
+            );
+            assert!(
+                max_diff(da, db) <= tol,
+                "input {i}: gradient differs by {}",
+                max_diff(da, db)
+            );
+        }
+    }
+}
