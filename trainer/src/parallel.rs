@@ -41,7 +41,7 @@ pub struct Shard {
 
 impl Shard {
     /// Handles for `workers` workers of one step.
-    fn group(workers: usize) -> Vec<Shard> {
+    pub(crate) fn group(workers: usize) -> Vec<Shard> {
         let group = Arc::new(Group {
             state: Mutex::new(Exchange {
                 slots: vec![None; workers],

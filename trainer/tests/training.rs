@@ -16,12 +16,15 @@ fn weights(t: &Trainer) -> Vec<Vec<f32>> {
         .collect()
 }
 
-#[test]
-fn resumed_training_equals_uninterrupted_training() {
+/// Two epochs straight, and one epoch then a resume from its checkpoint for the second, with
+/// `workers` data-parallel workers: the weights and histories are equal. Returns the straight
+/// run and the resumed run's folder.
+fn resumed_equals_uninterrupted(workers: usize) -> (Trainer, tempfile::TempDir) {
     let samples = common::samples(20);
     let meta = common::meta(20, common::SIZE, common::T);
     let mut run = common::tiny_run("mvae");
     run.train.epochs = 2;
+    run.train.workers = workers;
     let (mut a, data, tr, va) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
     let dir_a = tempfile::tempdir().unwrap();
     fit(&mut a, &data, &tr, &va, dir_a.path()).unwrap();
@@ -32,10 +35,11 @@ fn resumed_training_equals_uninterrupted_training() {
     fit(&mut b, &data, &tr, &va, dir_b.path()).unwrap();
     let mut b = Trainer::load_checkpoint(&dir_b.path().join(CHECKPOINT), &Device::Cpu).unwrap();
     assert_eq!(b.history.len(), 1);
+    assert_eq!(b.train.workers, workers);
     b.train.epochs = 2;
     fit(&mut b, &data, &tr, &va, dir_b.path()).unwrap();
 
-    assert_eq!(weights(&a), weights(&b));
+    assert_eq!(weights(&a), weights(&b), "{workers} workers");
     // The history passes through JSON in the checkpoint: compare at f32 precision.
     let strip = |t: &Trainer| {
         t.history
@@ -49,8 +53,13 @@ fn resumed_training_equals_uninterrupted_training() {
             })
             .collect::<Vec<_>>()
     };
-    assert_eq!(strip(&a), strip(&b));
+    assert_eq!(strip(&a), strip(&b), "{workers} workers");
+    (a, dir_b)
+}
 
+#[test]
+fn resumed_training_equals_uninterrupted_training() {
+    let (_, dir_b) = resumed_equals_uninterrupted(1);
     let csv = std::fs::read_to_string(dir_b.path().join(METRICS)).unwrap();
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines.len(), 3, "{csv}");
@@ -60,6 +69,16 @@ fn resumed_training_equals_uninterrupted_training() {
     );
     let png = std::fs::read(dir_b.path().join(LOSS_PNG)).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+}
+
+#[test]
+fn two_workers_repeat_bit_for_bit_and_resume_as_one_run() {
+    let (first, _) = resumed_equals_uninterrupted(2);
+    let (second, _) = resumed_equals_uninterrupted(2);
+    assert_eq!(weights(&first), weights(&second));
+    // The workers draw their own noise streams: not the one-worker run's bits.
+    let (one, _) = resumed_equals_uninterrupted(1);
+    assert_ne!(weights(&first), weights(&one));
 }
 
 #[test]
@@ -120,6 +139,9 @@ fn bad_train_options_are_named() {
     let text = common::tiny_toml("mvae", false, "flatten", "test_path_weight = -1.0");
     let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
     assert!(err.to_string().contains("test_path_weight"), "{err}");
+    let text = common::tiny_toml("mvae", false, "flatten", "workers = 0");
+    let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
+    assert!(err.to_string().contains("train.workers"), "{err}");
 }
 
 #[test]

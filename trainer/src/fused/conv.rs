@@ -1,5 +1,6 @@
 //! Convolution and transposed convolution layers (bias and activation included) as single ops:
-//! per sample, an im2col / col2im unfold into one scratch buffer around one matrix product,
+//! per sample, an im2col / col2im unfold into one scratch buffer around one matrix product
+//! (the columns laid out (channels * k * k, cells), so every unfold run is an output row long),
 //! forward and back, so neither the unfolded columns nor the pre-activation map ever become
 //! tensors (the columns of the last decoder layer are 4x its output).
 //!
@@ -37,51 +38,85 @@ impl Unfold {
         self.channels * self.size * self.size
     }
 
-    /// Calls `f(column run, image run, length)` for every run of column entries of one sample
-    /// that read consecutive pixels of one image row (taps in the padding read nothing): the one
-    /// map both directions share.
-    fn for_each_run(&self, mut f: impl FnMut(usize, usize, usize)) {
-        let (k, plane, patch) = (self.kernel, self.size * self.size, self.patch());
-        let (s, p, n) = (self.stride, self.padding, self.size);
-        for oy in 0..self.out {
-            for ox in 0..self.out {
-                let row = (oy * self.out + ox) * patch;
-                // Kernel columns kx in [kx0, kx1) land inside the image row.
-                let x0 = ox * s;
-                let kx0 = p.saturating_sub(x0);
-                let kx1 = k.min((n + p).saturating_sub(x0));
-                if kx0 >= kx1 {
-                    continue;
-                }
-                for ky in 0..k {
-                    let Some(y) = (oy * s + ky).checked_sub(p).filter(|&y| y < n) else {
-                        continue;
-                    };
-                    for c in 0..self.channels {
-                        let col = row + (c * k + ky) * k + kx0;
-                        f(col, c * plane + y * n + x0 + kx0 - p, kx1 - kx0);
+    /// Calls `f(column run, image start, image stride, length)` for every run of one row of
+    /// the columns (one channel and tap, one output row) that reads pixels of one image row
+    /// `stride` apart, and `gap(column run, length)` for the taps that land in the padding:
+    /// the one map both directions share. The runs are a whole output row long, so the
+    /// per-run cost stays small beside the copying.
+    fn for_each_run(
+        &self,
+        mut f: impl FnMut(usize, usize, usize, usize),
+        mut gap: impl FnMut(usize, usize),
+    ) {
+        let (k, s, p, n, o) = (self.kernel, self.stride, self.padding, self.size, self.out);
+        for c in 0..self.channels {
+            for ky in 0..k {
+                for kx in 0..k {
+                    let row = ((c * k + ky) * k + kx) * self.cells();
+                    // Output columns ox with 0 <= ox * s + kx - p < n.
+                    let ox0 = p.saturating_sub(kx).div_ceil(s).min(o);
+                    let ox1 = if n + p > kx {
+                        ((n + p - kx - 1) / s + 1).min(o)
+                    } else {
+                        0
+                    }
+                    .max(ox0);
+                    for oy in 0..o {
+                        let at = row + oy * o;
+                        match (oy * s + ky).checked_sub(p).filter(|&y| y < n) {
+                            Some(y) => {
+                                gap(at, ox0);
+                                if ox1 > ox0 {
+                                    let x = ox0 * s + kx - p;
+                                    f(at + ox0, (c * n + y) * n + x, s, ox1 - ox0);
+                                }
+                                gap(at + ox1, o - ox1);
+                            }
+                            None => gap(at, o),
+                        }
                     }
                 }
             }
         }
     }
 
-    /// One sample: image (channels, size, size) -> columns (out * out, channels * k * k).
+    /// One sample: image (channels, size, size) -> columns (channels * k * k, out * out), every
+    /// entry written.
     pub fn im2col<T: WithDType>(&self, img: &[T], cols: &mut [T]) {
-        cols.fill(T::zero());
-        self.for_each_run(|col, at, len| {
-            cols[col..col + len].copy_from_slice(&img[at..at + len]);
-        });
+        let cols = std::cell::RefCell::new(cols);
+        self.for_each_run(
+            |col, at, stride, len| {
+                let mut cols = cols.borrow_mut();
+                let dst = &mut cols[col..col + len];
+                let src = &img[at..at + (len - 1) * stride + 1];
+                // Stride 2 on its own: chunks of 2 compile to a loop without bounds checks.
+                match stride {
+                    1 => dst.copy_from_slice(src),
+                    2 => dst
+                        .iter_mut()
+                        .zip(src.chunks(2))
+                        .for_each(|(d, c)| *d = c[0]),
+                    _ => (0..len).for_each(|i| dst[i] = src[i * stride]),
+                }
+            },
+            |col, len| cols.borrow_mut()[col..col + len].fill(T::zero()),
+        );
     }
 
-    /// One sample: columns -> image, summing every column entry into the pixel it reads.
-    pub fn col2im<T: WithDType>(&self, cols: &[T], img: &mut [T]) {
-        img.fill(T::zero());
-        self.for_each_run(|col, at, len| {
-            for (d, v) in img[at..at + len].iter_mut().zip(&cols[col..col + len]) {
-                *d += *v;
-            }
-        });
+    /// One sample: adds every column entry into the pixel it reads (`img` starts zeroed).
+    pub fn col2im_add<T: WithDType>(&self, cols: &[T], img: &mut [T]) {
+        self.for_each_run(
+            |col, at, stride, len| {
+                let src = &cols[col..col + len];
+                let dst = &mut img[at..at + (len - 1) * stride + 1];
+                match stride {
+                    1 => dst.iter_mut().zip(src).for_each(|(d, v)| *d += *v),
+                    2 => dst.chunks_mut(2).zip(src).for_each(|(c, v)| c[0] += *v),
+                    _ => (0..len).for_each(|i| dst[i * stride] += src[i]),
+                }
+            },
+            |_, _| {},
+        );
     }
 }
 
@@ -218,16 +253,16 @@ impl LayerOp {
         let mut y = vec![T::zero(); x.len() / per_in * per_out];
         for (xs, ys) in x.chunks_exact(per_in).zip(y.chunks_exact_mut(per_out)) {
             if self.transposed {
-                // cols (cells, patch) = x_s^T (cells, in) * W (in, patch), folded into the map.
+                // cols (patch, cells) = W^T (patch, in) * x_s (in, cells), folded into the map.
                 let inp = per_in / cells;
-                let dims = (cells, patch, inp);
-                matmul(&mut cols, xs, Form::Transposed, w, Form::AsIs, dims, false);
-                g.col2im(&cols, ys);
+                let dims = (patch, cells, inp);
+                matmul(&mut cols, w, Form::Transposed, xs, Form::AsIs, dims, false);
+                g.col2im_add(&cols, ys);
             } else {
-                // y_s (out, cells) = W (out, patch) * cols^T (patch, cells).
+                // y_s (out, cells) = W (out, patch) * cols (patch, cells).
                 g.im2col(xs, &mut cols);
                 let dims = (bias.len(), cells, patch);
-                matmul(ys, w, Form::AsIs, &cols, Form::Transposed, dims, false);
+                matmul(ys, w, Form::AsIs, &cols, Form::AsIs, dims, false);
             }
             add_bias(ys, bias);
             self.act.apply(ys);
@@ -259,29 +294,45 @@ impl LayerOp {
             if self.transposed {
                 let inp = per_in / cells;
                 g.im2col(&dpre, &mut dcols);
-                // dW (in, patch) += x_s (in, cells) * dcols (cells, patch)
+                // dW (in, patch) += x_s (in, cells) * dcols^T (cells, patch)
                 let dims = (inp, patch, cells);
-                matmul(&mut dw, xs, Form::AsIs, &dcols, Form::AsIs, dims, true);
-                // dx_s (in, cells) = W (in, patch) * dcols^T (patch, cells)
+                matmul(
+                    &mut dw,
+                    xs,
+                    Form::AsIs,
+                    &dcols,
+                    Form::Transposed,
+                    dims,
+                    true,
+                );
+                // dx_s (in, cells) = W (in, patch) * dcols (patch, cells)
                 let dims = (inp, cells, patch);
-                matmul(dxs, w, Form::AsIs, &dcols, Form::Transposed, dims, false);
+                matmul(dxs, w, Form::AsIs, &dcols, Form::AsIs, dims, false);
             } else {
                 g.im2col(xs, &mut cols);
-                // dW (out, patch) += dpre (out, cells) * cols (cells, patch)
+                // dW (out, patch) += dpre (out, cells) * cols^T (cells, patch)
                 let dims = (outs, patch, cells);
-                matmul(&mut dw, &dpre, Form::AsIs, &cols, Form::AsIs, dims, true);
-                // dcols (cells, patch) = dpre^T (cells, out) * W (out, patch)
-                let dims = (cells, patch, outs);
+                matmul(
+                    &mut dw,
+                    &dpre,
+                    Form::AsIs,
+                    &cols,
+                    Form::Transposed,
+                    dims,
+                    true,
+                );
+                // dcols (patch, cells) = W^T (patch, out) * dpre (out, cells)
+                let dims = (patch, cells, outs);
                 matmul(
                     &mut dcols,
-                    &dpre,
-                    Form::Transposed,
                     w,
+                    Form::Transposed,
+                    &dpre,
                     Form::AsIs,
                     dims,
                     false,
                 );
-                g.col2im(&dcols, dxs);
+                g.col2im_add(&dcols, dxs);
             }
         }
         [dx, dw, db.into_iter().map(T::from_f64).collect()]
@@ -389,9 +440,9 @@ mod tests {
             .as_tensor()
             .to_vec1()
             .unwrap();
-        let (mut cols, mut img) = (vec![0f64; c.len()], vec![0f64; x.len()]);
+        let (mut cols, mut img) = (vec![f64::NAN; c.len()], vec![0f64; x.len()]);
         g.im2col(&x, &mut cols);
-        g.col2im(&c, &mut img);
+        g.col2im_add(&c, &mut img);
         let lhs: f64 = cols.iter().zip(&c).map(|(a, b)| a * b).sum();
         let rhs: f64 = img.iter().zip(&x).map(|(a, b)| a * b).sum();
         assert!(

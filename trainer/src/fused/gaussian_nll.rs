@@ -286,7 +286,7 @@ impl CustomOp2 for NllOp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fused::testing::{check_against, check_gradients, random_f64};
+    use crate::fused::testing::{check_against, check_gradients, max_diff, random_f64};
     use candle_core::{DType, Var};
 
     #[test]
@@ -335,6 +335,65 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A batch of 4 targets, 2 copies in 2 sigma groups, split over two workers of 2 rows
+    /// each: every worker's loss and gradient equal the whole batch's rows.
+    #[test]
+    fn sharded_workers_get_the_whole_batchs_values_and_gradients() {
+        let target = random_f64(&[4, 6], 1);
+        let mean = random_f64(&[8, 6], 2);
+        let weights = random_f64(&[8], 3); // d loss / d row, different per row
+        let loss_of = |t: &Tensor, m: &Tensor, w: &Tensor, shard: Option<&Shard>| {
+            let rows = gaussian_nll(t, m, Recon::Sigma, 2, shard).unwrap();
+            let grads = (&rows * w).unwrap().sum_all().unwrap().backward().unwrap();
+            (rows, grads)
+        };
+        let (rows, grads) = loss_of(
+            target.as_tensor(),
+            mean.as_tensor(),
+            weights.as_tensor(),
+            None,
+        );
+        let full_grad = grads.get(mean.as_tensor()).unwrap();
+        // Worker w holds targets 2w, 2w + 1 and, of each copy c, prediction rows 4c + 2w + (0, 1).
+        let mine = |t: &Tensor, w: usize| {
+            let parts = [
+                t.narrow(0, 2 * w, 2).unwrap(),
+                t.narrow(0, 4 + 2 * w, 2).unwrap(),
+            ];
+            Tensor::cat(&parts, 0).unwrap()
+        };
+        let shards = Shard::group(2);
+        let results: Vec<_> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..2)
+                .map(|w| {
+                    let (shard, target, mean, weights) = (&shards[w], &target, &mean, &weights);
+                    s.spawn(move || {
+                        let m = Var::from_tensor(&mine(mean.as_tensor(), w)).unwrap();
+                        let t = target.as_tensor().narrow(0, 2 * w, 2).unwrap();
+                        let wt = mine(weights.as_tensor(), w);
+                        let (rows, grads) = loss_of(&t, m.as_tensor(), &wt, Some(shard));
+                        (rows, grads.get(m.as_tensor()).unwrap().clone())
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        for (w, (worker_rows, worker_grad)) in results.iter().enumerate() {
+            assert!(
+                max_diff(worker_rows, &mine(&rows, w)) < 1e-9,
+                "worker {w} loss"
+            );
+            assert!(
+                max_diff(worker_grad, &mine(full_grad, w)) < 1e-9,
+                "worker {w} gradient"
+            );
+        }
+        // Without the reduction each worker would use its own sigma: the test can tell.
+        let t0 = target.as_tensor().narrow(0, 0, 2).unwrap();
+        let alone = gaussian_nll(&t0, &mine(mean.as_tensor(), 0), Recon::Sigma, 2, None).unwrap();
+        assert!(max_diff(&alone, &mine(&rows, 0)) > 1e-3);
     }
 
     #[test]
