@@ -4,9 +4,12 @@
 //! (default 3) of BENCH_BATCH samples (default 32) after one warm-up step; BENCH_PRESETS picks
 //! presets (default "cpu-small,paper"), BENCH_MIXINGS the mixings (default "mvae,mmvae,mopoe"),
 //! BENCH_WORKERS the data-parallel workers of a step (default 1; with more, run it with
-//! RAYON_NUM_THREADS=1 so that each worker's kernels stay on its own core).
+//! RAYON_NUM_THREADS=1 so that each worker's kernels stay on its own core). Each line also gives
+//! the bytes allocated and the page faults per timed step.
 
+use std::alloc::{GlobalAlloc, Layout};
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use candle_core::Device;
@@ -16,9 +19,41 @@ use mmvae_trainer::noise::Noise;
 use mmvae_trainer::parallel::{self, worker_stream};
 use mmvae_trainer::synthetic;
 
-// The allocator of the `mmvae` binary, so the figures are those of `mmvae train`.
+/// The allocator of the `mmvae` binary (so the figures are those of `mmvae train`), counting
+/// the bytes it hands out.
+struct Counting;
+
+static ALLOCATED: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: every call is forwarded to mimalloc unchanged; the counter only observes sizes.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCATED.fetch_add(l.size() as u64, Ordering::Relaxed);
+        unsafe { mimalloc::MiMalloc.alloc(l) }
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        ALLOCATED.fetch_add(l.size() as u64, Ordering::Relaxed);
+        unsafe { mimalloc::MiMalloc.alloc_zeroed(l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
+        ALLOCATED.fetch_add(new as u64, Ordering::Relaxed);
+        unsafe { mimalloc::MiMalloc.realloc(p, l, new) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { mimalloc::MiMalloc.dealloc(p, l) }
+    }
+}
+
 #[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static GLOBAL: Counting = Counting;
+
+/// Minor page faults of this process so far (field 10 of /proc/self/stat; 0 where absent).
+fn page_faults() -> u64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the command name, which is in parentheses and may hold spaces.
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    rest.split_whitespace().nth(7).and_then(|v| v.parse().ok()).unwrap_or(0)
+}
 
 fn env_or(key: &str, default: usize) -> usize {
     std::env::var(key)
@@ -63,15 +98,20 @@ fn main() -> anyhow::Result<()> {
                 Ok(())
             };
             step(&mut t)?;
+            let (bytes, faults) = (ALLOCATED.load(Ordering::Relaxed), page_faults());
             let start = Instant::now();
             for _ in 0..steps {
                 step(&mut t)?;
             }
             let secs = start.elapsed().as_secs_f64();
+            let per_step = |v: u64| v as f64 / steps as f64;
             println!(
-                "{preset:>9} {name:>8}: {:8.1} samples/s ({:.0} ms/step{})",
+                "{preset:>9} {name:>8}: {:8.1} samples/s ({:.0} ms/step, {:.0} MB allocated and \
+                 {:.0} page faults a step{})",
                 (steps * batch) as f64 / secs,
                 secs * 1000.0 / steps as f64,
+                per_step(ALLOCATED.load(Ordering::Relaxed) - bytes) / 1e6,
+                per_step(page_faults() - faults),
                 if mixing == Mixing::Mmvae {
                     format!(", K = {}", obj.k)
                 } else {

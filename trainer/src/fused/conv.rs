@@ -1,6 +1,7 @@
 //! Convolution and transposed convolution layers (bias and activation included) as single ops:
 //! per sample, an im2col / col2im unfold into one scratch buffer around one matrix product
-//! (the columns laid out (channels * k * k, cells), so every unfold run is an output row long),
+//! (the columns laid out (channels * k * k, cells), so every unfold run is an output row long,
+//! and a strided layer's image split into polyphase components, so every run is contiguous),
 //! forward and back, so neither the unfolded columns nor the pre-activation map ever become
 //! tensors (the columns of the last decoder layer are 4x its output).
 //!
@@ -10,7 +11,7 @@
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{float_dispatch, input, matmul, output, with_data, Form};
+use super::{float_dispatch, input, matmul, output, with_data, Form, Real};
 
 /// The geometry shared by a convolution from a `size` x `size` map with `channels` channels
 /// down to `out` x `out` cells, and by its adjoint.
@@ -38,17 +39,41 @@ impl Unfold {
         self.channels * self.size * self.size
     }
 
-    /// Calls `f(column run, image start, image stride, length)` for every run of one row of
-    /// the columns (one channel and tap, one output row) that reads pixels of one image row
-    /// `stride` apart, and `gap(column run, length)` for the taps that land in the padding:
-    /// the one map both directions share. The runs are a whole output row long, so the
-    /// per-run cost stays small beside the copying.
+    /// Side of one polyphase component of the image (its pixels `stride` apart).
+    fn phase_side(&self) -> usize {
+        self.size.div_ceil(self.stride)
+    }
+
+    /// Scratch values that `im2col` and `col2im_add` need: the image as `stride` x `stride`
+    /// polyphase components (none at stride 1, where the image itself serves).
+    pub fn scratch(&self) -> usize {
+        match self.stride {
+            1 => 0,
+            s => s * s * self.channels * self.phase_side().pow(2),
+        }
+    }
+
+    /// Where pixel (c, y, x) lives in the polyphase layout: component (y % s, x % s), then
+    /// channel, row y / s, column x / s. A row of taps `stride` apart is contiguous there.
+    fn phase_index(&self, c: usize, y: usize, x: usize) -> usize {
+        let (s, m) = (self.stride, self.phase_side());
+        ((((y % s) * s + x % s) * self.channels + c) * m + y / s) * m + x / s
+    }
+
+    /// Calls `f(column run, source start, length)` for every run of one row of the columns
+    /// (one channel and tap, one output row) over pixels inside the image, which are
+    /// contiguous in the polyphase layout (in the image itself at stride 1), and `gap(column
+    /// run, length)` for the taps that land in the padding: the one map both directions share.
     fn for_each_run(
         &self,
-        mut f: impl FnMut(usize, usize, usize, usize),
+        mut f: impl FnMut(usize, usize, usize),
         mut gap: impl FnMut(usize, usize),
     ) {
         let (k, s, p, n, o) = (self.kernel, self.stride, self.padding, self.size, self.out);
+        let at = |c: usize, y: usize, x: usize| match s {
+            1 => (c * n + y) * n + x,
+            _ => self.phase_index(c, y, x),
+        };
         for c in 0..self.channels {
             for ky in 0..k {
                 for kx in 0..k {
@@ -62,17 +87,16 @@ impl Unfold {
                     }
                     .max(ox0);
                     for oy in 0..o {
-                        let at = row + oy * o;
+                        let col = row + oy * o;
                         match (oy * s + ky).checked_sub(p).filter(|&y| y < n) {
                             Some(y) => {
-                                gap(at, ox0);
+                                gap(col, ox0);
                                 if ox1 > ox0 {
-                                    let x = ox0 * s + kx - p;
-                                    f(at + ox0, (c * n + y) * n + x, s, ox1 - ox0);
+                                    f(col + ox0, at(c, y, ox0 * s + kx - p), ox1 - ox0);
                                 }
-                                gap(at + ox1, o - ox1);
+                                gap(col + ox1, o - ox1);
                             }
-                            None => gap(at, o),
+                            None => gap(col, o),
                         }
                     }
                 }
@@ -80,43 +104,62 @@ impl Unfold {
         }
     }
 
+    /// Calls `f(image row, phase row, column phase)` for every image row and column phase:
+    /// the image row's pixels x = j * stride + phase pair with the phase row's entries j.
+    fn for_each_phase_row(&self, mut f: impl FnMut(usize, usize, usize)) {
+        let (s, n) = (self.stride, self.size);
+        for c in 0..self.channels {
+            for y in 0..n {
+                for px in 0..s.min(n) {
+                    f((c * n + y) * n, self.phase_index(c, y, px), px);
+                }
+            }
+        }
+    }
+
     /// One sample: image (channels, size, size) -> columns (channels * k * k, out * out), every
-    /// entry written.
-    pub fn im2col<T: WithDType>(&self, img: &[T], cols: &mut [T]) {
+    /// entry written; `scratch` holds `self.scratch()` values.
+    pub fn im2col<T: WithDType>(&self, img: &[T], cols: &mut [T], scratch: &mut [T]) {
+        let (s, n) = (self.stride, self.size);
+        let src: &[T] = if s == 1 {
+            img
+        } else {
+            self.for_each_phase_row(|row, phase, px| {
+                let from = img[row + px..row + n].iter().step_by(s);
+                scratch[phase..]
+                    .iter_mut()
+                    .zip(from)
+                    .for_each(|(d, v)| *d = *v);
+            });
+            scratch
+        };
         let cols = std::cell::RefCell::new(cols);
         self.for_each_run(
-            |col, at, stride, len| {
-                let mut cols = cols.borrow_mut();
-                let dst = &mut cols[col..col + len];
-                let src = &img[at..at + (len - 1) * stride + 1];
-                // Stride 2 on its own: chunks of 2 compile to a loop without bounds checks.
-                match stride {
-                    1 => dst.copy_from_slice(src),
-                    2 => dst
-                        .iter_mut()
-                        .zip(src.chunks(2))
-                        .for_each(|(d, c)| *d = c[0]),
-                    _ => (0..len).for_each(|i| dst[i] = src[i * stride]),
-                }
-            },
+            |col, at, len| cols.borrow_mut()[col..col + len].copy_from_slice(&src[at..at + len]),
             |col, len| cols.borrow_mut()[col..col + len].fill(T::zero()),
         );
     }
 
-    /// One sample: adds every column entry into the pixel it reads (`img` starts zeroed).
-    pub fn col2im_add<T: WithDType>(&self, cols: &[T], img: &mut [T]) {
-        self.for_each_run(
-            |col, at, stride, len| {
-                let src = &cols[col..col + len];
-                let dst = &mut img[at..at + (len - 1) * stride + 1];
-                match stride {
-                    1 => dst.iter_mut().zip(src).for_each(|(d, v)| *d += *v),
-                    2 => dst.chunks_mut(2).zip(src).for_each(|(c, v)| c[0] += *v),
-                    _ => (0..len).for_each(|i| dst[i * stride] += src[i]),
-                }
-            },
-            |_, _| {},
-        );
+    /// One sample: adds every column entry into the pixel it reads (`img` starts zeroed);
+    /// `scratch` holds `self.scratch()` values.
+    pub fn col2im_add<T: WithDType>(&self, cols: &[T], img: &mut [T], scratch: &mut [T]) {
+        let (s, n) = (self.stride, self.size);
+        let add = |dst: &mut [T], col: usize, at: usize, len: usize| {
+            let dst = &mut dst[at..at + len];
+            dst.iter_mut()
+                .zip(&cols[col..col + len])
+                .for_each(|(d, v)| *d += *v);
+        };
+        if s == 1 {
+            self.for_each_run(|col, at, len| add(img, col, at, len), |_, _| {});
+            return;
+        }
+        scratch.fill(T::zero());
+        self.for_each_run(|col, at, len| add(scratch, col, at, len), |_, _| {});
+        self.for_each_phase_row(|row, phase, px| {
+            let to = img[row + px..row + n].iter_mut().step_by(s);
+            to.zip(&scratch[phase..]).for_each(|(d, v)| *d += *v);
+        });
     }
 }
 
@@ -129,7 +172,7 @@ pub enum Activation {
 }
 
 impl Activation {
-    fn apply<T: WithDType>(self, v: &mut [T]) {
+    fn apply<T: Real>(self, v: &mut [T]) {
         match self {
             Activation::Identity => {}
             Activation::Relu => v.iter_mut().for_each(|x| {
@@ -139,7 +182,7 @@ impl Activation {
             }),
             Activation::Sigmoid => v
                 .iter_mut()
-                .for_each(|x| *x = T::from_f64(1.0 / (1.0 + (-x.to_f64()).exp()))),
+                .for_each(|x| *x = T::one() / (T::one() + (T::zero() - *x).exp())),
         }
     }
 
@@ -241,10 +284,11 @@ impl LayerOp {
         }
     }
 
-    fn forward<T: WithDType>(&self, x: &[T], w: &[T], bias: &[T], per_in: usize) -> Vec<T> {
+    fn forward<T: Real>(&self, x: &[T], w: &[T], bias: &[T], per_in: usize) -> Vec<T> {
         let g = self.g;
         let (cells, patch) = (g.cells(), g.patch());
         let mut cols = vec![T::zero(); cells * patch];
+        let mut scratch = vec![T::zero(); g.scratch()];
         let per_out = if self.transposed {
             g.plane()
         } else {
@@ -257,10 +301,10 @@ impl LayerOp {
                 let inp = per_in / cells;
                 let dims = (patch, cells, inp);
                 matmul(&mut cols, w, Form::Transposed, xs, Form::AsIs, dims, false);
-                g.col2im_add(&cols, ys);
+                g.col2im_add(&cols, ys, &mut scratch);
             } else {
                 // y_s (out, cells) = W (out, patch) * cols (patch, cells).
-                g.im2col(xs, &mut cols);
+                g.im2col(xs, &mut cols, &mut scratch);
                 let dims = (bias.len(), cells, patch);
                 matmul(ys, w, Form::AsIs, &cols, Form::AsIs, dims, false);
             }
@@ -281,6 +325,7 @@ impl LayerOp {
         let per_out = y.len() / (x.len() / per_in);
         let mut cols = vec![T::zero(); cells * patch];
         let mut dcols = vec![T::zero(); cells * patch];
+        let mut scratch = vec![T::zero(); g.scratch()];
         let mut dpre = vec![T::zero(); per_out];
         let mut db = vec![0f64; outs];
         let mut dw = vec![T::zero(); w.len()];
@@ -293,7 +338,7 @@ impl LayerOp {
             pre_activation_grad(self.act, ys, dys, &mut dpre, &mut db);
             if self.transposed {
                 let inp = per_in / cells;
-                g.im2col(&dpre, &mut dcols);
+                g.im2col(&dpre, &mut dcols, &mut scratch);
                 // dW (in, patch) += x_s (in, cells) * dcols^T (cells, patch)
                 let dims = (inp, patch, cells);
                 matmul(
@@ -309,7 +354,7 @@ impl LayerOp {
                 let dims = (inp, cells, patch);
                 matmul(dxs, w, Form::AsIs, &dcols, Form::AsIs, dims, false);
             } else {
-                g.im2col(xs, &mut cols);
+                g.im2col(xs, &mut cols, &mut scratch);
                 // dW (out, patch) += dpre (out, cells) * cols^T (cells, patch)
                 let dims = (outs, patch, cells);
                 matmul(
@@ -332,7 +377,7 @@ impl LayerOp {
                     dims,
                     false,
                 );
-                g.col2im_add(&dcols, dxs);
+                g.col2im_add(&dcols, dxs, &mut scratch);
             }
         }
         [dx, dw, db.into_iter().map(T::from_f64).collect()]
@@ -441,8 +486,9 @@ mod tests {
             .to_vec1()
             .unwrap();
         let (mut cols, mut img) = (vec![f64::NAN; c.len()], vec![0f64; x.len()]);
-        g.im2col(&x, &mut cols);
-        g.col2im_add(&c, &mut img);
+        let mut scratch = vec![f64::NAN; g.scratch()];
+        g.im2col(&x, &mut cols, &mut scratch);
+        g.col2im_add(&c, &mut img, &mut scratch);
         let lhs: f64 = cols.iter().zip(&c).map(|(a, b)| a * b).sum();
         let rhs: f64 = img.iter().zip(&x).map(|(a, b)| a * b).sum();
         assert!(

@@ -2,7 +2,7 @@
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{float_dispatch, input, output, with_data};
+use super::{float_dispatch, input, output, with_data, Real};
 
 struct GeluOp;
 
@@ -16,18 +16,16 @@ pub fn gelu_erf(x: &Tensor) -> Result<Tensor> {
 
 const FRAC_1_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
 
-fn cdf(x: f64) -> f64 {
-    0.5 * (1.0 + libm::erf(x * std::f64::consts::FRAC_1_SQRT_2))
+fn cdf<T: Real>(x: T) -> T {
+    let half = T::from_f64(0.5);
+    half * (T::one() + (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf())
 }
 
-fn grad<T: WithDType>(x: &[T], dy: &[T]) -> Vec<T> {
+fn grad<T: Real>(x: &[T], dy: &[T]) -> Vec<T> {
+    let (c, half) = (T::from_f64(FRAC_1_SQRT_2PI), T::from_f64(0.5));
     x.iter()
         .zip(dy)
-        .map(|(x, g)| {
-            let x = x.to_f64();
-            let d = cdf(x) + x * FRAC_1_SQRT_2PI * (-0.5 * x * x).exp();
-            T::from_f64(g.to_f64() * d)
-        })
+        .map(|(&x, &g)| g * (cdf(x) + x * c * (T::zero() - half * x * x).exp()))
         .collect()
 }
 
@@ -39,10 +37,7 @@ impl CustomOp1 for GeluOp {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         float_dispatch!("gelu_erf", s, T => {
             let x = input::<T>("gelu_erf", s, l)?;
-            let y: Vec<T> = x.iter().map(|v| {
-                let v = v.to_f64();
-                T::from_f64(v * cdf(v))
-            }).collect();
+            let y: Vec<T> = x.iter().map(|&v| v * cdf(v)).collect();
             Ok((T::to_cpu_storage_owned(y), l.shape().clone()))
         })
     }

@@ -37,6 +37,31 @@ fn with_data<T: WithDType, R>(
     f(input::<T>(op, s, layout)?)
 }
 
+/// The element types of the fused ops, with their transcendental functions at their own
+/// precision (f64 ones on f32 data were about 5 % of a training step).
+pub(crate) trait Real: WithDType {
+    fn exp(self) -> Self;
+    fn erf(self) -> Self;
+}
+
+impl Real for f32 {
+    fn exp(self) -> Self {
+        f32::exp(self)
+    }
+    fn erf(self) -> Self {
+        libm::erff(self)
+    }
+}
+
+impl Real for f64 {
+    fn exp(self) -> Self {
+        f64::exp(self)
+    }
+    fn erf(self) -> Self {
+        libm::erf(self)
+    }
+}
+
 /// Runs `$body` with `$t` bound to the element type of a CPU storage (f32 or f64).
 macro_rules! float_dispatch {
     ($op:expr, $storage:expr, $t:ident => $body:expr) => {

@@ -3,7 +3,7 @@
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, WithDType, D};
 
-use super::{float_dispatch, input, output, with_data};
+use super::{float_dispatch, input, output, with_data, Real};
 
 struct SoftmaxOp {
     scale: f64,
@@ -76,7 +76,7 @@ impl SoftmaxOp {
         }
     }
 
-    fn forward<T: WithDType>(&self, x: &[T], keys: usize) -> Vec<T> {
+    fn forward<T: Real>(&self, x: &[T], keys: usize) -> Vec<T> {
         let valid = self.valid(x.len() / keys, keys);
         let mut y = Vec::with_capacity(x.len());
         for (r, row) in x.chunks_exact(keys).enumerate() {
@@ -88,9 +88,9 @@ impl SoftmaxOp {
             let start = y.len();
             let mut sum = 0f64;
             for v in &row[..n] {
-                let e = (v.to_f64() * self.scale - max).exp();
-                sum += e;
-                y.push(T::from_f64(e));
+                let e = T::from_f64(v.to_f64() * self.scale - max).exp();
+                sum += e.to_f64();
+                y.push(e);
             }
             for v in &mut y[start..] {
                 *v = T::from_f64(v.to_f64() / sum);
