@@ -6,17 +6,8 @@ use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 use mmvae_runtime::ConvSpec;
 
-pub use crate::fused::conv::Activation;
 use crate::fused::conv::{conv2d, conv_transpose2d, Unfold};
-
-/// `act` by candle's ops (the non-CPU path).
-fn activate(x: Tensor, act: Activation) -> Result<Tensor> {
-    match act {
-        Activation::Identity => Ok(x),
-        Activation::Relu => x.relu(),
-        Activation::Sigmoid => candle_nn::ops::sigmoid(&x),
-    }
-}
+pub use crate::fused::Activation;
 
 /// A 2-D convolution, weight (out, in, k, k) and bias (out), named as candle-nn names them.
 pub struct Conv {
@@ -40,7 +31,7 @@ impl Conv {
         let s = &self.spec;
         if !x.device().is_cpu() {
             let y = x.conv2d(&self.weight, s.padding, s.stride, 1, 1)?;
-            return activate(y.broadcast_add(&self.bias.reshape((1, s.out, 1, 1))?)?, act);
+            return act.composed(y.broadcast_add(&self.bias.reshape((1, s.out, 1, 1))?)?);
         }
         let (_, c, size, _) = x.dims4()?;
         let g = Unfold {
@@ -77,7 +68,7 @@ impl ConvTranspose {
         let s = &self.spec;
         if !x.device().is_cpu() {
             let y = x.conv_transpose2d(&self.weight, s.padding, 0, s.stride, 1)?;
-            return activate(y.broadcast_add(&self.bias.reshape((1, s.out, 1, 1))?)?, act);
+            return act.composed(y.broadcast_add(&self.bias.reshape((1, s.out, 1, 1))?)?);
         }
         let h = x.dim(2)?;
         let g = Unfold {

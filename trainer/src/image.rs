@@ -2,11 +2,12 @@
 //! (linears + transposed convolutions, sigmoid), as docs/model-format.md describes them.
 
 use candle_core::{DType, Device, Result, Tensor, D};
-use candle_nn::{linear, Linear, Module, VarBuilder};
+use candle_nn::VarBuilder;
 use mmvae_runtime::{ImageConfig, ImageHead};
 
 use crate::conv::{Activation, Conv, ConvTranspose};
 use crate::mixing::Gaussian;
+use crate::nn::{linear, Linear};
 
 /// `n` values evenly spaced over [-1, 1] (0 for a single value).
 fn linspace(n: usize) -> Vec<f32> {
@@ -72,7 +73,7 @@ impl ImageEncoder {
             ImageHead::Flatten => x.flatten_from(1)?,
             ImageHead::SpatialSoftmax => self.spatial_softmax(&x)?,
         };
-        let h = self.fc.forward(&feats)?.relu()?;
+        let h = self.fc.forward_act(&feats, Activation::Relu)?;
         Ok(Gaussian {
             mu: self.mu.forward(&h)?,
             logvar: self.logvar.forward(&h)?,
@@ -137,7 +138,7 @@ impl ImageDecoder {
     pub fn forward(&self, z: &Tensor) -> Result<Tensor> {
         let mut x = z.clone();
         for fc in &self.fcs {
-            x = fc.forward(&x)?.relu()?;
+            x = fc.forward_act(&x, Activation::Relu)?;
         }
         let (c, s) = self.map;
         x = x.reshape((x.dim(0)?, c, s, s))?;

@@ -4,9 +4,36 @@
 //! and softmax have no backward pass).
 
 use candle_core::{Device, Result, Tensor};
-use candle_nn::{linear, Linear, Module, VarBuilder};
+use candle_nn::VarBuilder;
 
-use crate::fused::{gelu::gelu_erf, layer_norm::layer_norm, softmax::masked_softmax};
+use crate::fused::{gelu::gelu_erf, layer_norm::layer_norm, softmax::masked_softmax, Activation};
+
+/// A linear layer, weight (out, in) and bias (out) as candle-nn names them; one fused op with
+/// its activation on the CPU (`fused::linear`).
+pub struct Linear {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+/// The linear layer from `inp` to `out` values at `vb`.
+pub fn linear(inp: usize, out: usize, vb: VarBuilder) -> Result<Linear> {
+    Ok(Linear {
+        weight: vb.get((out, inp), "weight")?,
+        bias: vb.get(out, "bias")?,
+    })
+}
+
+impl Linear {
+    /// `x W^T + b` over the last axis.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_act(x, Activation::Identity)
+    }
+
+    /// `act(x W^T + b)` over the last axis.
+    pub fn forward_act(&self, x: &Tensor, act: Activation) -> Result<Tensor> {
+        crate::fused::linear::linear(x, &self.weight, &self.bias, act)
+    }
+}
 
 /// LayerNorm eps of torch's default, as docs/model-format.md fixes it.
 pub const LN_EPS: f64 = 1e-5;

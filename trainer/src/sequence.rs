@@ -4,10 +4,10 @@
 //! (the paper: one).
 
 use candle_core::{Result, Tensor};
-use candle_nn::{embedding, linear, Embedding, Linear, Module, VarBuilder};
+use candle_nn::{embedding, Embedding, Module, VarBuilder};
 
 use crate::mixing::Gaussian;
-use crate::nn::{masked_mean, positional_encoding, DecoderLayer, EncoderLayer};
+use crate::nn::{linear, masked_mean, positional_encoding, DecoderLayer, EncoderLayer, Linear};
 
 /// Sizes shared by both sequence modalities.
 #[derive(Debug, Clone, Copy)]

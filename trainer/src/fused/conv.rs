@@ -11,7 +11,7 @@
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{float_dispatch, input, matmul, output, with_data, Form, Real};
+use super::{float_dispatch, input, matmul, output, with_data, Activation, Form, Real};
 
 /// The geometry shared by a convolution from a `size` x `size` map with `channels` channels
 /// down to `out` x `out` cells, and by its adjoint.
@@ -160,40 +160,6 @@ impl Unfold {
             let to = img[row + px..row + n].iter_mut().step_by(s);
             to.zip(&scratch[phase..]).for_each(|(d, v)| *d += *v);
         });
-    }
-}
-
-/// What follows the bias.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Activation {
-    Identity,
-    Relu,
-    Sigmoid,
-}
-
-impl Activation {
-    fn apply<T: Real>(self, v: &mut [T]) {
-        match self {
-            Activation::Identity => {}
-            Activation::Relu => v.iter_mut().for_each(|x| {
-                if *x < T::zero() {
-                    *x = T::zero()
-                }
-            }),
-            Activation::Sigmoid => v
-                .iter_mut()
-                .for_each(|x| *x = T::one() / (T::one() + (T::zero() - *x).exp())),
-        }
-    }
-
-    /// dy times the derivative, from the activation's output y.
-    fn back<T: WithDType>(self, y: T, dy: T) -> T {
-        match self {
-            Activation::Identity => dy,
-            Activation::Relu if y > T::zero() => dy,
-            Activation::Relu => T::zero(),
-            Activation::Sigmoid => dy * y * (T::one() - y),
-        }
     }
 }
 

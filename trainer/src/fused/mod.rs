@@ -10,6 +10,7 @@ pub mod conv;
 pub mod gaussian_nll;
 pub mod gelu;
 pub mod layer_norm;
+pub mod linear;
 pub mod softmax;
 
 use candle_core::{CpuStorage, Layout, Result, Storage, Tensor, WithDType};
@@ -48,8 +49,22 @@ impl Real for f32 {
     fn exp(self) -> Self {
         f32::exp(self)
     }
+    /// Abramowitz & Stegun 7.1.26 (1.5e-7 in exact arithmetic, under 6e-7 in f32's, tested):
+    /// libm's erff was 7.5 % of a `paper` training step (GELU over ff = 1024).
     fn erf(self) -> Self {
-        libm::erff(self)
+        const P: f32 = 0.327_591_1;
+        const A: [f32; 5] = [
+            0.254_829_6,
+            -0.284_496_74,
+            1.421_413_8,
+            -1.453_152_1,
+            1.061_405_4,
+        ];
+        let x = self.abs();
+        let t = 1.0 / (1.0 + P * x);
+        let poly = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4]))));
+        let y = 1.0 - poly * (-x * x).exp();
+        y.copysign(self)
     }
 }
 
@@ -59,6 +74,49 @@ impl Real for f64 {
     }
     fn erf(self) -> Self {
         libm::erf(self)
+    }
+}
+
+/// What follows the bias.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    Identity,
+    Relu,
+    Sigmoid,
+}
+
+impl Activation {
+    /// The same by candle's ops (the non-CPU paths).
+    pub(crate) fn composed(self, x: Tensor) -> Result<Tensor> {
+        match self {
+            Activation::Identity => Ok(x),
+            Activation::Relu => x.relu(),
+            Activation::Sigmoid => candle_nn::ops::sigmoid(&x),
+        }
+    }
+
+    fn apply<T: Real>(self, v: &mut [T]) {
+        match self {
+            Activation::Identity => {}
+            Activation::Relu => v.iter_mut().for_each(|x| {
+                if *x < T::zero() {
+                    *x = T::zero()
+                }
+            }),
+            Activation::Sigmoid => v
+                .iter_mut()
+                .for_each(|x| *x = T::one() / (T::one() + (T::zero() - *x).exp())),
+        }
+    }
+
+    /// dy times the derivative, from the activation's output y.
+    fn back<T: WithDType>(self, y: T, dy: T) -> T {
+        match self {
+            Activation::Identity => dy,
+            Activation::Relu if y > T::zero() => dy,
+            Activation::Relu => T::zero(),
+            Activation::Sigmoid => dy * y * (T::one() - y),
+        }
     }
 }
 
@@ -147,6 +205,20 @@ pub(crate) fn matmul<T: WithDType>(
 /// A tensor of `shape` from `data`, on the CPU.
 fn output<T: WithDType>(data: Vec<T>, shape: &[usize]) -> Result<Tensor> {
     Tensor::from_vec(data, shape, &candle_core::Device::Cpu)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Real;
+
+    #[test]
+    fn f32_erf_is_within_6e_7_of_libms_f64_erf() {
+        let worst = (-60_000..=60_000)
+            .map(|i| i as f32 * 1e-4)
+            .map(|x| (Real::erf(x) as f64 - libm::erf(x as f64)).abs())
+            .fold(0f64, f64::max);
+        assert!(worst < 6e-7, "{worst}");
+    }
 }
 
 #[cfg(test)]

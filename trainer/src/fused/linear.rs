@@ -1,0 +1,216 @@
+//! A linear layer with its bias and activation, `act(x W^T + b)` over the last axis, as one op:
+//! candle's composition is a matmul, a broadcast add and the activation, each a node whose
+//! backward pass allocates and accumulates its own gradient (the bias's a reduction).
+
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
+
+use super::{float_dispatch, input, matmul, output, with_data, Activation, Form, Real};
+
+struct LinearOp {
+    act: Activation,
+}
+
+/// `act(x W^T + b)`: x (.., in), weight (out, in), bias (out) -> (.., out).
+pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor, act: Activation) -> Result<Tensor> {
+    if !x.device().is_cpu() {
+        return act.composed(x.broadcast_matmul(&w.t()?)?.broadcast_add(b)?);
+    }
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, LinearOp { act })
+}
+
+impl LinearOp {
+    fn forward<T: Real>(&self, x: &[T], w: &[T], b: &[T]) -> Vec<T> {
+        let (outs, inp) = (b.len(), w.len() / b.len());
+        let rows = x.len() / inp;
+        let mut y = vec![T::zero(); rows * outs];
+        matmul(
+            &mut y,
+            x,
+            Form::AsIs,
+            w,
+            Form::Transposed,
+            (rows, outs, inp),
+            false,
+        );
+        for row in y.chunks_exact_mut(outs) {
+            row.iter_mut().zip(b).for_each(|(v, &bias)| *v += bias);
+            self.act.apply(row);
+        }
+        y
+    }
+
+    /// (dx, dw, db) from the input, the weight, the output and its gradient; `outs` outputs.
+    fn backward<T: WithDType>(
+        &self,
+        (x, w, y, dy): (&[T], &[T], &[T], &[T]),
+        outs: usize,
+    ) -> [Vec<T>; 3] {
+        let (rows, inp) = (y.len() / outs, w.len() / outs);
+        let mut dpre = vec![T::zero(); y.len()];
+        let mut db = vec![0f64; outs];
+        for ((d, ys), gs) in dpre
+            .chunks_exact_mut(outs)
+            .zip(y.chunks_exact(outs))
+            .zip(dy.chunks_exact(outs))
+        {
+            for (j, acc) in db.iter_mut().enumerate() {
+                d[j] = self.act.back(ys[j], gs[j]);
+                *acc += d[j].to_f64();
+            }
+        }
+        // dW (out, in) = dpre^T (out, rows) * x (rows, in); dx (rows, in) = dpre * W.
+        let mut dw = vec![T::zero(); w.len()];
+        matmul(
+            &mut dw,
+            &dpre,
+            Form::Transposed,
+            x,
+            Form::AsIs,
+            (outs, inp, rows),
+            false,
+        );
+        let mut dx = vec![T::zero(); x.len()];
+        matmul(
+            &mut dx,
+            &dpre,
+            Form::AsIs,
+            w,
+            Form::AsIs,
+            (rows, inp, outs),
+            false,
+        );
+        [dx, dw, db.into_iter().map(T::from_f64).collect()]
+    }
+
+    fn grads<T: WithDType>(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        y: &Tensor,
+        dy: &Tensor,
+    ) -> Result<[Tensor; 3]> {
+        let outs = w.dim(0)?;
+        let [dx, dw, db] = with_data::<T, _>("linear", x, |xs| {
+            with_data("linear", w, |ws| {
+                with_data("linear", y, |ys| {
+                    with_data("linear", dy, |g| Ok(self.backward((xs, ws, ys, g), outs)))
+                })
+            })
+        })?;
+        Ok([
+            output(dx, x.dims())?,
+            output(dw, w.dims())?,
+            output(db, &[outs])?,
+        ])
+    }
+}
+
+impl CustomOp3 for LinearOp {
+    fn name(&self) -> &'static str {
+        "linear"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sb: &CpuStorage,
+        lb: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (outs, inp) = lw.shape().dims2()?;
+        let dims = lx.shape().dims();
+        if dims.last() != Some(&inp) || lb.shape().elem_count() != outs {
+            candle_core::bail!(
+                "linear: input {:?} with weight {:?} and bias {:?}",
+                lx.shape(),
+                lw.shape(),
+                lb.shape()
+            );
+        }
+        let mut out_dims = dims.to_vec();
+        *out_dims.last_mut().unwrap_or(&mut 0) = outs;
+        float_dispatch!("linear", sx, T => {
+            let y = self.forward::<T>(
+                input("linear", sx, lx)?,
+                input("linear", sw, lw)?,
+                input("linear", sb, lb)?,
+            );
+            Ok((T::to_cpu_storage_owned(y), Shape::from(out_dims)))
+        })
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        y: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let [dx, dw, db] = match x.dtype() {
+            candle_core::DType::F32 => self.grads::<f32>(x, w, y, dy)?,
+            candle_core::DType::F64 => self.grads::<f64>(x, w, y, dy)?,
+            other => candle_core::bail!("linear: unsupported dtype {other:?}"),
+        };
+        Ok((Some(dx), Some(dw), Some(db)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fused::testing::{check_against, check_gradients, random_f64};
+    use candle_core::{DType, Var};
+
+    #[test]
+    fn gradients_match_finite_differences_for_every_activation() {
+        let vars = [
+            random_f64(&[2, 3, 4], 1),
+            random_f64(&[5, 4], 2),
+            random_f64(&[5], 3),
+        ];
+        for act in [Activation::Identity, Activation::Relu, Activation::Sigmoid] {
+            check_gradients(&vars, &|t| linear(&t[0], &t[1], &t[2], act).unwrap(), 1e-6);
+        }
+    }
+
+    #[test]
+    fn matches_candle_nns_linear_in_f32_and_f64() {
+        for dtype in [DType::F64, DType::F32] {
+            let vars: Vec<Var> = [(vec![4, 7, 32], 4), (vec![64, 32], 5), (vec![64], 6)]
+                .into_iter()
+                .map(|(s, seed)| {
+                    let t = random_f64(&s, seed).as_tensor().to_dtype(dtype).unwrap();
+                    Var::from_tensor(&t).unwrap()
+                })
+                .collect();
+            let tol = if dtype == DType::F64 { 1e-12 } else { 1e-4 };
+            check_against(
+                &vars,
+                &|t| linear(&t[0], &t[1], &t[2], Activation::Relu).unwrap(),
+                &|t| {
+                    let l = candle_nn::Linear::new(t[1].clone(), Some(t[2].clone()));
+                    candle_nn::Module::forward(&l, &t[0])
+                        .unwrap()
+                        .relu()
+                        .unwrap()
+                },
+                tol,
+            );
+        }
+    }
+
+    #[test]
+    fn a_weight_of_the_wrong_width_is_named() {
+        let x = random_f64(&[2, 4], 1);
+        let w = random_f64(&[3, 5], 2);
+        let b = random_f64(&[3], 3);
+        let err = linear(&x, &w, &b, Activation::Identity)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("linear"), "{err}");
+    }
+}
