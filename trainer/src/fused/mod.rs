@@ -46,8 +46,25 @@ pub(crate) trait Real: WithDType {
 }
 
 impl Real for f32 {
+    /// `2^n * e^g` with `x log2 e = n + g / ln 2`, |g| <= ln 2 / 2, and e^g by its Taylor
+    /// series to g^6 (1.2e-7 relative truncation): plain arithmetic that the compiler
+    /// vectorises in the callers' loops, where a call of libm's expf per value was 12 % of a
+    /// `paper` training step. Within 3e-7 relative of f64 exp on [-87, 88] (tested); inputs
+    /// outside are clamped to it (no infinity, no subnormals).
     fn exp(self) -> Self {
-        f32::exp(self)
+        // 1.5 * 2^23: adding and subtracting it rounds to the nearest integer.
+        const ROUND: f32 = 12_582_912.0;
+        let x = self.clamp(-87.0, 88.0);
+        let n = (x * std::f32::consts::LOG2_E + ROUND) - ROUND;
+        // ln 2 in two parts (Cody & Waite): n * LN2_HI is exact, so g keeps its low bits.
+        const LN2_HI: f32 = 0.693_359_4;
+        const LN2_LO: f32 = -2.121_944_4e-4;
+        let g = (x - n * LN2_HI) - n * LN2_LO;
+        let p = 1.0
+            + g * (1.0
+                + g * (0.5
+                    + g * (1.0 / 6.0 + g * (1.0 / 24.0 + g * (1.0 / 120.0 + g * (1.0 / 720.0))))));
+        p * f32::from_bits(((n as i32 + 127) as u32) << 23)
     }
     /// Abramowitz & Stegun 7.1.26 (1.5e-7 in exact arithmetic, under 6e-7 in f32's, tested):
     /// libm's erff was 7.5 % of a `paper` training step (GELU over ff = 1024).
@@ -210,6 +227,22 @@ fn output<T: WithDType>(data: Vec<T>, shape: &[usize]) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::Real;
+
+    #[test]
+    fn f32_exp_is_within_3e_7_relative_of_f64_exp() {
+        let worst = (-87_000..=88_000)
+            .map(|i| i as f32 * 1e-3)
+            .filter(|x| (-87.0..=88.0).contains(x))
+            .map(|x| {
+                let want = (x as f64).exp();
+                ((Real::exp(x) as f64 - want) / want).abs()
+            })
+            .fold(0f64, f64::max);
+        assert!(worst < 3e-7, "{worst}");
+        assert_eq!(Real::exp(-1e30f32), Real::exp(-87.0f32));
+        assert_eq!(Real::exp(1e30f32), Real::exp(88.0f32));
+        assert!(Real::exp(f32::NAN).is_nan());
+    }
 
     #[test]
     fn f32_erf_is_within_6e_7_of_libms_f64_erf() {
