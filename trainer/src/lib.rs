@@ -1,10 +1,13 @@
 //! mmvae-trainer: candle models, losses and the training loop that export mmvae model files.
 //!
-//! - [`nn`]: transformer blocks; [`conv`]: convolutions as unfold + GEMM; [`image`], [`sequence`]: per-modality encoders and decoders.
+//! - [`nn`]: linear layers and transformer blocks; [`conv`]: convolution layers; [`image`],
+//!   [`sequence`]: per-modality encoders and decoders; [`fused`]: the CPU kernels behind them,
+//!   each one op with its own backward pass.
 //! - [`model`]: the multimodal VAE and its inference API; [`mixing`]: PoE, mixtures, KL.
 //! - [`loss`]: MSE, sigma-VAE and masked cross-entropy; [`objective`]: the three methods'
 //!   training objectives (MVAE subsets, MMVAE IWAE / DReG, MoPoE).
-//! - [`data`], [`noise`], [`init`], [`optim`], [`train`], [`plot`]: the training pipeline.
+//! - [`data`], [`noise`], [`init`], [`optim`], [`train`], [`plot`]: the training pipeline;
+//!   [`parallel`]: data-parallel steps; [`alloc`]: the binaries' allocator settings.
 //! - [`config`]: TOML run configs; [`export`]: model files of docs/model-format.md.
 //! - [`eval`]: closed-loop evaluation of a model file in the simulator; [`experiment`]: the
 //!   grid of runs and the paper-layout tables.
