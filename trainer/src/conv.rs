@@ -88,25 +88,13 @@ mod tests {
     use super::*;
     use candle_core::{Device, Var};
 
+    use crate::fused::testing::max_diff;
     use crate::noise::Noise;
 
     fn random(shape: &[usize], seed: u64) -> Var {
         let n = shape.iter().product();
         let v = Noise::new(seed, 0).normal_vec(n);
         Var::from_tensor(&Tensor::from_vec(v, shape, &Device::Cpu).unwrap()).unwrap()
-    }
-
-    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar()
-            .unwrap()
     }
 
     /// Output, input gradient and weight gradient of `ours` against candle's own kernel, under

@@ -11,7 +11,9 @@
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{float_dispatch, input, matmul, output, with_data, Activation, Form, Real};
+use super::{
+    dtype_dispatch, float_dispatch, input, matmul, output, with_data, Activation, Form, Real,
+};
 
 /// The geometry shared by a convolution from a `size` x `size` map with `channels` channels
 /// down to `out` x `out` cells, and by its adjoint.
@@ -421,11 +423,8 @@ impl CustomOp3 for LayerOp {
         y: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let [dx, dw, db] = match x.dtype() {
-            candle_core::DType::F32 => self.grads::<f32>(x, w, y, dy)?,
-            candle_core::DType::F64 => self.grads::<f64>(x, w, y, dy)?,
-            other => candle_core::bail!("{}: unsupported dtype {other:?}", self.name()),
-        };
+        let [dx, dw, db] =
+            dtype_dispatch!(self.name(), x.dtype(), T => self.grads::<T>(x, w, y, dy)?);
         Ok((Some(dx), Some(dw), Some(db)))
     }
 }

@@ -11,7 +11,7 @@ use std::sync::OnceLock;
 
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{float_dispatch, input, output, with_data};
+use super::{dtype_dispatch, float_dispatch, input, output, with_data};
 use crate::loss::{gaussian_recon, Recon, LOG_SIGMA_FLOOR};
 use crate::parallel::Shard;
 
@@ -275,18 +275,16 @@ impl CustomOp2 for NllOp {
         _res: &Tensor,
         g: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        match mean.dtype() {
-            candle_core::DType::F32 => self.grads::<f32>(mean, target, g),
-            candle_core::DType::F64 => self.grads::<f64>(mean, target, g),
-            other => candle_core::bail!("gaussian_nll: unsupported dtype {other:?}"),
-        }
+        dtype_dispatch!("gaussian_nll", mean.dtype(), T => self.grads::<T>(mean, target, g))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fused::testing::{check_against, check_gradients, max_diff, random_f64};
+    use crate::fused::testing::{
+        check_against, check_gradients, max_diff, random_f64, random_vars,
+    };
     use candle_core::{DType, Var};
 
     #[test]
@@ -317,13 +315,7 @@ mod tests {
     #[test]
     fn matches_the_composition_in_f32_and_f64() {
         for dtype in [DType::F64, DType::F32] {
-            let vars: Vec<Var> = [(vec![4, 3, 8, 8], 4), (vec![8, 3, 8, 8], 5)]
-                .into_iter()
-                .map(|(s, seed)| {
-                    let t = random_f64(&s, seed).as_tensor().to_dtype(dtype).unwrap();
-                    Var::from_tensor(&t).unwrap()
-                })
-                .collect();
+            let vars = random_vars(&[(&[4, 3, 8, 8], 4), (&[8, 3, 8, 8], 5)], dtype);
             for (kind, groups) in [(Recon::Sigma, 2), (Recon::Sigma, 1), (Recon::Mse, 1)] {
                 // f32: the composition's reductions run in f32 over 192 values per row.
                 let tol = if dtype == DType::F64 { 1e-9 } else { 2e-3 };

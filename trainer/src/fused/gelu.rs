@@ -2,7 +2,7 @@
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{float_dispatch, input, output, with_data, Real};
+use super::{dtype_dispatch, float_dispatch, input, output, with_data, Real};
 
 struct GeluOp;
 
@@ -43,21 +43,10 @@ impl CustomOp1 for GeluOp {
     }
 
     fn bwd(&self, x: &Tensor, _y: &Tensor, dy: &Tensor) -> Result<Option<Tensor>> {
-        let dx = match x.dtype() {
-            candle_core::DType::F32 => output(
-                with_data::<f32, _>("gelu_erf", x, |xs| {
-                    with_data("gelu_erf", dy, |g| Ok(grad(xs, g)))
-                })?,
-                x.dims(),
-            )?,
-            candle_core::DType::F64 => output(
-                with_data::<f64, _>("gelu_erf", x, |xs| {
-                    with_data("gelu_erf", dy, |g| Ok(grad(xs, g)))
-                })?,
-                x.dims(),
-            )?,
-            other => candle_core::bail!("gelu_erf: unsupported dtype {other:?}"),
-        };
+        let dx = dtype_dispatch!("gelu_erf", x.dtype(), T => output(
+            with_data::<T, _>("gelu_erf", x, |xs| with_data("gelu_erf", dy, |g| Ok(grad(xs, g))))?,
+            x.dims(),
+        )?);
         Ok(Some(dx))
     }
 }

@@ -5,7 +5,7 @@ use std::sync::OnceLock;
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType, D};
 
-use super::{float_dispatch, input, output, with_data};
+use super::{dtype_dispatch, float_dispatch, input, output, with_data};
 
 struct LayerNormOp {
     eps: f64,
@@ -127,11 +127,8 @@ impl CustomOp3 for LayerNormOp {
         _res: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let [dx, dw, db] = match x.dtype() {
-            candle_core::DType::F32 => self.grads::<f32>(x, w, dy)?,
-            candle_core::DType::F64 => self.grads::<f64>(x, w, dy)?,
-            other => candle_core::bail!("layer_norm: unsupported dtype {other:?}"),
-        };
+        let [dx, dw, db] =
+            dtype_dispatch!("layer_norm", x.dtype(), T => self.grads::<T>(x, w, dy)?);
         Ok((Some(dx), Some(dw), Some(db)))
     }
 }
@@ -154,7 +151,7 @@ impl LayerNormOp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fused::testing::{check_against, check_gradients, random_f64};
+    use crate::fused::testing::{check_against, check_gradients, random_f64, random_vars};
     use candle_core::DType;
 
     #[test]
@@ -174,13 +171,7 @@ mod tests {
     #[test]
     fn matches_the_composition_in_f32_and_f64() {
         for dtype in [DType::F64, DType::F32] {
-            let vars: Vec<_> = [(vec![4, 7, 32], 4), (vec![32], 5), (vec![32], 6)]
-                .into_iter()
-                .map(|(s, seed)| {
-                    let t = random_f64(&s, seed).as_tensor().to_dtype(dtype).unwrap();
-                    candle_core::Var::from_tensor(&t).unwrap()
-                })
-                .collect();
+            let vars = random_vars(&[(&[4, 7, 32], 4), (&[32], 5), (&[32], 6)], dtype);
             let tol = if dtype == DType::F64 { 1e-12 } else { 1e-5 };
             check_against(
                 &vars,

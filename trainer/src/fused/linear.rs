@@ -4,7 +4,9 @@
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{float_dispatch, input, matmul, output, with_data, Activation, Form, Real};
+use super::{
+    dtype_dispatch, float_dispatch, input, matmul, output, with_data, Activation, Form, Real,
+};
 
 struct LinearOp {
     act: Activation,
@@ -150,11 +152,7 @@ impl CustomOp3 for LinearOp {
         y: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let [dx, dw, db] = match x.dtype() {
-            candle_core::DType::F32 => self.grads::<f32>(x, w, y, dy)?,
-            candle_core::DType::F64 => self.grads::<f64>(x, w, y, dy)?,
-            other => candle_core::bail!("linear: unsupported dtype {other:?}"),
-        };
+        let [dx, dw, db] = dtype_dispatch!("linear", x.dtype(), T => self.grads::<T>(x, w, y, dy)?);
         Ok((Some(dx), Some(dw), Some(db)))
     }
 }
@@ -162,8 +160,8 @@ impl CustomOp3 for LinearOp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fused::testing::{check_against, check_gradients, random_f64};
-    use candle_core::{DType, Var};
+    use crate::fused::testing::{check_against, check_gradients, random_f64, random_vars};
+    use candle_core::DType;
 
     #[test]
     fn gradients_match_finite_differences_for_every_activation() {
@@ -180,13 +178,7 @@ mod tests {
     #[test]
     fn matches_candle_nns_linear_in_f32_and_f64() {
         for dtype in [DType::F64, DType::F32] {
-            let vars: Vec<Var> = [(vec![4, 7, 32], 4), (vec![64, 32], 5), (vec![64], 6)]
-                .into_iter()
-                .map(|(s, seed)| {
-                    let t = random_f64(&s, seed).as_tensor().to_dtype(dtype).unwrap();
-                    Var::from_tensor(&t).unwrap()
-                })
-                .collect();
+            let vars = random_vars(&[(&[4, 7, 32], 4), (&[64, 32], 5), (&[64], 6)], dtype);
             let tol = if dtype == DType::F64 { 1e-12 } else { 1e-4 };
             check_against(
                 &vars,

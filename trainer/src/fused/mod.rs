@@ -159,6 +159,24 @@ macro_rules! float_dispatch {
 }
 pub(crate) use float_dispatch;
 
+/// Runs `$body` with `$t` bound to the element type of a tensor's dtype (f32 or f64).
+macro_rules! dtype_dispatch {
+    ($op:expr, $dtype:expr, $t:ident => $body:expr) => {
+        match $dtype {
+            candle_core::DType::F32 => {
+                type $t = f32;
+                $body
+            }
+            candle_core::DType::F64 => {
+                type $t = f64;
+                $body
+            }
+            other => candle_core::bail!("{}: unsupported dtype {:?}", $op, other),
+        }
+    };
+}
+pub(crate) use dtype_dispatch;
+
 /// Whether a matrix operand is stored as given or transposed.
 #[derive(Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Form {
@@ -269,6 +287,20 @@ pub(crate) mod testing {
             .map(f64::from)
             .collect();
         Var::from_tensor(&Tensor::from_vec(v, shape, &Device::Cpu).unwrap()).unwrap()
+    }
+
+    /// Random variables of the given (shape, seed)s, in `dtype`.
+    pub fn random_vars(specs: &[(&[usize], u64)], dtype: DType) -> Vec<Var> {
+        specs
+            .iter()
+            .map(|(shape, seed)| {
+                let t = random_f64(shape, *seed)
+                    .as_tensor()
+                    .to_dtype(dtype)
+                    .unwrap();
+                Var::from_tensor(&t).unwrap()
+            })
+            .collect()
     }
 
     /// `<f(inputs), probe>` for a fixed random probe of the output's shape.

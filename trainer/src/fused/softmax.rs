@@ -3,7 +3,7 @@
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, WithDType, D};
 
-use super::{float_dispatch, input, output, with_data, Real};
+use super::{dtype_dispatch, float_dispatch, input, output, with_data, Real};
 
 struct SoftmaxOp {
     scale: f64,
@@ -137,21 +137,12 @@ impl CustomOp1 for SoftmaxOp {
 
     fn bwd(&self, _x: &Tensor, y: &Tensor, dy: &Tensor) -> Result<Option<Tensor>> {
         let keys = y.dims().last().copied().unwrap_or(1);
-        let dx = match y.dtype() {
-            candle_core::DType::F32 => {
-                let v = with_data::<f32, _>("masked_softmax", y, |ys| {
-                    with_data("masked_softmax", dy, |g| Ok(self.backward(ys, g, keys)))
-                })?;
-                output(v, y.dims())?
-            }
-            candle_core::DType::F64 => {
-                let v = with_data::<f64, _>("masked_softmax", y, |ys| {
-                    with_data("masked_softmax", dy, |g| Ok(self.backward(ys, g, keys)))
-                })?;
-                output(v, y.dims())?
-            }
-            other => candle_core::bail!("masked_softmax: unsupported dtype {other:?}"),
-        };
+        let dx = dtype_dispatch!("masked_softmax", y.dtype(), T => {
+            let v = with_data::<T, _>("masked_softmax", y, |ys| {
+                with_data("masked_softmax", dy, |g| Ok(self.backward(ys, g, keys)))
+            })?;
+            output(v, y.dims())?
+        });
         Ok(Some(dx))
     }
 }
