@@ -11,9 +11,7 @@
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{
-    dtype_dispatch, float_dispatch, input, matmul, output, with_data, Activation, Form, Real,
-};
+use super::{dtype_dispatch, float_dispatch, input, layer_grads, matmul, Activation, Form, Real};
 
 /// The geometry shared by a convolution from a `size` x `size` map with `channels` channels
 /// down to `out` x `out` cells, and by its adjoint.
@@ -350,31 +348,6 @@ impl LayerOp {
         }
         [dx, dw, db.into_iter().map(T::from_f64).collect()]
     }
-
-    fn grads<T: WithDType>(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        y: &Tensor,
-        dy: &Tensor,
-    ) -> Result<[Tensor; 3]> {
-        let (_, outs, per_in, _) = self.sizes(w.shape())?;
-        let name = self.name();
-        let [dx, dw, db] = with_data::<T, _>(name, x, |xs| {
-            with_data(name, w, |ws| {
-                with_data(name, y, |ys| {
-                    with_data(name, dy, |g| {
-                        Ok(self.backward((xs, ws, ys, g), (per_in, outs)))
-                    })
-                })
-            })
-        })?;
-        Ok([
-            output(dx, x.dims())?,
-            output(dw, w.dims())?,
-            output(db, &[outs])?,
-        ])
-    }
 }
 
 impl CustomOp3 for LayerOp {
@@ -423,9 +396,13 @@ impl CustomOp3 for LayerOp {
         y: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let [dx, dw, db] =
-            dtype_dispatch!(self.name(), x.dtype(), T => self.grads::<T>(x, w, y, dy)?);
-        Ok((Some(dx), Some(dw), Some(db)))
+        let (_, outs, per_in, _) = self.sizes(w.shape())?;
+        dtype_dispatch!(self.name(), x.dtype(), T => layer_grads::<T>(
+            self.name(),
+            [x, w, y, dy],
+            outs,
+            |[xs, ws, ys, g]| self.backward((xs, ws, ys, g), (per_in, outs)),
+        ))
     }
 }
 

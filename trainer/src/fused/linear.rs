@@ -4,9 +4,7 @@
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{
-    dtype_dispatch, float_dispatch, input, matmul, output, with_data, Activation, Form, Real,
-};
+use super::{dtype_dispatch, float_dispatch, input, layer_grads, matmul, Activation, Form, Real};
 
 struct LinearOp {
     act: Activation,
@@ -84,28 +82,6 @@ impl LinearOp {
         );
         [dx, dw, db.into_iter().map(T::from_f64).collect()]
     }
-
-    fn grads<T: WithDType>(
-        &self,
-        x: &Tensor,
-        w: &Tensor,
-        y: &Tensor,
-        dy: &Tensor,
-    ) -> Result<[Tensor; 3]> {
-        let outs = w.dim(0)?;
-        let [dx, dw, db] = with_data::<T, _>("linear", x, |xs| {
-            with_data("linear", w, |ws| {
-                with_data("linear", y, |ys| {
-                    with_data("linear", dy, |g| Ok(self.backward((xs, ws, ys, g), outs)))
-                })
-            })
-        })?;
-        Ok([
-            output(dx, x.dims())?,
-            output(dw, w.dims())?,
-            output(db, &[outs])?,
-        ])
-    }
 }
 
 impl CustomOp3 for LinearOp {
@@ -152,8 +128,13 @@ impl CustomOp3 for LinearOp {
         y: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let [dx, dw, db] = dtype_dispatch!("linear", x.dtype(), T => self.grads::<T>(x, w, y, dy)?);
-        Ok((Some(dx), Some(dw), Some(db)))
+        let outs = w.dim(0)?;
+        dtype_dispatch!("linear", x.dtype(), T => layer_grads::<T>(
+            "linear",
+            [x, w, y, dy],
+            outs,
+            |[xs, ws, ys, g]| self.backward((xs, ws, ys, g), outs),
+        ))
     }
 }
 

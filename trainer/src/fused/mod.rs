@@ -177,6 +177,26 @@ macro_rules! dtype_dispatch {
 }
 pub(crate) use dtype_dispatch;
 
+/// The backward pass of a layer op (input x, weight w, output y, bias of `outs` values): `f`
+/// gets the four tensors' data and returns (dx, dw, db), made tensors of their shapes.
+fn layer_grads<T: WithDType>(
+    op: &str,
+    [x, w, y, dy]: [&Tensor; 4],
+    outs: usize,
+    f: impl FnOnce([&[T]; 4]) -> [Vec<T>; 3],
+) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    let [dx, dw, db] = with_data::<T, _>(op, x, |xs| {
+        with_data(op, w, |ws| {
+            with_data(op, y, |ys| with_data(op, dy, |g| Ok(f([xs, ws, ys, g]))))
+        })
+    })?;
+    Ok((
+        Some(output(dx, x.dims())?),
+        Some(output(dw, w.dims())?),
+        Some(output(db, &[outs])?),
+    ))
+}
+
 /// Whether a matrix operand is stored as given or transposed.
 #[derive(Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Form {
