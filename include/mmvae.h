@@ -9,10 +9,17 @@
 #include <stdint.h>
 #include <stdlib.h>
 #define MMVAE_VERSION_MAJOR 0
-#define MMVAE_VERSION_MINOR 1
+#define MMVAE_VERSION_MINOR 2
 #define MMVAE_VERSION_PATCH 0
-#define MMVAE_VERSION "0.1.0"
+#define MMVAE_VERSION "0.2.0"
 
+
+/**
+ * The ABI this header and library implement: raised whenever a struct's layout or a function's
+ * signature or meaning changes. A program compiled against one header checks it at run time:
+ * `mmvae_abi_version() == MMVAE_ABI_VERSION`.
+ */
+#define MMVAE_ABI_VERSION 2
 
 /**
  * Result of every libmmvae call. `MMVAE_RESULT_OK` is 0; anything else is an error whose text
@@ -106,9 +113,14 @@ typedef struct mmvae_session mmvae_session;
  */
 typedef struct mmvae_model_info {
   /**
-   * Side of the square RGB input image, pixels; the image is `image_size² · 3` bytes, HWC.
+   * Side of the square input image, pixels; the image is `image_size² · image_channels`
+   * bytes, HWC.
    */
   size_t image_size;
+  /**
+   * Colour channels of the input image (3: RGB).
+   */
+  size_t image_channels;
   /**
    * Steps a generated trajectory holds.
    */
@@ -154,6 +166,12 @@ extern "C" {
  * The library's version string, e.g. "0.1.0". Static storage: the caller must not free it.
  */
 const char *mmvae_version(void);
+
+/**
+ * The ABI version of the loaded library, `MMVAE_ABI_VERSION` of the header it was built with.
+ * A program whose header's `MMVAE_ABI_VERSION` differs must not use the library.
+ */
+uint32_t mmvae_abi_version(void);
 
 /**
  * Copy this thread's last error message, NUL-terminated, into `buf` of `len` bytes.
@@ -210,8 +228,10 @@ mmvae_result mmvae_model_info_get(const struct mmvae_model *model,
 
 /**
  * Split `text` (space-separated words) into token ids. `*n_out` receives the count.
- * Unknown words give `MMVAE_RESULT_UNKNOWN_WORD` naming the word; more words than `capacity`
- * give `MMVAE_RESULT_BUFFER_TOO_SMALL`. Does not allocate.
+ * More words than the model's `max_tokens` give `MMVAE_RESULT_INVALID_INPUT` (the sentence is
+ * too long for the model, whatever the buffer); otherwise more words than `capacity` give
+ * `MMVAE_RESULT_BUFFER_TOO_SMALL`, and an unknown word `MMVAE_RESULT_UNKNOWN_WORD` naming it
+ * and its position. Outputs change only on success. Does not allocate.
  *
  * # Safety
  * `text` NULL or NUL-terminated; `tokens_out` NULL or `capacity` writable u32; `n_out` NULL or writable.

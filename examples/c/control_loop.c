@@ -4,11 +4,18 @@
  * Then: generate the whole trajectory from one image and an instruction, and stream it step by
  * step at 25 Hz as a controller would, printing the time each library call took.
  *
- * Usage: control_loop MODEL IMAGE "INSTRUCTION" [--fast] [--bits]
- *   IMAGE: binary PPM (P6) or raw RGB bytes of image_size x image_size x 3.
+ * Usage: control_loop MODEL IMAGE "INSTRUCTION" [--fast] [--bits] [--csv FILE]
+ *   IMAGE: binary PPM (P6) or raw RGB bytes of image_size x image_size x 3
+ *          (`mmvae scene` writes one: scene.ppm).
  *   --fast: do not sleep between steps.  --bits: print each value's IEEE-754 bits (for tests).
+ *   --csv FILE: also write the generated trajectory as CSV (x,y,z,gripper per step), which
+ *          `mmvae replay --scene scene.json --trajectory FILE` executes in the simulator.
+ *
+ * For a real 1 kHz controller, plan off the real-time thread and follow the waypoints in it:
+ * examples/cpp/realtime_follow.cpp.
  */
 #define _POSIX_C_SOURCE 199309L
+#include <errno.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -29,12 +36,14 @@ static int fail(const char *what, mmvae_result r) {
     return 1;
 }
 
-/* Read `len` RGB bytes from a P6 PPM (maxval 255) or a raw file of exactly `len` bytes. */
+/* Read `len` RGB bytes from a P6 PPM (maxval 255) or a raw file of exactly `len` bytes.
+ * Returns 0, or -1 when the file cannot be opened (errno says why), or -2 when it is not such
+ * an image. */
 static int read_image(const char *path, unsigned char *out, size_t len) {
     FILE *f = fopen(path, "rb");
     if (!f) return -1;
     char magic[3] = {0};
-    int ok = -1;
+    int ok = -2;
     if (fread(magic, 1, 2, f) == 2 && magic[0] == 'P' && magic[1] == '6') {
         unsigned w, h, maxval;
         if (fscanf(f, "%u %u %u", &w, &h, &maxval) == 3 && maxval == 255 &&
@@ -48,15 +57,42 @@ static int read_image(const char *path, unsigned char *out, size_t len) {
     return ok;
 }
 
+/* Write `steps` steps of `dim` values as CSV with the header `mmvae replay` reads. */
+static int write_csv(const char *path, const float *traj, size_t steps, size_t dim) {
+    FILE *f = fopen(path, "w");
+    if (!f) return -1;
+    fprintf(f, "x,y,z,gripper\n");
+    for (size_t t = 0; t < steps; t++) {
+        const float *s = traj + t * dim;
+        fprintf(f, "%.9g,%.9g,%.9g,%.9g\n", s[0], s[1], s[2], s[3]);
+    }
+    return fclose(f) == 0 ? 0 : -1;
+}
+
 int main(int argc, char **argv) {
+    const char *usage = "usage: %s MODEL IMAGE \"INSTRUCTION\" [--fast] [--bits] [--csv FILE]\n";
     if (argc < 4) {
-        fprintf(stderr, "usage: %s MODEL IMAGE \"INSTRUCTION\" [--fast] [--bits]\n", argv[0]);
+        fprintf(stderr, usage, argv[0]);
         return 2;
     }
     int fast = 0, bits = 0;
+    const char *csv = NULL;
     for (int i = 4; i < argc; i++) {
-        fast |= strcmp(argv[i], "--fast") == 0;
-        bits |= strcmp(argv[i], "--bits") == 0;
+        if (strcmp(argv[i], "--fast") == 0) {
+            fast = 1;
+        } else if (strcmp(argv[i], "--bits") == 0) {
+            bits = 1;
+        } else if (strcmp(argv[i], "--csv") == 0 && i + 1 < argc) {
+            csv = argv[++i];
+        } else {
+            fprintf(stderr, usage, argv[0]);
+            return 2;
+        }
+    }
+    if (mmvae_abi_version() != MMVAE_ABI_VERSION) {
+        fprintf(stderr, "libmmvae implements ABI %u; this program was built for ABI %u\n",
+                (unsigned)mmvae_abi_version(), (unsigned)MMVAE_ABI_VERSION);
+        return 1;
     }
     printf("libmmvae %s\n", mmvae_version());
 
@@ -74,16 +110,21 @@ int main(int argc, char **argv) {
     mmvae_session_workspace_bytes(session, &ws);
     printf("load %.0f us, session %.0f us, workspace %zu bytes\n", t1 - t0, t2 - t1, ws);
 
-    size_t image_len = info.image_size * info.image_size * 3;
+    size_t image_len = info.image_size * info.image_size * info.image_channels;
     size_t cap = info.max_steps * info.step_dim;
     unsigned char *image = malloc(image_len);
     float *traj = malloc(cap * sizeof(float));
     uint32_t tokens[16];
     size_t n_tokens = 0, steps = 0;
     if (!image || !traj) return 1;
-    if (read_image(argv[2], image, image_len) != 0) {
-        fprintf(stderr, "%s: not a %zux%zu RGB image\n", argv[2], info.image_size,
-                info.image_size);
+    int read = read_image(argv[2], image, image_len);
+    if (read == -1) {
+        fprintf(stderr, "%s: %s\n", argv[2], strerror(errno));
+        return 1;
+    }
+    if (read != 0) {
+        fprintf(stderr, "%s: not a %zux%zu RGB image (binary PPM or raw bytes)\n", argv[2],
+                info.image_size, info.image_size);
         return 1;
     }
     if ((r = mmvae_model_tokenize(model, argv[3], tokens, 16, &n_tokens)) != MMVAE_RESULT_OK)
@@ -96,6 +137,10 @@ int main(int argc, char **argv) {
     double g1 = now_us();
     if (r != MMVAE_RESULT_OK) return fail("generate", r);
     printf("generate %.1f us, %zu steps\n", g1 - g0, steps);
+    if (csv && write_csv(csv, traj, steps, info.step_dim) != 0) {
+        fprintf(stderr, "%s: cannot write the trajectory\n", csv);
+        return 1;
+    }
 
     struct timespec period = {0, 40 * 1000 * 1000}; /* 25 Hz */
     for (size_t t = 0; t < steps; t++) {

@@ -31,14 +31,25 @@ inline void check(mmvae_result r, const char *call) {
     throw Error(r, std::string(call) + ": " + mmvae_result_name(r) + ": " + msg);
 }
 
+/// Throws unless the loaded library implements the ABI of the header this was compiled with.
+inline void check_abi() {
+    if (mmvae_abi_version() != MMVAE_ABI_VERSION)
+        throw Error(MMVAE_RESULT_UNSUPPORTED_VERSION,
+                    "libmmvae implements ABI " + std::to_string(mmvae_abi_version()) +
+                        ", this program was compiled against ABI " +
+                        std::to_string(MMVAE_ABI_VERSION));
+}
+
 class Model {
   public:
     static Model from_file(const std::string &path) {
+        check_abi();
         mmvae_model *m = nullptr;
         check(mmvae_model_load_file(path.c_str(), &m), "mmvae_model_load_file");
         return Model(m);
     }
     static Model from_buffer(const std::vector<std::uint8_t> &bytes) {
+        check_abi();
         mmvae_model *m = nullptr;
         check(mmvae_model_load_buffer(bytes.data(), bytes.size(), &m), "mmvae_model_load_buffer");
         return Model(m);

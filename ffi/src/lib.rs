@@ -17,6 +17,11 @@ pub mod session;
 
 use std::ffi::c_char;
 
+/// The ABI this header and library implement: raised whenever a struct's layout or a function's
+/// signature or meaning changes. A program compiled against one header checks it at run time:
+/// `mmvae_abi_version() == MMVAE_ABI_VERSION`.
+pub const MMVAE_ABI_VERSION: u32 = 2;
+
 /// Library version as "MAJOR.MINOR.PATCH", NUL-terminated.
 const VERSION: &[u8] = concat!(env!("CARGO_PKG_VERSION"), "\0").as_bytes();
 
@@ -24,6 +29,13 @@ const VERSION: &[u8] = concat!(env!("CARGO_PKG_VERSION"), "\0").as_bytes();
 #[no_mangle]
 pub extern "C" fn mmvae_version() -> *const c_char {
     VERSION.as_ptr().cast()
+}
+
+/// The ABI version of the loaded library, `MMVAE_ABI_VERSION` of the header it was built with.
+/// A program whose header's `MMVAE_ABI_VERSION` differs must not use the library.
+#[no_mangle]
+pub extern "C" fn mmvae_abi_version() -> u32 {
+    MMVAE_ABI_VERSION
 }
 
 #[cfg(test)]

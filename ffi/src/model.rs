@@ -18,8 +18,11 @@ pub struct mmvae_model {
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy)]
 pub struct mmvae_model_info {
-    /// Side of the square RGB input image, pixels; the image is `image_size² · 3` bytes, HWC.
+    /// Side of the square input image, pixels; the image is `image_size² · image_channels`
+    /// bytes, HWC.
     pub image_size: usize,
+    /// Colour channels of the input image (3: RGB).
+    pub image_channels: usize,
     /// Steps a generated trajectory holds.
     pub max_steps: usize,
     /// Values per step (x, y, z, gripper).
@@ -120,6 +123,7 @@ pub unsafe extern "C" fn mmvae_model_info_get(
         let lang = cfg.language.as_ref();
         *out = mmvae_model_info {
             image_size: cfg.image.as_ref().map_or(0, |i| i.size),
+            image_channels: cfg.image.as_ref().map_or(0, |i| i.channels),
             max_steps: traj.map_or(0, |t| t.max_len),
             step_dim: traj.map_or(0, |t| t.dim),
             max_tokens: lang.map_or(0, |l| l.max_len),
@@ -131,8 +135,10 @@ pub unsafe extern "C" fn mmvae_model_info_get(
 }
 
 /// Split `text` (space-separated words) into token ids. `*n_out` receives the count.
-/// Unknown words give `MMVAE_RESULT_UNKNOWN_WORD` naming the word; more words than `capacity`
-/// give `MMVAE_RESULT_BUFFER_TOO_SMALL`. Does not allocate.
+/// More words than the model's `max_tokens` give `MMVAE_RESULT_INVALID_INPUT` (the sentence is
+/// too long for the model, whatever the buffer); otherwise more words than `capacity` give
+/// `MMVAE_RESULT_BUFFER_TOO_SMALL`, and an unknown word `MMVAE_RESULT_UNKNOWN_WORD` naming it
+/// and its position. Outputs change only on success. Does not allocate.
 ///
 /// # Safety
 /// `text` NULL or NUL-terminated; `tokens_out` NULL or `capacity` writable u32; `n_out` NULL or writable.

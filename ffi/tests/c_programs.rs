@@ -1,11 +1,14 @@
 //! The C and C++ programs, compiled with `-Wall -Wextra -Werror -pedantic` and run against the
 //! freshly built libmmvae: every error path under ASan/UBSan (leaks included), the control-loop
-//! example bit for bit against the Rust runtime, the C++ RAII wrapper, and the static library.
+//! example bit for bit against the Rust runtime and through scene files to a verdict in the
+//! simulator, the C++ RAII wrapper, the static library, the 1 kHz follower (no allocation in
+//! its loop, a continuous path), and the inference calls under seccomp (no system call).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use mmvae_runtime::{GenerateOptions, Model, ModelConfig, Session};
+use mmvae_sim::scene_files::{read_scene_file, read_trajectory_csv, write_scene_dir};
 
 /// The small all-modality config the C tests use (shared with the allocation test).
 const CONFIG: &str = include_str!("fixture_config.json");
@@ -252,22 +255,203 @@ fn parse_bits(out: &str) -> Vec<[f32; 4]> {
         .collect()
 }
 
+/// The README's C loop, through files: `mmvae scene`'s folder -> the control loop's CSV ->
+/// replay in the simulator (the library functions under `mmvae scene` and `mmvae replay`).
 #[test]
-fn shipped_model_through_the_c_abi_succeeds_in_simulation() {
+fn scene_files_through_the_c_program_replay_to_success() {
     let dir = tempfile::tempdir().unwrap();
     let exe = control_loop(dir.path(), false);
     let model = format!("{ROOT}/models/reach-fixed.safetensors");
     let preset = mmvae_sim::presets::Preset::from_name("reach-fixed").unwrap();
     for i in 0..3 {
-        let scene = mmvae_sim::test_scene(&preset, 31, i);
-        let image = dir.path().join(format!("scene{i}.rgb"));
-        std::fs::write(&image, mmvae_sim::render(&scene)).unwrap();
-        let words = mmvae_sim::language::instruction(&scene).join(" ");
-        let out = run(
+        let scene_dir = dir.path().join(format!("scene{i}"));
+        write_scene_dir(&preset, 31, i, &scene_dir).unwrap();
+        let instruction = std::fs::read_to_string(scene_dir.join("instruction.txt")).unwrap();
+        let csv = scene_dir.join("traj.csv");
+        run(
             &exe,
-            &[&model, image.to_str().unwrap(), &words, "--fast", "--bits"],
+            &[
+                &model,
+                scene_dir.join("scene.ppm").to_str().unwrap(),
+                instruction.trim(),
+                "--fast",
+                "--csv",
+                csv.to_str().unwrap(),
+            ],
         );
-        let verdict = mmvae_sim::replay::replay(&scene, &parse_bits(&out), 70);
+        let scene = read_scene_file(&scene_dir.join("scene.json")).unwrap();
+        let trajectory = read_trajectory_csv(&csv).unwrap();
+        assert_eq!(trajectory.len(), 100);
+        let verdict = mmvae_sim::replay::replay(&scene.scene, &trajectory, 70);
         assert!(verdict.paper && verdict.code, "scene {i}: {verdict:?}");
     }
+}
+
+/// `ffi/tests/c/alloc_guard.c` built as an LD_PRELOAD shim watching the thread `thread`.
+fn alloc_guard(dir: &Path, thread: &str) -> PathBuf {
+    let so = dir.join("alloc_guard.so");
+    let status = Command::new("gcc")
+        .args([
+            "-std=c11", "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror",
+        ])
+        .arg(format!("-DALLOC_GUARD_THREAD=\"{thread}\""))
+        .arg(format!("{ROOT}/ffi/tests/c/alloc_guard.c"))
+        .arg("-o")
+        .arg(&so)
+        .status()
+        .unwrap();
+    assert!(status.success(), "building alloc_guard.so failed");
+    so
+}
+
+/// The numbers of the shim's report: (allocator calls in the thread, its sleeps, all calls).
+fn alloc_guard_report(stderr: &str) -> (u64, u64, u64) {
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("alloc-guard:"))
+        .unwrap_or_else(|| panic!("no alloc-guard report in:\n{stderr}"));
+    let numbers: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    (numbers[0], numbers[1], numbers[2])
+}
+
+/// Per-axis bounds of the commanded path at 1 kHz: the simulator's 4 cm per 40 ms control
+/// step, so at most 1 mm a tick, and the follower's acceleration bound (20 m/s^2, 2e-5 m per
+/// tick^2) on the second difference. The CSV's f32 rounding gets 1e-6 m.
+fn assert_continuous(path: &[[f32; 4]]) {
+    let axis =
+        |a: &[f32; 4], b: &[f32; 4]| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0f32, f32::max);
+    for w in path.windows(2) {
+        assert!(axis(&w[0], &w[1]) <= 1e-3 + 1e-6, "{w:?}");
+    }
+    for w in path.windows(41) {
+        assert!(
+            axis(&w[0], &w[40]) <= 0.04 + 1e-6,
+            "{:?} -> {:?}",
+            w[0],
+            w[40]
+        );
+    }
+    for w in path.windows(3) {
+        let second = (0..3)
+            .map(|k| (w[2][k] - 2.0 * w[1][k] + w[0][k]).abs())
+            .fold(0f32, f32::max);
+        assert!(second <= 2e-5 + 2e-6, "{w:?}");
+    }
+}
+
+#[test]
+fn realtime_follow_commands_a_continuous_path_to_the_plans_end_without_allocating() {
+    let dir = tempfile::tempdir().unwrap();
+    let exe = dir.path().join("realtime_follow");
+    compile(
+        "g++",
+        "-std=c++17",
+        &["examples/cpp/realtime_follow.cpp"],
+        &exe,
+        &["-O2", "-pthread"],
+        false,
+    );
+    let guard = alloc_guard(dir.path(), "rt-follow");
+    let preset = mmvae_sim::presets::Preset::from_name("reach-random").unwrap();
+    let mut args = vec![format!("{ROOT}/models/reach-random.safetensors")];
+    for i in 0..3 {
+        let scene_dir = dir.path().join(format!("scene{i}"));
+        write_scene_dir(&preset, 17, i, &scene_dir).unwrap();
+        args.push(scene_dir.join("scene.ppm").to_str().unwrap().to_string());
+        args.push("reach".into());
+    }
+    let (csv, log) = (
+        dir.path().join("plan.csv"),
+        dir.path().join("commanded.csv"),
+    );
+    args.extend(
+        [
+            "--every",
+            "0.8",
+            "--csv",
+            csv.to_str().unwrap(),
+            "--log",
+            log.to_str().unwrap(),
+        ]
+        .map(String::from),
+    );
+    let out = Command::new(&exe)
+        .args(&args)
+        .env("LD_PRELOAD", &guard)
+        .output()
+        .unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "stdout:\n{stdout}\nstderr:\n{stderr}");
+    assert!(
+        stdout.contains("3 plans") && stdout.contains("period p50"),
+        "{stdout}"
+    );
+    let (in_loop, sleeps, everywhere) = alloc_guard_report(&stderr);
+    assert_eq!(in_loop, 0, "the 1 kHz loop allocated: {stderr}");
+    assert!(sleeps > 1500, "the loop ran {sleeps} ticks: {stderr}");
+    assert!(
+        everywhere > 0,
+        "the shim saw no allocation at all: {stderr}"
+    );
+
+    // The commanded log: t_ms, then x, y, z, gripper; read as a 5-column CSV.
+    let commanded: Vec<[f32; 4]> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f32> = l.split(',').skip(1).map(|x| x.parse().unwrap()).collect();
+            [v[0], v[1], v[2], v[3]]
+        })
+        .collect();
+    assert!(commanded.len() > 1500, "{} ticks", commanded.len());
+    assert_continuous(&commanded);
+    let plan = read_trajectory_csv(&csv).unwrap();
+    let (end, last) = (commanded.last().unwrap(), plan.last().unwrap());
+    for k in 0..3 {
+        assert!(
+            (end[k] - last[k]).abs() < 1e-4,
+            "ended at {end:?}, plan ends at {last:?}"
+        );
+    }
+    assert_eq!(end[3], last[3]);
+    // It followed the plan. A plan starts at the arm's home pose, where the arm is not when
+    // the plan arrives mid-motion, so the follower blends into it at its velocity bound; from
+    // the plan's second half on, every waypoint is passed within 1 cm.
+    for w in &plan[plan.len() / 2..] {
+        let nearest = commanded
+            .iter()
+            .map(|c| (0..3).map(|k| (c[k] - w[k]).powi(2)).sum::<f32>().sqrt())
+            .fold(f32::INFINITY, f32::min);
+        assert!(nearest < 0.01, "waypoint {w:?} missed by {nearest} m");
+    }
+}
+
+#[test]
+fn generate_caption_and_encode_make_no_system_call() {
+    let f = fixture();
+    let exe = f.dir.path().join("no_syscalls");
+    compile(
+        "gcc",
+        "-std=c11",
+        &["ffi/tests/c/no_syscalls.c"],
+        &exe,
+        &[],
+        false,
+    );
+    let out = run(&exe, &[f.model.to_str().unwrap()]);
+    assert!(out.contains("no-syscalls: 300 calls"), "{out}");
+    // The sandbox bites: loading a model (open, read, mmap) in strict mode is killed.
+    let killed = Command::new(&exe)
+        .args([f.model.to_str().unwrap(), "--load-after"])
+        .output()
+        .unwrap();
+    use std::os::unix::process::ExitStatusExt;
+    assert_eq!(killed.status.signal(), Some(9), "{killed:?}");
 }

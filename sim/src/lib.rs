@@ -9,6 +9,7 @@
 //! - [`camera`]: the ray-cast top-view camera.
 //! - [`expert`]: the scripted demonstrations; [`success`]: both protocols' checks.
 //! - [`replay`]: executing any trajectory in a rebuilt scene.
+//! - [`scene_files`]: one test scene as files for C/C++ programs, and trajectories as CSV.
 //! - [`presets`]: the 36 datasets; [`language`]: instructions; [`generate`]: dataset generation.
 //! - [`sheet`]: contact sheets of samples with their trajectories drawn in.
 
@@ -22,6 +23,7 @@ pub mod language;
 pub mod presets;
 pub mod replay;
 pub mod scene;
+pub mod scene_files;
 pub mod settings;
 pub mod sheet;
 pub mod success;

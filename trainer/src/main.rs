@@ -1,4 +1,5 @@
-//! The `mmvae` command line: generate data, train, export, evaluate, run experiment grids.
+//! The `mmvae` command line: generate data, train, export, evaluate, run experiment grids, and
+//! hand scenes to C/C++ programs and replay what they generated.
 //!
 //! Each command group lives in its own module under `cli/`; this file only dispatches.
 
@@ -39,6 +40,10 @@ enum Command {
     Experiment(cli::experiment::ExperimentArgs),
     /// Run the candle model on dataset samples.
     Infer(cli::infer::InferArgs),
+    /// Write one unseen test scene as files for a C/C++ program: image, instruction, description.
+    Scene(cli::scene::SceneArgs),
+    /// Execute a trajectory CSV in a scene written by `mmvae scene`; print both verdicts.
+    Replay(cli::replay::ReplayArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -51,6 +56,8 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Eval(a)) => cli::eval::run(&a)?,
         Some(Command::Experiment(a)) => cli::experiment::run(&a)?,
         Some(Command::Infer(a)) => cli::infer::run(&a)?,
+        Some(Command::Scene(a)) => cli::scene::run(&a)?,
+        Some(Command::Replay(a)) => cli::replay::run(&a)?,
         None => println!(
             "mmvae {}: run `mmvae --help` for the commands",
             env!("CARGO_PKG_VERSION")

@@ -83,6 +83,8 @@ int main(int argc, char **argv) {
     EXPECT(mmvae_model_info_get(model, NULL), MMVAE_RESULT_NULL_ARGUMENT, "info_out");
     CHECK(mmvae_model_info_get(model, &info) == MMVAE_RESULT_OK);
     CHECK(info.max_steps > 0 && info.step_dim == 4 && info.vocab_size > 1);
+    CHECK(info.image_channels == 3);
+    CHECK(mmvae_abi_version() == MMVAE_ABI_VERSION);
 
     /* Tokenizing: unknown words, short buffers. */
     uint32_t tokens[8];
@@ -91,6 +93,9 @@ int main(int argc, char **argv) {
            MMVAE_RESULT_UNKNOWN_WORD, "banana");
     EXPECT(mmvae_model_tokenize(model, "move left the soap", tokens, 2, &n_tokens),
            MMVAE_RESULT_BUFFER_TOO_SMALL, NULL);
+    /* Longer than the model's max_tokens (4): the sentence is wrong, not the buffer. */
+    EXPECT(mmvae_model_tokenize(model, "move left the soap the", tokens, 8, &n_tokens),
+           MMVAE_RESULT_INVALID_INPUT, "max_len");
     EXPECT(mmvae_model_tokenize(model, NULL, tokens, 8, &n_tokens), MMVAE_RESULT_NULL_ARGUMENT,
            "text");
     CHECK(mmvae_model_tokenize(model, "move left the soap", tokens, 8, &n_tokens) ==

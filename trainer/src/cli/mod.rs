@@ -4,4 +4,6 @@ pub mod eval;
 pub mod experiment;
 pub mod export;
 pub mod infer;
+pub mod replay;
+pub mod scene;
 pub mod train;
