@@ -5,7 +5,8 @@
  *      -Ltarget/release -Wl,-rpath,$PWD/target/release -lmmvae -lm -o bench_c
  *   taskset -c 1 ./bench_c MODEL.safetensors CALLS [generate|caption]
  *
- * Prints one line: "c-abi PATH p50_us=.. p99_us=.. max_us=.. calls=.. checksum=..", then what
+ * Prints one line: "c-abi PATH p50_us=.. p99_us=.. max_us=.. calls=.. checksum=.. cpu_p50_us=..
+ * cpu_max_us=.." (wall, then on-CPU time), then what
  * the tail is made of: the same percentiles (and p99.9) of each call's wall time and of its
  * on-CPU time (CLOCK_THREAD_CPUTIME_ID: the time this thread ran, so preemption by other
  * processes is left out), the minor / major page faults and the voluntary / involuntary context
@@ -179,14 +180,16 @@ int main(int argc, char **argv) {
     long long steal1 = steal_ticks(on_cpu);
     memcpy(wall, lat, (size_t)calls * sizeof(double));
     qsort(lat, (size_t)calls, sizeof(double), cmp_double);
-    printf("c-abi %s p50_us=%.1f p99_us=%.1f max_us=%.1f calls=%ld checksum=%.6g\n",
-           b.caption ? "caption" : "generate", lat[calls / 2], lat[(calls * 99) / 100],
-           lat[calls - 1], calls, sum / (double)calls);
-    /* slow calls: wall > 1.5 x p50; of those, how many also ran > 1.5 x the on-CPU p50 */
     double *cpu_sorted = malloc((size_t)calls * sizeof(double));
     if (!cpu_sorted) return 1;
     memcpy(cpu_sorted, cpu, (size_t)calls * sizeof(double));
     qsort(cpu_sorted, (size_t)calls, sizeof(double), cmp_double);
+    printf("c-abi %s p50_us=%.1f p99_us=%.1f max_us=%.1f calls=%ld checksum=%.6g "
+           "cpu_p50_us=%.1f cpu_max_us=%.1f\n",
+           b.caption ? "caption" : "generate", lat[calls / 2], lat[(calls * 99) / 100],
+           lat[calls - 1], calls, sum / (double)calls, cpu_sorted[calls / 2],
+           cpu_sorted[calls - 1]);
+    /* slow calls: wall > 1.5 x p50; of those, how many also ran > 1.5 x the on-CPU p50 */
     double wall_p50 = lat[calls / 2], cpu_p50 = cpu_sorted[calls / 2];
     long slow = 0, slow_on_cpu = 0;
     double excess_us = 0.0;

@@ -57,7 +57,7 @@ def latencies(fns, calls):
     for name, v in lat.items():
         v.sort()
         out[name] = (v[calls // 2] / 1e3, v[calls * 99 // 100] / 1e3, v[-1] / 1e3,
-                     np.median(cpu[name]) / 1e3)
+                     np.median(cpu[name]) / 1e3, cpu[name].max() / 1e3)
     return out
 
 
@@ -67,8 +67,8 @@ def latency(fn, calls):
 
 
 def report(name, path, model, calls, stats, threads):
-    p50, p99, mx, cpu = stats
-    on_cpu = f" cpu_p50_us={cpu:.1f}" if threads == 1 else ""
+    p50, p99, mx, cpu, cpu_max = stats
+    on_cpu = f" cpu_p50_us={cpu:.1f} cpu_max_us={cpu_max:.1f}" if threads == 1 else ""
     print(f"{name} {path} {model} p50_us={p50:.1f} p99_us={p99:.1f} max_us={mx:.1f} calls={calls}"
           f"{on_cpu}", flush=True)
 
