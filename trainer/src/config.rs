@@ -164,6 +164,17 @@ impl TrainConfig {
     }
 }
 
+/// What a dataset decides of a model config.
+struct DatasetFacts<'a> {
+    steps: usize,
+    mean: &'a [f32],
+    std: &'a [f32],
+    /// Empty for a dataset without language.
+    vocab: &'a [String],
+    max_sentence_len: usize,
+    image_size: usize,
+}
+
 /// A whole config file.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -182,6 +193,17 @@ impl RunConfig {
     pub fn parse(text: &str) -> anyhow::Result<Self> {
         let run: RunConfig = toml::from_str(text)?;
         run.train.validate()?;
+        // `[model]` is completed by the dataset at training time; its own keys and types are
+        // checked now, with placeholders for what the dataset decides.
+        let placeholder = DatasetFacts {
+            steps: 1,
+            mean: &[0.0; STEP_DIM],
+            std: &[1.0; STEP_DIM],
+            vocab: &["<pad>".to_string()],
+            max_sentence_len: 1,
+            image_size: 64,
+        };
+        run.model_json(&placeholder)?;
         Ok(run)
     }
 
@@ -209,34 +231,57 @@ impl RunConfig {
         mean: &[f32],
         std: &[f32],
     ) -> anyhow::Result<ModelConfig> {
+        self.completed_model(&DatasetFacts {
+            steps: steps.min(meta.max_traj_len),
+            mean,
+            std,
+            vocab: &meta.vocab,
+            max_sentence_len: meta.max_sentence_len,
+            image_size: meta.image_size,
+        })
+    }
+
+    /// `[model]` completed with `facts`, parsed and validated.
+    fn completed_model(&self, facts: &DatasetFacts) -> anyhow::Result<ModelConfig> {
+        let json = self.model_json(facts)?;
+        ModelConfig::from_json(&json).map_err(|e| anyhow::anyhow!("[model]: {e}"))
+    }
+
+    /// `[model]` completed with `facts`, as the model file's JSON, with its keys and types
+    /// checked: a key the model config does not know (`memory_token` for `memory_tokens`,
+    /// say) is an error naming it. Whether the sizes fit the dataset is `completed_model`'s.
+    fn model_json(&self, facts: &DatasetFacts) -> anyhow::Result<String> {
         let mut m = self.model.clone();
         m.insert("format_version".into(), FORMAT_VERSION.into());
         if let Some(toml::Value::Table(t)) = m.get_mut("trajectory") {
-            t.insert(
-                "max_len".into(),
-                (steps.min(meta.max_traj_len) as i64).into(),
-            );
+            t.insert("max_len".into(), (facts.steps as i64).into());
             t.insert("dim".into(), (STEP_DIM as i64).into());
-            t.insert(
-                "mean".into(),
-                mean.iter().map(|&v| v as f64).collect::<Vec<_>>().into(),
-            );
-            t.insert(
-                "std".into(),
-                std.iter().map(|&v| v as f64).collect::<Vec<_>>().into(),
-            );
+            let floats = |v: &[f32]| v.iter().map(|&v| v as f64).collect::<Vec<_>>();
+            t.insert("mean".into(), floats(facts.mean).into());
+            t.insert("std".into(), floats(facts.std).into());
         }
-        if meta.vocab.is_empty() {
+        if facts.vocab.is_empty() {
             m.remove("language");
         } else if let Some(toml::Value::Table(t)) = m.get_mut("language") {
-            t.insert("vocab".into(), meta.vocab.clone().into());
-            t.insert("max_len".into(), (meta.max_sentence_len as i64).into());
+            t.insert("vocab".into(), facts.vocab.to_vec().into());
+            t.insert("max_len".into(), (facts.max_sentence_len as i64).into());
         }
         if let Some(toml::Value::Table(t)) = m.get_mut("image") {
-            t.insert("size".into(), (meta.image_size as i64).into());
+            t.insert("size".into(), (facts.image_size as i64).into());
         }
         let json = serde_json::to_string(&m)?;
-        let cfg = ModelConfig::from_json(&json).map_err(|e| anyhow::anyhow!("[model]: {e}"))?;
-        Ok(cfg)
+        let mut unknown = Vec::new();
+        let parsed: Result<ModelConfig, _> =
+            serde_ignored::deserialize(&mut serde_json::Deserializer::from_str(&json), |path| {
+                // serde_ignored writes an Option's inside as `?`: `trajectory.?.memory_token`.
+                let path = path.to_string();
+                let keys: Vec<&str> = path.split('.').filter(|k| *k != "?").collect();
+                unknown.push(format!("`{}`", keys.join(".")));
+            });
+        if !unknown.is_empty() {
+            bail!("[model]: unknown key {}", unknown.join(", "));
+        }
+        parsed.map_err(|e| anyhow::anyhow!("[model]: {e}"))?;
+        Ok(json)
     }
 }

@@ -74,6 +74,10 @@ impl Grid {
         g.out = dir.join(&g.out);
         g.check()
             .with_context(|| format!("grid {}", path.display()))?;
+        // The base config and the grid's [train] keys are checked now, not at the first cell.
+        crate::config::RunConfig::from_file(&g.base)
+            .and_then(|base| base.with_train(&g.train))
+            .with_context(|| format!("grid {}", path.display()))?;
         Ok(g)
     }
 
@@ -437,6 +441,24 @@ mod tests {
             "{head}presets = [\"reach-fixed\"]\nmixing = 3\n{ok_budget}"
         ));
         assert!(format!("{e:#}").contains("mixing"), "{e:#}");
+
+        // The base config and the [train] keys are checked when the grid is read.
+        let cpu_small = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/cpu-small.toml");
+        let base = std::fs::read_to_string(cpu_small).unwrap().replacen(
+            "[model]\n",
+            "[model]\nlatent_dimm = 3\n",
+            1,
+        );
+        std::fs::write(dir.path().join("b.toml"), base).unwrap();
+        let grid = format!("{head}presets = [\"reach-fixed\"]\n{ok_budget}");
+        let e = format!("{:#}", write(&grid));
+        assert!(
+            e.contains("`latent_dimm`") && e.contains("b.toml") && e.contains("g.toml"),
+            "{e}"
+        );
+        let grid = grid.replace("b.toml", cpu_small) + "[train]\nepochz = 3\n";
+        let e = format!("{:#}", write(&grid));
+        assert!(e.contains("epochz") && e.contains("g.toml"), "{e}");
     }
 
     #[test]

@@ -145,6 +145,66 @@ fn bad_train_options_are_named() {
 }
 
 #[test]
+fn every_committed_run_config_parses() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut checked = 0;
+    for dir in [root.join("configs"), root.join("../models")] {
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            if name.ends_with(".toml") && !name.starts_with("grid-") {
+                mmvae_trainer::config::RunConfig::from_file(&path)
+                    .unwrap_or_else(|e| panic!("{e:#}"));
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 4, "{checked} configs");
+}
+
+#[test]
+fn misspelt_model_keys_are_named_with_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.toml");
+    let good = common::tiny_toml("mvae", false, "flatten", "");
+    for (from, to, key) in [
+        (
+            "[model.trajectory]\n",
+            "[model.trajectory]\nmemory_token = 4\n",
+            "`trajectory.memory_token`",
+        ),
+        (
+            "latent_dim = 8",
+            "latent_dim = 8\nlatent_dims = 8",
+            "`latent_dims`",
+        ),
+        (
+            "enc_hidden = 32",
+            "enc_hidden = 32\nenc_hiden = 32",
+            "`image.enc_hiden`",
+        ),
+    ] {
+        std::fs::write(&path, good.replacen(from, to, 1)).unwrap();
+        let err = format!(
+            "{:#}",
+            mmvae_trainer::config::RunConfig::from_file(&path).unwrap_err()
+        );
+        assert!(err.contains(key) && err.contains("run.toml"), "{err}");
+    }
+    // The spelling the config knows trains with 4 memory tokens.
+    let text = good.replacen(
+        "[model.trajectory]\n",
+        "[model.trajectory]\nmemory_tokens = 4\n",
+        1,
+    );
+    let run = mmvae_trainer::config::RunConfig::parse(&text).unwrap();
+    assert_eq!(
+        run.model["trajectory"]["memory_tokens"].as_integer(),
+        Some(4)
+    );
+}
+
+#[test]
 fn train_overrides_replace_the_named_keys_and_bad_ones_are_named() {
     let run = common::tiny_run("mvae");
     let mut overrides = toml::Table::new();
