@@ -3,7 +3,7 @@
 //! FLOP count and the achieved GFLOP/s.
 //!
 //! `cargo run --release -p mmvae-runtime --example bench -- [paper|cpu-small] [calls] [peak GFLOP/s]`
-//! The two configs follow SPEC §3 (`paper`) and a small CPU-sized variant (`cpu-small`). A quick
+//! The two configs follow spec §3 (`paper`) and a small CPU-sized variant (`cpu-small`). A quick
 //! runtime-only loop for profiling (`perf record` on it); the figures beside candle, on the
 //! trainer's own presets, come from `trainer/benches/forward_speed.rs`.
 

@@ -1,4 +1,4 @@
-//! The static top-view camera at the LANRO pose (SPEC §4), drawn by casting rays into Rapier's
+//! The static top-view camera at the LANRO pose (spec §4), drawn by casting rays into Rapier's
 //! query pipeline: per-material colours, simple procedural textures, Lambert shading from the
 //! surface normal; rendered at `render_size` and area-resized to the dataset's image size.
 

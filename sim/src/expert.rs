@@ -1,4 +1,4 @@
-//! The scripted expert (SPEC §4): above the object at z = 0.25, descend, close, then lift by
+//! The scripted expert (spec §4): above the object at z = 0.25, descend, close, then lift by
 //! 0.2 m, or shift sideways, or carry into the drawer and release, then push the drawer shut.
 //! Each segment takes at most 20 control steps; every step records the measured grasp point and
 //! the gripper command.
@@ -8,11 +8,11 @@ use crate::scene::{Scene, Task};
 use crate::settings::SimSettings;
 use crate::success::Verdict;
 
-/// Height of the approach above the object (SPEC §4).
+/// Height of the approach above the object (spec §4).
 pub const APPROACH_Z: f32 = 0.25;
-/// Lift height (SPEC §4).
+/// Lift height (spec §4).
 pub const LIFT_M: f32 = 0.2;
-/// Sideways shift of the move tasks. SPEC §4 says 0.4 m; the Panda cannot reach that far to
+/// Sideways shift of the move tasks. spec §4 says 0.4 m; the Panda cannot reach that far to
 /// the side of the spawn area with the gripper down, and 0.22 m passes both protocols' checks
 /// (paper >= 0.10 m, code > 0.20 m).
 pub const MOVE_SHIFT: f32 = 0.22;
@@ -25,7 +25,7 @@ pub const RELEASE_Z: f32 = 0.12;
 /// then push until their front is where the bar sits when shut, then back off by RETREAT.
 pub const PUSH_BACKOFF: f32 = 0.04;
 pub const RETREAT: f32 = 0.03;
-/// Control steps a segment may take at most (SPEC §4).
+/// Control steps a segment may take at most (spec §4).
 pub const SEGMENT_STEPS: usize = 20;
 /// Control steps to close or open the fingers.
 pub const GRIP_STEPS: usize = 5;

@@ -1,7 +1,7 @@
 //! The Panda's kinematic chain read from the URDF: forward kinematics and damped-least-squares IK.
 //!
 //! Works in f64 in the robot base frame. The tracked point is the grasp point
-//! [`GRASP_OFFSET`] beyond the flange (`panda_link8`), as in LANRO (SPEC §4).
+//! [`GRASP_OFFSET`] beyond the flange (`panda_link8`), as in LANRO (spec §4).
 
 use nalgebra::{Isometry3, Matrix6, SMatrix, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
 
@@ -12,9 +12,9 @@ type Jac = SMatrix<f64, 6, ARM_DOF>;
 pub const PANDA_URDF: &str = include_str!("../urdf/panda.urdf");
 /// Arm joints (the fingers are driven separately).
 pub const ARM_DOF: usize = 7;
-/// Grasp point beyond the hand flange along the flange's z axis, metres (SPEC §4).
+/// Grasp point beyond the hand flange along the flange's z axis, metres (spec §4).
 pub const GRASP_OFFSET: f64 = 0.105;
-/// Neutral arm pose (SPEC §4).
+/// Neutral arm pose (spec §4).
 pub const NEUTRAL: [f64; ARM_DOF] = [0.0, 0.41, 0.0, -1.85, 0.0, 2.26, 0.79];
 
 #[derive(Debug, thiserror::Error)]

@@ -1,4 +1,4 @@
-//! Instructions from the 9-word vocabulary (SPEC §3, §5): the action alone where one object is
+//! Instructions from the 9-word vocabulary (spec §3, §5): the action alone where one object is
 //! present, "<action> the <object>" with distractors.
 
 use crate::scene::Scene;

@@ -1,4 +1,5 @@
 //! mmvae-sim: the Rapier tabletop, the scripted expert, the datasets, and closed-loop replay.
+//! `spec §N` in comments is section N of docs/spec.md (the paper's facts).
 //!
 //! - [`scene`]: what a scene is (task, objects, drawer, robot base), independent of physics.
 //! - [`settings`]: the simulator settings recorded with every dataset.

@@ -1,4 +1,4 @@
-//! The 36 dataset presets of SPEC §5 and how each draws its scenes from a seed.
+//! The 36 dataset presets of spec §5 and how each draws its scenes from a seed.
 //!
 //! Scene `index` of a seed is drawn from its own ChaCha8 stream, seeded by a domain-tagged mix of
 //! (stream, seed, index, attempt), so training and test scenes never coincide
@@ -10,17 +10,17 @@ use rand_chacha::ChaCha8Rng;
 use crate::scene::{ObjectKind, Placement, Scene, Task};
 use crate::world::DROP_Z;
 
-/// Robot base of every preset but the `var3` ones (SPEC §4).
+/// Robot base of every preset but the `var3` ones (spec §4).
 pub const ROBOT_BASE: [f32; 3] = [-0.6, 0.0, 0.0];
-/// Drawer opening at the start (fully open, SPEC §4).
+/// Drawer opening at the start (fully open, spec §4).
 pub const DRAWER_OPEN: f32 = 0.13;
-/// Spawn area of the tabletop presets (world x, y). SPEC §4 says x in [0, 0.24], but with the
+/// Spawn area of the tabletop presets (world x, y). spec §4 says x in [0, 0.24], but with the
 /// base at x = -0.6 and the gripper pointing down the Panda reaches x <= 0.20 only (elbow
 /// stretched), and a move of 0.22 m to the side less still; the same 24 cm span is moved
 /// toward the robot so that every task stays reachable (docs/sim.md).
 pub const SPAWN_X: (f32, f32) = (-0.14, 0.10);
 pub const SPAWN_Y: (f32, f32) = (-0.12, 0.12);
-/// Cabinet front x range: SPEC's [0.25, 0.29] moved 11 cm closer, for the same reason.
+/// Cabinet front x range: the spec's [0.25, 0.29] moved 11 cm closer, for the same reason.
 pub const CABINET_X: (f32, f32) = (0.14, 0.18);
 /// Smallest distance between two objects' centres at spawn, metres.
 pub const MIN_SEPARATION: f32 = 0.1;
@@ -33,7 +33,7 @@ pub enum Complexity {
     Distractors(usize),
 }
 
-/// Position variability of the 12 task-length presets (SPEC §5).
+/// Position variability of the 12 task-length presets (spec §5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variability {
     /// Object and drawer vary along x only.
@@ -153,7 +153,7 @@ fn scatter(rng: &mut ChaCha8Rng, count: usize, xs: (f32, f32), ys: (f32, f32)) -
 }
 
 impl Preset {
-    /// All 36, in SPEC order: the 24 language presets, then the 12 drawer presets.
+    /// All 36, in the spec's order: the 24 language presets, then the 12 drawer presets.
     pub fn all() -> Vec<Preset> {
         let tabletop = TASK_SETS.iter().flat_map(|(t, tasks)| {
             COMPLEXITIES.iter().map(move |(c, cx)| Preset {

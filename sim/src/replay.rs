@@ -6,7 +6,7 @@ use crate::settings::SimSettings;
 use crate::success::{judge, Rollout, Verdict};
 use crate::world::{World, WorldOptions};
 
-/// Idle control steps before judging the drawer tasks (SPEC §6: "after 15 idle steps").
+/// Idle control steps before judging the drawer tasks (spec §6: "after 15 idle steps").
 pub const DRAWER_IDLE_STEPS: usize = 15;
 
 /// A world being driven step by step, recording what the success checks need.

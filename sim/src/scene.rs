@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 /// Most objects a scene holds (one target + two distractors).
 pub const MAX_OBJECTS: usize = 3;
 
-/// The graspable objects (SPEC §4). The discriminant is the id stored in datasets.
+/// The graspable objects (spec §4). The discriminant is the id stored in datasets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 #[repr(u32)]

@@ -49,7 +49,7 @@ impl std::fmt::Display for ArmDrive {
     }
 }
 
-/// Defaults are LANRO's as the paper's authors used it (SPEC §4).
+/// Defaults are LANRO's as the paper's authors used it (spec §4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimSettings {

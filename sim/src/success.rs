@@ -1,4 +1,4 @@
-//! Success checks of SPEC §6 for both protocols, the paper's text and the authors' code, with the
+//! Success checks of spec §6 for both protocols, the paper's text and the authors' code, with the
 //! distances behind each verdict.
 
 use serde::{Deserialize, Serialize};
@@ -73,7 +73,7 @@ impl Verdict {
     }
 }
 
-/// Thresholds of SPEC §6.
+/// Thresholds of spec §6.
 const REACH: f32 = 0.06;
 const PAPER_LIFT: f32 = 0.10;
 const CODE_LIFT: f32 = 0.07;

@@ -76,7 +76,7 @@ const MOTOR_DAMPING: f32 = 1e5;
 pub struct WorldOptions {
     /// Grip force of each finger when closed on an object, N (20).
     pub grip_force: f32,
-    /// Table friction (0.2, SPEC §4); objects and fingers use 1.0.
+    /// Table friction (0.2, spec §4); objects and fingers use 1.0.
     pub table_friction: f32,
     /// Mass added to each finger, kg (0.1): light fingers between a heavy object and the
     /// arm let the solver converge badly and the object creep down.
@@ -93,7 +93,7 @@ impl Default for WorldOptions {
     }
 }
 
-/// Height objects are dropped from (centre z, SPEC §4).
+/// Height objects are dropped from (centre z, spec §4).
 pub const DROP_Z: f32 = 0.05;
 /// Physics steps an object is left to settle after being dropped.
 pub const SETTLE_STEPS: usize = 100;
@@ -146,7 +146,7 @@ pub struct CabinetHandles {
     pub joint: ImpulseJointHandle,
 }
 
-/// The table: a fixed box whose top is z = 0, 1.8 x 1.8 m (SPEC §4).
+/// The table: a fixed box whose top is z = 0, 1.8 x 1.8 m (spec §4).
 pub fn table(physics: &mut PhysicsWorld, friction: f32) -> RigidBodyHandle {
     let body = RigidBodyBuilder::fixed().translation(Vector::new(-0.1, 0.0, -0.02));
     let collider = ColliderBuilder::cuboid(0.9, 0.9, 0.02)
@@ -354,7 +354,7 @@ fn finger_gains(opts: &WorldOptions) -> (f32, f32) {
     (opts.grip_force / GRIP_HALF_WIDTH, 2.0 * opts.grip_force)
 }
 
-/// Half extents of the soap box (8.75 x 4.9 x 3.5 cm, SPEC §4).
+/// Half extents of the soap box (8.75 x 4.9 x 3.5 cm, spec §4).
 pub const SOAP_HALF: [f32; 3] = [0.04375, 0.0245, 0.0175];
 
 /// Points of an ellipsoid with semi-axes `r`, for a convex hull (flat facets keep it from rolling).
@@ -438,7 +438,7 @@ pub fn integration_parameters(settings: &SimSettings) -> IntegrationParameters {
 
 /// Cabinet depth (x), width (y) and height (z), metres.
 pub const CABINET_SIZE: [f32; 3] = [0.2, 0.26, 0.14];
-/// Largest drawer opening, metres (SPEC §4).
+/// Largest drawer opening, metres (spec §4).
 pub const DRAWER_TRAVEL: f32 = 0.13;
 /// The drawer-bottom point in the drawer's frame (front face, floor level): the middle of the
 /// part that sticks out when fully open.

@@ -81,7 +81,7 @@ fn ik_reaches_random_reachable_targets_within_5mm() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let mut worst: f64 = 0.0;
     for _ in 0..20 {
-        // Table-top workspace relative to the base at (-0.6, 0, 0) (SPEC §4).
+        // Table-top workspace relative to the base at (-0.6, 0, 0) (spec §4).
         let p = Translation3::new(
             rng.random_range(0.45..0.85),
             rng.random_range(-0.3..0.3),

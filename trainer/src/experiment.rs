@@ -474,4 +474,71 @@ mod tests {
         let e = Outcome::from_eval_json(r#"{"accuracy_paper": 0.5}"#).unwrap_err();
         assert!(e.to_string().contains("accuracy_code"), "{e}");
     }
+
+    /// A table row: its first two labels (empty where the row has fewer) and its "a / b" pairs.
+    type PairRow = (String, String, Vec<(u8, u8)>);
+
+    /// The rows of the `| ... |` tables of a Markdown section that hold "a / b" pairs.
+    fn pair_rows(section: &str) -> Vec<PairRow> {
+        section
+            .lines()
+            .filter(|l| l.starts_with('|') && l.contains(" / "))
+            .map(|l| {
+                let cells: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
+                let first = cells.iter().position(|c| c.contains(" / ")).unwrap();
+                let pairs = cells[first..]
+                    .iter()
+                    .map(|c| {
+                        let (a, b) = c.split_once(" / ").unwrap();
+                        (a.parse().unwrap(), b.parse().unwrap())
+                    })
+                    .collect();
+                let label = |i: usize| cells.get(i).filter(|_| i < first).map_or("", |c| c);
+                (label(0).to_string(), label(1).to_string(), pairs)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_spec_page_holds_the_numbers_of_the_code() {
+        let page = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/spec.md"))
+            .unwrap();
+        let section = &page[page.find("## §7").unwrap()..page.find("## §8").unwrap()];
+        let (table_one, table_two) = section.split_at(section.find("Table II").unwrap());
+        let mut scene = String::new();
+        let mut rows = 0;
+        for (label, model, pairs) in pair_rows(table_one) {
+            if !label.is_empty() {
+                scene = label;
+            }
+            let key = match scene.as_str() {
+                "1 fixed" => "fixed",
+                "1 random" => "random",
+                "+ 1 distractor" => "1distractor",
+                "+ 2 distractors" => "2distractors",
+                other => panic!("scene row {other:?}"),
+            };
+            let m = match model.as_str() {
+                "MVAE" => Mixing::Mvae,
+                "MMVAE" => Mixing::Mmvae,
+                "MoPoE" => Mixing::Mopoe,
+                other => panic!("model {other:?}"),
+            };
+            let (mse, sigma) = table1(key, m).unwrap();
+            let code: Vec<(u8, u8)> = mse.into_iter().zip(sigma).collect();
+            assert_eq!(pairs, code, "{scene} {model}");
+            rows += 1;
+        }
+        assert_eq!(rows, 12);
+        let two = pair_rows(table_two);
+        assert_eq!(two.len(), 4);
+        for (i, (_, _, pairs)) in two.iter().enumerate() {
+            let (mvae, mmvae) = (
+                table2(i, Mixing::Mvae).unwrap(),
+                table2(i, Mixing::Mmvae).unwrap(),
+            );
+            let code: Vec<(u8, u8)> = mvae.into_iter().zip(mmvae).collect();
+            assert_eq!(pairs, &code, "Table II row {i}");
+        }
+    }
 }

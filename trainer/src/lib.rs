@@ -1,4 +1,5 @@
 //! mmvae-trainer: candle models, losses and the training loop that export mmvae model files.
+//! `spec §N` in comments is section N of docs/spec.md (the paper's facts).
 //!
 //! - [`nn`]: linear layers and transformer blocks; [`conv`]: convolution layers; [`image`],
 //!   [`sequence`]: per-modality encoders and decoders; [`fused`]: the CPU kernels behind them,
