@@ -8,13 +8,14 @@
 //! - [`world`]: the Rapier world of a scene (table, Panda, objects, cabinet) and its control step.
 //! - [`camera`]: the ray-cast top-view camera.
 //! - [`expert`]: the scripted demonstrations; [`success`]: both protocols' checks.
-//! - [`replay`]: executing any trajectory in a rebuilt scene.
+//! - [`replay`]: executing any trajectory in a rebuilt scene; [`episode`]: the same, filmed.
 //! - [`presets`]: the 36 datasets; [`language`]: instructions; [`generate`]: dataset generation.
 //! - [`sheet`]: contact sheets of samples with their trajectories drawn in.
 
 pub mod atomic;
 pub mod camera;
 pub mod dataset;
+pub mod episode;
 pub mod expert;
 pub mod generate;
 pub mod kinematics;
