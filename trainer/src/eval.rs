@@ -3,13 +3,14 @@
 //! under both protocols of SPEC §6; captioning judged on the expert's trajectory of each scene.
 
 use anyhow::Context;
-use mmvae_runtime::{GenerateOptions, Model, Session};
+use mmvae_runtime::{GenerateOptions, Model, Session, TrajectoryConfig};
 use mmvae_sim::expert::demonstrate;
 use mmvae_sim::presets::Preset;
+use mmvae_sim::scene::Scene;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
 use mmvae_sim::success::Verdict;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Steps executed per generated trajectory: the authors decode 100 and execute the first 70.
 pub const DEFAULT_STEPS: usize = 70;
@@ -31,7 +32,7 @@ pub struct Plan {
 
 impl Plan {
     /// The simulator settings the trials run under: the defaults with the plan's arm.
-    fn settings(&self) -> SimSettings {
+    pub fn settings(&self) -> SimSettings {
         SimSettings {
             arm: self.arm,
             ..SimSettings::default()
@@ -40,7 +41,7 @@ impl Plan {
 }
 
 /// One test scene's outcome.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Trial {
     pub index: usize,
     pub scene_seed: u64,
@@ -50,7 +51,7 @@ pub struct Trial {
 }
 
 /// The whole evaluation, as written to JSON.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Report {
     pub preset: String,
     pub trials: usize,
@@ -67,6 +68,56 @@ pub struct Report {
     pub per_trial: Vec<Trial>,
 }
 
+/// What a model is given for a scene: its camera image (64x64 HWC RGB) and, where the model
+/// has a language modality, the instruction's tokens (a Table II dataset has one object and no
+/// instructions, so its model has none).
+pub struct SceneInputs {
+    pub image: Vec<u8>,
+    pub tokens: Vec<u32>,
+}
+
+impl SceneInputs {
+    pub fn of(model: &Model, scene: &Scene) -> Self {
+        Self {
+            image: mmvae_sim::render(scene),
+            tokens: match model.config().language {
+                Some(_) => mmvae_sim::instruction_tokens(scene),
+                None => Vec::new(),
+            },
+        }
+    }
+}
+
+fn trajectory_config(model: &Model) -> anyhow::Result<&TrajectoryConfig> {
+    model
+        .config()
+        .trajectory
+        .as_ref()
+        .context("the model has no trajectory modality")
+}
+
+/// The trajectory `model` generates from `inputs`: absolute grasp-point targets and gripper
+/// commands, one per step.
+pub fn generate_trajectory(
+    model: &Model,
+    session: &mut Session,
+    inputs: &SceneInputs,
+) -> anyhow::Result<Vec<[f32; 4]>> {
+    let cfg = trajectory_config(model)?;
+    let mut out = vec![0f32; cfg.max_len * cfg.dim];
+    let n = session.generate(
+        model,
+        &inputs.image,
+        &inputs.tokens,
+        &mut out,
+        &GenerateOptions::default(),
+    )?;
+    Ok(out[..n * cfg.dim]
+        .chunks_exact(4)
+        .map(|c| [c[0], c[1], c[2], c[3]])
+        .collect())
+}
+
 fn run_trial(
     model: &Model,
     session: &mut Session,
@@ -75,30 +126,8 @@ fn run_trial(
     index: usize,
 ) -> anyhow::Result<Trial> {
     let scene = mmvae_sim::test_scene(preset, plan.seed, index);
-    let image = mmvae_sim::render(&scene);
-    // The instruction reaches the model only where it has a language modality (a Table II
-    // dataset has one object and no instructions, so its model has none).
-    let tokens = match model.config().language {
-        Some(_) => mmvae_sim::instruction_tokens(&scene),
-        None => Vec::new(),
-    };
-    let cfg = model
-        .config()
-        .trajectory
-        .as_ref()
-        .context("the model has no trajectory modality")?;
-    let mut out = vec![0f32; cfg.max_len * cfg.dim];
-    let n = session.generate(
-        model,
-        &image,
-        &tokens,
-        &mut out,
-        &GenerateOptions::default(),
-    )?;
-    let traj: Vec<[f32; 4]> = out[..n * cfg.dim]
-        .chunks_exact(4)
-        .map(|c| [c[0], c[1], c[2], c[3]])
-        .collect();
+    let inputs = SceneInputs::of(model, &scene);
+    let traj = generate_trajectory(model, session, &inputs)?;
     let verdict = mmvae_sim::replay::replay_with(&scene, &traj, plan.steps, &plan.settings());
     let caption_correct = match model.config().language {
         Some(_) if preset.has_language() => {
@@ -106,13 +135,13 @@ fn run_trial(
             let flat: Vec<f32> = demo
                 .trajectory
                 .iter()
-                .take(cfg.max_len)
+                .take(trajectory_config(model)?.max_len)
                 .flatten()
                 .copied()
                 .collect();
             let mut words = [0u32; 16];
-            let k = session.caption(model, &flat, flat.len() / 4, &image, &mut words)?;
-            Some(words[..k] == tokens[..])
+            let k = session.caption(model, &flat, flat.len() / 4, &inputs.image, &mut words)?;
+            Some(words[..k] == inputs.tokens[..])
         }
         _ => None,
     };
@@ -122,6 +151,21 @@ fn run_trial(
         verdict,
         caption_correct,
     })
+}
+
+/// `f(session, i)` for test scenes 0..`n`, on every core, with one runtime session per thread.
+pub fn per_scene<T: Send>(
+    model: &Model,
+    n: usize,
+    f: impl Fn(&mut Session, usize) -> anyhow::Result<T> + Sync + Send,
+) -> anyhow::Result<Vec<T>> {
+    (0..n)
+        .into_par_iter()
+        .map_init(
+            || Session::new(model),
+            |session, i| f(session.as_mut().map_err(|e| anyhow::anyhow!("{e}"))?, i),
+        )
+        .collect()
 }
 
 /// Evaluate `model` on `plan.trials` test scenes of `preset`, on every core.
@@ -143,18 +187,11 @@ pub fn evaluate(
             mmvae_sim::language::VOCAB
         );
     }
-    let per_trial = (0..trials)
-        .into_par_iter()
-        .map_init(
-            || Session::new(model),
-            |session, i| {
-                let session = session.as_mut().map_err(|e| anyhow::anyhow!("{e}"))?;
-                let t = run_trial(model, session, preset, plan, i);
-                on_trial();
-                t
-            },
-        )
-        .collect::<anyhow::Result<Vec<Trial>>>()?;
+    let per_trial = per_scene(model, trials, |session, i| {
+        let t = run_trial(model, session, preset, plan, i);
+        on_trial();
+        t
+    })?;
     let frac = |f: &dyn Fn(&Trial) -> bool| {
         per_trial.iter().filter(|t| f(t)).count() as f64 / trials.max(1) as f64
     };

@@ -11,6 +11,7 @@ use mmvae_sim::settings::{ArmDrive, SimSettings};
 use serde::Deserialize;
 
 use crate::loss::Recon;
+use crate::plot::BarChart;
 
 /// A grid file. Paths inside it are relative to the file itself.
 #[derive(Debug, Clone, Deserialize)]
@@ -300,6 +301,44 @@ pub fn tables(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> String
     md
 }
 
+/// Our cells beside the paper's as bars (%), one row per cell of the grid: ours under the
+/// paper's criterion, under the authors' code, and the paper's number where it reports one.
+pub fn bar_chart(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> BarChart {
+    let rows = grid
+        .cells()
+        .iter()
+        .map(|c| {
+            let ours = outcome(c);
+            let paper = paper_accuracy(&c.preset, c.mixing, c.recon);
+            let label = format!(
+                "{} {} {}",
+                c.preset,
+                mixing_name(c.mixing),
+                recon_name(c.recon)
+            );
+            let values = vec![
+                ours.map(|o| 100.0 * o.paper),
+                ours.map(|o| 100.0 * o.code),
+                paper.map(f64::from),
+            ];
+            (label, values)
+        })
+        .collect();
+    BarChart {
+        title: format!(
+            "Ours beside the paper ({} test scenes a cell)",
+            grid.budget.trials
+        ),
+        x_desc: "accuracy (%)".into(),
+        kinds: vec![
+            "ours, paper's criterion".into(),
+            "ours, authors' code".into(),
+            "paper".into(),
+        ],
+        rows,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -397,6 +436,22 @@ mod tests {
             "{md}"
         );
         assert!(!md.contains("+close"), "{md}");
+    }
+
+    #[test]
+    fn bars_show_ours_under_both_criteria_beside_the_paper() {
+        let g = grid(&["reach-random", "reach-var2"]);
+        let chart = bar_chart(&g, &|c| {
+            (c.preset == "reach-random" && c.mixing == Mixing::Mvae).then_some(Outcome {
+                paper: 0.5,
+                code: 0.75,
+            })
+        });
+        assert_eq!(chart.rows.len(), 4);
+        assert_eq!(chart.rows[0].0, "reach-random mvae sigma");
+        assert_eq!(chart.rows[0].1, [Some(50.0), Some(75.0), Some(97.0)]);
+        // No result yet for MMVAE; Table II has MMVAE sigma-VAE numbers.
+        assert_eq!(chart.rows[3].1, [None, None, Some(67.0)]);
     }
 
     #[test]

@@ -7,9 +7,11 @@
 //! - [`loss`]: MSE, sigma-VAE and masked cross-entropy; [`objective`]: the three methods'
 //!   training objectives (MVAE subsets, MMVAE IWAE / DReG, MoPoE).
 //! - [`data`], [`noise`], [`init`], [`optim`], [`train`], [`plot`]: the training pipeline;
+//!   [`progress`]: progress bars on a terminal, lines in logs;
 //!   [`parallel`]: data-parallel steps; [`alloc`]: the binaries' allocator settings.
 //! - [`config`]: TOML run configs; [`export`]: model files of docs/model-format.md.
-//! - [`eval`]: closed-loop evaluation of a model file in the simulator; [`experiment`]: the
+//! - [`eval`]: closed-loop evaluation of a model file in the simulator; [`pictures`]: what
+//!   the robot did in a scene (PNG and GIF); [`experiment`]: the
 //!   grid of runs and the paper-layout tables.
 //! - [`synthetic`]: a small synthetic dataset for tests and benches.
 
@@ -31,7 +33,9 @@ pub mod noise;
 pub mod objective;
 pub mod optim;
 pub mod parallel;
+pub mod pictures;
 pub mod plot;
+pub mod progress;
 pub mod sequence;
 pub mod synthetic;
 pub mod train;

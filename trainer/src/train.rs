@@ -9,7 +9,6 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use candle_core::{DType, Device, Var};
 use candle_nn::{VarBuilder, VarMap};
-use indicatif::{ProgressBar, ProgressStyle};
 use mmvae_runtime::{ModelConfig, CONFIG_KEY};
 use serde::{Deserialize, Serialize};
 
@@ -20,6 +19,7 @@ use crate::model::MultimodalVae;
 use crate::noise::Noise;
 use crate::objective::evaluate;
 use crate::optim::Adam;
+use crate::progress::Progress;
 
 /// Checkpoint, metrics and plot file names inside a run folder.
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
@@ -103,7 +103,7 @@ impl Trainer {
         &mut self,
         data: &Tensors,
         train_idx: &[usize],
-        pb: &ProgressBar,
+        pb: &Progress,
     ) -> anyhow::Result<(f64, Vec<(String, f64)>)> {
         let epoch = self.history.len();
         let stream = epoch as u64 + 1;
@@ -142,7 +142,7 @@ impl Trainer {
             }
             loss_sum += loss;
             batches += 1;
-            pb.set_message(msg);
+            pb.message(msg);
             pb.inc(chunk.len() as u64);
         }
         let n = batches.max(1) as f64;
@@ -291,18 +291,19 @@ pub fn fit(
     val_idx: &[usize],
     out: &Path,
 ) -> anyhow::Result<()> {
-    let style = ProgressStyle::with_template("epoch {prefix} [{bar:30}] {pos}/{len} {msg}")?
-        .progress_chars("=> ");
     while t.history.len() < t.train.epochs {
         let epoch = t.history.len();
-        let pb = ProgressBar::new(train_idx.len() as u64)
-            .with_style(style.clone())
-            .with_prefix(format!("{}/{}", epoch + 1, t.train.epochs));
+        let pb = Progress::new(
+            format!("epoch {}/{}", epoch + 1, t.train.epochs),
+            train_idx.len() as u64,
+            "samples",
+        )
+        .lines_every(train_idx.len() as u64);
         let start = Instant::now();
         let (train_loss, parts) = t.train_epoch(data, train_idx, &pb)?;
         let samples_per_s = train_idx.len() as f64 / start.elapsed().as_secs_f64();
         let (val_loss, val_traj_err_m) = t.validate(data, val_idx)?;
-        pb.finish_with_message(format!(
+        pb.finish(&format!(
             "train {train_loss:.3} val {val_loss:.3} traj err {} ({samples_per_s:.0} samples/s)",
             val_traj_err_m.map_or("-".into(), |e| format!("{:.2} cm", e * 100.0))
         ));
@@ -324,9 +325,7 @@ pub fn fit(
         });
         t.save_checkpoint(&out.join(CHECKPOINT))?;
         write_metrics(&out.join(METRICS), &t.history)?;
-        let tr: Vec<f64> = t.history.iter().map(|h| h.train_loss).collect();
-        let va: Vec<f64> = t.history.iter().map(|h| h.val_loss).collect();
-        crate::plot::loss_curve(&out.join(LOSS_PNG), &tr, &va)?;
+        crate::plot::training_curve(&out.join(LOSS_PNG), &t.history)?;
     }
     Ok(())
 }

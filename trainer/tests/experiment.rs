@@ -81,6 +81,10 @@ test_path_weight = 0.5
         assert!(row.contains(" / 100 | - / 100 |"), "{row}");
     }
     assert!(!tables.contains("| 1 random |"), "{tables}");
+    for png in ["bars.png", "reach_curve-reach-fixed.png"] {
+        let img = image::open(runs.join(png)).unwrap();
+        assert!(img.width() >= 800, "{png}");
+    }
     let data = std::fs::read_to_string(runs.join("data/reach-fixed/dataset.json")).unwrap();
     assert!(data.contains(r#""arm": "motors""#), "{data}");
 

@@ -5,9 +5,9 @@
 mod common;
 
 use candle_core::Device;
-use indicatif::ProgressBar;
 use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::data::{split, trajectory_error};
+use mmvae_trainer::progress::Progress;
 use mmvae_trainer::train::{start, EpochMetrics};
 
 /// The tiny config made wider (16-channel convolutions, latent 16, d_model 32), with image head
@@ -44,7 +44,7 @@ fn overfit(mut run: RunConfig) -> Vec<f64> {
     let mut errs = Vec::new();
     while errs.last().is_none_or(|&e| e >= BOUND_M) && errs.len() < max_epochs {
         let (train_loss, parts) = t
-            .train_epoch(&data, &train_idx, &ProgressBar::hidden())
+            .train_epoch(&data, &train_idx, &Progress::quiet())
             .unwrap();
         let err = t.trajectory_error(&data, &all).unwrap().unwrap();
         t.history.push(EpochMetrics {

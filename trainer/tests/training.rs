@@ -6,6 +6,7 @@ mod common;
 use std::process::Command;
 
 use candle_core::Device;
+use mmvae_trainer::progress::Progress;
 use mmvae_trainer::train::{fit, start, Trainer, BEST, CHECKPOINT, LOSS_PNG, METRICS};
 
 fn weights(t: &Trainer) -> Vec<Vec<f32>> {
@@ -203,8 +204,7 @@ fn the_cosine_schedule_anneals_the_learning_rate_to_zero_over_the_run() {
     let meta = common::meta(20, common::SIZE, common::T);
     let (mut t, data, tr, _) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
     assert_eq!((tr.len(), run.train.batch_size), (18, 16));
-    t.train_epoch(&data, &tr, &indicatif::ProgressBar::hidden())
-        .unwrap();
+    t.train_epoch(&data, &tr, &Progress::quiet()).unwrap();
     assert_eq!(t.opt.lr, at(0.5));
     let bad = common::tiny_toml("mvae", false, "flatten", "lr_schedule = \"linear\"");
     let err = mmvae_trainer::config::RunConfig::parse(&bad).unwrap_err();

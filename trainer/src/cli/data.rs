@@ -4,12 +4,12 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use mmvae_sim::dataset::Dataset;
 use mmvae_sim::generate::{generate_with, GenerateOptions};
 use mmvae_sim::language::words;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_trainer::progress::Progress;
 
 #[derive(clap::Args)]
 pub struct DataArgs {
@@ -64,10 +64,7 @@ pub fn run(args: &DataArgs) -> anyhow::Result<()> {
 
 fn gen(a: &GenArgs) -> anyhow::Result<()> {
     let preset = Preset::from_name(&a.preset)?;
-    let bar = ProgressBar::new(a.n as u64).with_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} demos, {per_sec}, eta {eta}")
-            .expect("a valid template"),
-    );
+    let bar = Progress::new(format!("data gen {}", a.preset), a.n as u64, "demos");
     let opts = GenerateOptions {
         settings: SimSettings {
             arm: a.arm,
@@ -79,14 +76,13 @@ fn gen(a: &GenArgs) -> anyhow::Result<()> {
         bar.set_position(k as u64)
     })
     .with_context(|| format!("generating {} into {}", a.preset, a.out.display()))?;
-    bar.finish();
-    eprintln!(
+    bar.finish(&format!(
         "{}: {} demonstrations in {} shards, {} discarded by the expert's own check",
         a.out.display(),
         meta.count,
         meta.shards.len(),
         meta.discarded
-    );
+    ));
     Ok(())
 }
 

@@ -2,11 +2,12 @@
 
 use std::path::PathBuf;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use mmvae_runtime::Model;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
 use mmvae_trainer::eval::{evaluate, Plan, DEFAULT_STEPS};
+use mmvae_trainer::pictures;
+use mmvae_trainer::progress::{self, Progress};
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -27,6 +28,11 @@ pub struct EvalArgs {
     /// motors) or `kinematic` (an ideal joint servo).
     #[arg(long, default_value_t = SimSettings::default().arm)]
     pub arm: ArmDrive,
+    /// Also draw test scenes 0..K into OUT/episodes: scene-NNN.png (the camera image with the
+    /// generated and the executed path, the named object, the instruction and the verdict) and
+    /// scene-NNN.gif (the episode seen from the camera).
+    #[arg(long, default_value_t = 0, value_name = "K")]
+    pub render: usize,
     /// Folder for eval.json, eval.md and reach_curve.png (default: beside the model).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -36,9 +42,13 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
     let model =
         Model::from_path(&a.model).map_err(|e| anyhow::anyhow!("{}: {e}", a.model.display()))?;
     let preset = Preset::from_name(&a.preset).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let bar = ProgressBar::new(a.trials as u64).with_style(ProgressStyle::with_template(
-        "eval {bar:40} {pos}/{len} scenes, {eta} left",
-    )?);
+    anyhow::ensure!(
+        a.render <= a.trials,
+        "--render {} asks for more scenes than --trials {}",
+        a.render,
+        a.trials
+    );
+    let bar = Progress::new(format!("eval {}", a.preset), a.trials as u64, "scenes");
     let plan = Plan {
         trials: a.trials,
         seed: a.seed,
@@ -46,7 +56,11 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         arm: a.arm,
     };
     let report = evaluate(&model, &preset, &plan, || bar.inc(1))?;
-    bar.finish_and_clear();
+    bar.finish(&format!(
+        "{:.1} % under the paper's text, {:.1} % under the authors' code",
+        100.0 * report.accuracy_paper,
+        100.0 * report.accuracy_code
+    ));
     let out = a
         .out
         .clone()
@@ -58,13 +72,19 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
     write("eval.md", report.markdown().as_bytes())?;
-    let (x, y): (Vec<f64>, Vec<f64>) = report
-        .reach_curve
-        .iter()
-        .map(|&(t, f)| (t as f64, f))
-        .unzip();
-    mmvae_trainer::plot::curve(&out.join("reach_curve.png"), &x, &y)?;
-    print!("{}", report.markdown());
-    eprintln!("wrote {}", out.display());
+    let name = a.model.file_stem().unwrap_or_default().to_string_lossy();
+    mmvae_trainer::plot::reach_curves(
+        &out.join("reach_curve.png"),
+        &format!("Reach accuracy against distance, {}", a.preset),
+        &[(name.into_owned(), report.reach_curve.clone())],
+    )?;
+    if a.render > 0 {
+        let dir = out.join("episodes");
+        let bar = Progress::new("render", a.render as u64, "scenes");
+        pictures::render_episodes(&model, &preset, &plan, a.render, &dir, || bar.inc(1))?;
+        bar.finish(&format!("wrote {}", dir.display()));
+    }
+    progress::suspend(|| print!("{}", report.markdown()));
+    progress::say(&format!("wrote {}", out.display()));
     Ok(())
 }

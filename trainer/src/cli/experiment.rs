@@ -6,8 +6,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use mmvae_trainer::config::RunConfig;
-use mmvae_trainer::eval::DEFAULT_STEPS;
-use mmvae_trainer::experiment::{mixing_name, tables, Cell, Grid, Outcome};
+use mmvae_trainer::eval::{Report, DEFAULT_STEPS};
+use mmvae_trainer::experiment::{bar_chart, mixing_name, recon_name, tables, Cell, Grid, Outcome};
+use mmvae_trainer::plot;
+use mmvae_trainer::progress::{say, Progress};
 use mmvae_trainer::train::{checkpoint_epochs, BEST, CHECKPOINT};
 
 use super::{data, eval, export, train};
@@ -19,10 +21,16 @@ pub struct ExperimentArgs {
 }
 
 const EVAL_JSON: &str = "eval/eval.json";
+/// Beside tables.md: every cell beside the paper's as bars.
+const BARS_PNG: &str = "bars.png";
+
+/// A finished cell's eval.json.
+fn eval_json(grid: &Grid, c: &Cell) -> Option<String> {
+    std::fs::read_to_string(grid.cell_dir(c).join(EVAL_JSON)).ok()
+}
 
 fn outcome(grid: &Grid, c: &Cell) -> Option<Outcome> {
-    let text = std::fs::read_to_string(grid.cell_dir(c).join(EVAL_JSON)).ok()?;
-    Outcome::from_eval_json(&text).ok()
+    Outcome::from_eval_json(&eval_json(grid, c)?).ok()
 }
 
 /// A cell is done when it has been evaluated after training for the budget's epochs; one with
@@ -70,6 +78,7 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
         seed: grid.budget.eval_seed,
         steps: DEFAULT_STEPS,
         arm: grid.budget.arm,
+        render: 0,
         out: Some(dir.join("eval")),
     })
 }
@@ -91,6 +100,27 @@ fn write_tables(grid: &Grid, path: &Path) -> anyhow::Result<()> {
         tables(grid, &|c| outcome(grid, c))
     );
     mmvae_sim::atomic::write_atomic(path, md.as_bytes())?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let bars = bar_chart(grid, &|c| outcome(grid, c)).render(1000)?;
+    plot::write_png(&dir.join(BARS_PNG), &bars)?;
+    // Each preset's cells on one reach-threshold plot.
+    for preset in &grid.presets {
+        let curves: Vec<(String, Vec<(f32, f64)>)> = grid
+            .cells()
+            .iter()
+            .filter(|c| &c.preset == preset)
+            .filter_map(|c| {
+                let report: Report = serde_json::from_str(&eval_json(grid, c)?).ok()?;
+                let name = format!("{} {}", mixing_name(c.mixing), recon_name(c.recon));
+                Some((name, report.reach_curve))
+            })
+            .collect();
+        plot::reach_curves(
+            &dir.join(format!("reach_curve-{preset}.png")),
+            &format!("Reach accuracy against distance, {preset}"),
+            &curves,
+        )?;
+    }
     Ok(())
 }
 
@@ -101,13 +131,22 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<()> {
         .with_context(|| format!("grid {}", a.grid.display()))?;
     let table = grid.out.join("tables.md");
     let cells = grid.cells();
+    // One line per cell as it starts; the bar counts the finished ones.
+    let bar =
+        Progress::new("experiment", cells.len() as u64, "cells").lines_every(cells.len() as u64);
     for (i, c) in cells.iter().enumerate() {
         let name = grid.cell_dir(c);
         if is_done(&grid, c) {
-            eprintln!("[{}/{}] {}: done", i + 1, cells.len(), name.display());
+            say(&format!(
+                "[{}/{}] {}: done",
+                i + 1,
+                cells.len(),
+                name.display()
+            ));
+            bar.inc(1);
             continue;
         }
-        eprintln!("[{}/{}] {}", i + 1, cells.len(), name.display());
+        say(&format!("[{}/{}] {}", i + 1, cells.len(), name.display()));
         data::run(&data::DataArgs {
             command: data::DataCommand::Gen(data::GenArgs {
                 preset: c.preset.clone(),
@@ -119,8 +158,9 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<()> {
         })?;
         run_cell(&grid, &base, c)?;
         write_tables(&grid, &table)?;
+        bar.inc(1);
     }
     write_tables(&grid, &table)?;
-    eprintln!("wrote {}", table.display());
+    bar.finish(&format!("wrote {}", table.display()));
     Ok(())
 }

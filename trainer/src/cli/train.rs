@@ -57,13 +57,13 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         let c = config.context("--config is needed unless --resume")?;
         start(&c, &dataset.meta, &samples, &device)?
     };
-    eprintln!(
+    mmvae_trainer::progress::say(&format!(
         "{} training / {} validation samples, {:?}, {} epochs on {:?}",
         train_idx.len(),
         val_idx.len(),
         trainer.model.cfg.mixing,
         trainer.train.epochs,
         device
-    );
+    ));
     fit(&mut trainer, &data, &train_idx, &val_idx, &args.out)
 }
