@@ -129,6 +129,107 @@ impl Grid {
     }
 }
 
+impl Grid {
+    /// This grid widened by every evaluated cell found under `out` (cells of other grids that
+    /// share the folder): the tables and plots then show every finished cell on disk.
+    /// `evaluated` is a cell folder's evaluation file, relative to the folder.
+    pub fn with_cells_on_disk(&self, evaluated: &Path) -> Grid {
+        let mut g = self.clone();
+        let Ok(presets) = std::fs::read_dir(&self.out) else {
+            return g;
+        };
+        for preset in presets.flatten() {
+            let name = preset.file_name().to_string_lossy().into_owned();
+            if Preset::from_name(&name).is_err() {
+                continue; // data/, tables.md, ...
+            }
+            for cell in std::fs::read_dir(preset.path())
+                .into_iter()
+                .flatten()
+                .flatten()
+            {
+                let folder = cell.file_name().to_string_lossy().into_owned();
+                let Some((m, r)) = parse_cell_folder(&folder) else {
+                    continue;
+                };
+                if !cell.path().join(evaluated).is_file() {
+                    continue;
+                }
+                if !g.presets.contains(&name) {
+                    g.presets.push(name.clone());
+                }
+                if !g.mixings.contains(&m) {
+                    g.mixings.push(m);
+                }
+                if !g.recons.contains(&r) {
+                    g.recons.push(r);
+                }
+            }
+        }
+        g
+    }
+}
+
+/// (mixing, recon) of a cell folder name such as `mopoe-sigma`.
+fn parse_cell_folder(name: &str) -> Option<(Mixing, Recon)> {
+    let (m, r) = name.split_once('-')?;
+    let m = [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe]
+        .into_iter()
+        .find(|&x| mixing_name(x) == m)?;
+    let r = [Recon::Mse, Recon::Sigma]
+        .into_iter()
+        .find(|&x| recon_name(x) == r)?;
+    Some((m, r))
+}
+
+/// The Slurm resources of an array job that runs a grid, one cell per task.
+#[derive(Debug, Clone)]
+pub struct SlurmJob {
+    pub partition: Option<String>,
+    /// GPUs per task (0: none asked for).
+    pub gpus_per_task: u32,
+    pub cpus_per_task: u32,
+    /// Time limit of one task, in Slurm's format (`HH:MM:SS`, `D-HH:MM:SS`).
+    pub time: String,
+    /// Tasks running at once (the `%K` of `--array`).
+    pub concurrency: usize,
+}
+
+/// A batch script running every cell of the grid file `grid_file` as one task of an array job
+/// (`SLURM_ARRAY_TASK_ID` = the cell's number in `mmvae experiment --list`), logs under
+/// `out/slurm/`. `mmvae` is the binary the tasks run.
+pub fn sbatch_script(grid: &Grid, grid_file: &Path, mmvae: &Path, job: &SlurmJob) -> String {
+    let cells = grid.cells().len();
+    let name = grid_file
+        .file_stem()
+        .map_or("grid".into(), |s| s.to_string_lossy().into_owned());
+    let mut s = format!(
+        "#!/bin/bash\n# {cells} cells of {}, one per task: `mmvae experiment --cell N`.\n\
+         # Submit: sbatch {{this file}}; afterwards: mmvae experiment {} --tables\n\
+         #SBATCH --job-name=mmvae-{name}\n#SBATCH --array=0-{}%{}\n\
+         #SBATCH --cpus-per-task={}\n#SBATCH --time={}\n#SBATCH --output={}/slurm/%A_%a.log\n",
+        grid_file.display(),
+        grid_file.display(),
+        cells.saturating_sub(1),
+        job.concurrency.max(1),
+        job.cpus_per_task.max(1),
+        job.time,
+        grid.out.display(),
+    );
+    if let Some(p) = &job.partition {
+        s += &format!("#SBATCH --partition={p}\n");
+    }
+    if job.gpus_per_task > 0 {
+        s += &format!("#SBATCH --gpus-per-task={}\n", job.gpus_per_task);
+    }
+    s += &format!(
+        "set -euo pipefail\nexec '{}' experiment '{}' --cell \"$SLURM_ARRAY_TASK_ID\"\n",
+        mmvae.display(),
+        grid_file.display()
+    );
+    s
+}
+
 pub fn mixing_name(m: Mixing) -> &'static str {
     match m {
         Mixing::Mvae => "mvae",

@@ -22,34 +22,7 @@ fn mmvae(args: &[&str]) -> (bool, String) {
 #[test]
 fn a_tiny_grid_trains_evaluates_tabulates_and_resumes() {
     let dir = tempfile::tempdir().unwrap();
-    // The tiny model with a decoder that grows 4 -> 64 pixels, the simulator's image size.
-    let base = common::tiny_toml("mvae", true, "spatial_softmax", "").replace(
-        "dec_convs = [{ out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 3, kernel = 4, stride = 2, padding = 1 }]",
-        "dec_convs = [{ out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 3, kernel = 4, stride = 2, padding = 1 }]",
-    );
-    assert!(base.contains("out = 8, kernel = 4, stride = 2, padding = 1 }, { out = 8"));
-    std::fs::write(dir.path().join("base.toml"), base).unwrap();
-    let grid = dir.path().join("grid.toml");
-    std::fs::write(
-        &grid,
-        r#"
-base = "base.toml"
-out = "runs"
-presets = ["reach-fixed"]
-mixings = ["mvae", "mopoe"]
-recons = ["sigma"]
-[budget]
-demos = 12
-epochs = 1
-batch_size = 4
-trials = 3
-data_seed = 1
-eval_seed = 7
-[train]
-test_path_weight = 0.5
-"#,
-    )
-    .unwrap();
+    let grid = common::tiny_grid(dir.path(), "grid.toml", &["mvae", "mopoe"]);
     let (ok, err) = mmvae(&["experiment", grid.to_str().unwrap()]);
     assert!(ok, "{err}");
     let runs = dir.path().join("runs");
@@ -120,6 +93,55 @@ test_path_weight = 0.5
             "{cell} was not evaluated again"
         );
     }
+}
+
+/// Two processes on two grids that share the output folder and a dataset: neither fails, the
+/// dataset is generated once, and the tables hold the cells of both grids.
+#[test]
+fn two_processes_share_an_output_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let grids = [
+        common::tiny_grid(dir.path(), "a.toml", &["mvae"]),
+        common::tiny_grid(dir.path(), "b.toml", &["mopoe"]),
+    ];
+    let runs: Vec<_> = grids
+        .iter()
+        .map(|g| {
+            Command::new(env!("CARGO_BIN_EXE_mmvae"))
+                .args(["experiment", g.to_str().unwrap()])
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for run in runs {
+        let out = run.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{err}");
+    }
+    let out = dir.path().join("runs");
+    for cell in ["mvae-sigma", "mopoe-sigma"] {
+        let eval = out.join("reach-fixed").join(cell).join("eval/eval.json");
+        assert!(eval.exists(), "{} missing", eval.display());
+    }
+    // One generation: the dataset's shards were written once (none left half-written).
+    let data = out.join("data/reach-fixed");
+    let leftovers: Vec<_> = std::fs::read_dir(&data)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    let tables = std::fs::read_to_string(out.join("tables.md")).unwrap();
+    for m in ["mvae", "mopoe"] {
+        assert!(
+            tables.contains(&format!("| 1 fixed | {m} | **")),
+            "no {m} row in\n{tables}"
+        );
+    }
+    // A third process finds both cells done and runs nothing.
+    let (ok, err) = mmvae(&["experiment", grids[0].to_str().unwrap()]);
+    assert!(ok && err.contains(": done"), "{err}");
 }
 
 #[test]
