@@ -149,6 +149,8 @@ pub fn recon_name(r: Recon) -> &'static str {
 pub struct Outcome {
     pub paper: f64,
     pub code: f64,
+    /// Written after our figure in the tables: the recipe's legend mark, empty for none.
+    pub mark: &'static str,
 }
 
 impl Outcome {
@@ -162,6 +164,7 @@ impl Outcome {
         Ok(Self {
             paper: field("accuracy_paper")?,
             code: field("accuracy_code")?,
+            mark: "",
         })
     }
 }
@@ -243,7 +246,12 @@ pub fn paper_accuracy(preset: &str, m: Mixing, r: Recon) -> Option<u8> {
 /// authors' code; "-" where a side has no number.
 fn cell_text(ours: Option<Outcome>, paper: Option<u8>) -> String {
     let ours = ours.map_or("-".to_string(), |o| {
-        format!("**{:.0}** ({:.0})", o.paper * 100.0, o.code * 100.0)
+        format!(
+            "**{:.0}**{} ({:.0})",
+            o.paper * 100.0,
+            o.mark,
+            o.code * 100.0
+        )
     });
     let paper = paper.map_or("-".to_string(), |p| p.to_string());
     format!("{ours} / {paper}")
@@ -274,32 +282,40 @@ fn row(
 }
 
 /// Markdown tables in the layout of the paper's Tables I and II for every (mixing, recon) of
-/// the grid; `outcome` looks a finished cell up. Rows with no cell in the grid are left out.
+/// the grid; `outcome` looks a finished cell up. Rows with no cell in the grid are left out,
+/// and so is a table without rows.
 pub fn tables(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> String {
     let mut md = String::new();
     for &r in &grid.recons {
-        md += &format!(
-            "\n### Table I layout: scene complexity, {} loss\n\nEach cell: ours under the paper's \
-             criterion (and the authors' code's) / the paper, accuracy %.\n\n| scene | model |",
-            recon_name(r)
-        );
-        md += &TABLE1_TASKS.map(|(_, h)| format!(" {h} |")).concat();
-        md += &format!("\n|---|---|{}\n", "---|".repeat(TABLE1_TASKS.len()));
+        let mut rows = String::new();
         for (scene, heading) in TABLE1_SCENES {
             let presets = TABLE1_TASKS.map(|(t, _)| format!("{t}-{scene}"));
             for &m in &grid.mixings {
-                md += &row(grid, (heading, m, r), &presets, outcome).unwrap_or_default();
+                rows += &row(grid, (heading, m, r), &presets, outcome).unwrap_or_default();
             }
         }
-        md += &format!(
-            "\n### Table II layout: task length x variability, {} loss\n\n| task | model | Var. 1 | Var. 2 | Var. 3 |\n|---|---|---|---|---|\n",
-            recon_name(r)
-        );
+        if !rows.is_empty() {
+            md += &format!(
+                "\n### Table I layout: scene complexity, {} loss\n\nEach cell: ours under the \
+                 paper's criterion (and the authors' code's) / the paper, accuracy %.\n\n| scene \
+                 | model |",
+                recon_name(r)
+            );
+            md += &TABLE1_TASKS.map(|(_, h)| format!(" {h} |")).concat();
+            md += &format!("\n|---|---|{}\n{rows}", "---|".repeat(TABLE1_TASKS.len()));
+        }
+        let mut rows = String::new();
         for (task, heading) in TABLE2_TASKS {
             let presets = [1, 2, 3].map(|v| format!("{task}-var{v}"));
             for &m in &grid.mixings {
-                md += &row(grid, (heading, m, r), &presets, outcome).unwrap_or_default();
+                rows += &row(grid, (heading, m, r), &presets, outcome).unwrap_or_default();
             }
+        }
+        if !rows.is_empty() {
+            md += &format!(
+                "\n### Table II layout: task length x variability, {} loss\n\n| task | model | Var. 1 | Var. 2 | Var. 3 |\n|---|---|---|---|---|\n{rows}",
+                recon_name(r)
+            );
         }
     }
     md
@@ -423,6 +439,7 @@ mod tests {
             (c.preset == "reach-random" && c.mixing == Mixing::Mvae).then_some(Outcome {
                 paper: 0.985,
                 code: 0.99,
+                mark: "",
             })
         });
         assert!(
@@ -449,6 +466,7 @@ mod tests {
             (c.preset == "reach-random" && c.mixing == Mixing::Mvae).then_some(Outcome {
                 paper: 0.5,
                 code: 0.75,
+                mark: "",
             })
         });
         assert_eq!(chart.rows.len(), 4);
@@ -523,7 +541,8 @@ mod tests {
             o.unwrap(),
             Outcome {
                 paper: 0.5,
-                code: 0.25
+                code: 0.25,
+                mark: ""
             }
         );
         let e = Outcome::from_eval_json(r#"{"accuracy_paper": 0.5}"#).unwrap_err();

@@ -13,7 +13,8 @@
 //! - [`config`]: TOML run configs; [`export`]: model files of docs/model-format.md.
 //! - [`eval`]: closed-loop evaluation of a model file in the simulator; [`pictures`]: what
 //!   the robot did in a scene (PNG and GIF); [`experiment`]: the
-//!   grid of runs and the paper-layout tables.
+//!   grid of runs and the paper-layout tables; [`summary`]: a finished cell's summary file;
+//!   [`report`]: docs/results.md from the committed summaries.
 //! - [`synthetic`]: a small synthetic dataset for tests and benches.
 
 pub mod alloc;
@@ -37,6 +38,8 @@ pub mod parallel;
 pub mod pictures;
 pub mod plot;
 pub mod progress;
+pub mod report;
 pub mod sequence;
+pub mod summary;
 pub mod synthetic;
 pub mod train;

@@ -38,6 +38,8 @@ enum Command {
     Eval(cli::eval::EvalArgs),
     /// Train and evaluate a grid of presets x mixings x losses; write the paper-layout tables.
     Experiment(cli::experiment::ExperimentArgs),
+    /// Build the results page from a folder of cell summaries (`mmvae experiment` writes them).
+    Report(cli::report::ReportArgs),
     /// Run the candle model on dataset samples.
     Infer(cli::infer::InferArgs),
     /// Write one unseen test scene as files for a C/C++ program: image, instruction, description.
@@ -55,6 +57,7 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Export(a)) => cli::export::run(&a)?,
         Some(Command::Eval(a)) => cli::eval::run(&a)?,
         Some(Command::Experiment(a)) => cli::experiment::run(&a)?,
+        Some(Command::Report(a)) => cli::report::run(&a)?,
         Some(Command::Infer(a)) => cli::infer::run(&a)?,
         Some(Command::Scene(a)) => cli::scene::run(&a)?,
         Some(Command::Replay(a)) => cli::replay::run(&a)?,

@@ -70,6 +70,22 @@ test_path_weight = 0.5
         assert!(config.contains("epochs = 1"), "{config}");
         assert!(config.contains("batch_size = 4"), "{config}");
         assert!(config.contains("test_path_weight = 0.5"), "{config}");
+        // The cell's summary for results/: its budget, the command that made it, what it scored.
+        let summary = mmvae_trainer::summary::Summary::from_file(&cell.join("summary.json"))
+            .unwrap_or_else(|e| panic!("{e:#}"));
+        let report: mmvae_trainer::eval::Report = serde_json::from_str(&eval).unwrap();
+        let e = &summary.evaluations[0];
+        assert_eq!(
+            (e.accuracy_paper, e.accuracy_code, e.trials, e.seed),
+            (report.accuracy_paper, report.accuracy_code, 3, 7)
+        );
+        assert_eq!(e.reach_curve.as_ref(), Some(&report.reach_curve));
+        assert_eq!((summary.budget.epochs, summary.budget.batch_size), (1, 4));
+        assert_eq!(
+            summary.train,
+            [format!("mmvae experiment {}", grid.display())]
+        );
+        assert!(e.command.starts_with("mmvae eval "), "{}", e.command);
     }
     let tables = std::fs::read_to_string(runs.join("tables.md")).unwrap();
     // Both cells have a number beside the paper's 100; no other row is printed.
@@ -140,7 +156,8 @@ fn a_grid_with_an_unknown_preset_fails_naming_it() {
 fn the_committed_grids_parse_and_name_real_presets() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
     for (file, cells, arm) in [
-        ("grid-cpu.toml", 28, ArmDrive::Kinematic),
+        ("grid-cpu.toml", 36 * 3, ArmDrive::Kinematic),
+        ("grid-mse.toml", 4 * 3, ArmDrive::Kinematic),
         ("grid-distractors.toml", 12, ArmDrive::Kinematic),
         ("grid-distractors-3k.toml", 2, ArmDrive::Kinematic),
         ("grid-paper.toml", 36 * 3 * 2, ArmDrive::Motors),

@@ -10,6 +10,7 @@ use mmvae_trainer::eval::{Report, DEFAULT_STEPS};
 use mmvae_trainer::experiment::{bar_chart, mixing_name, recon_name, tables, Cell, Grid, Outcome};
 use mmvae_trainer::plot;
 use mmvae_trainer::progress::{say, Progress};
+use mmvae_trainer::summary;
 use mmvae_trainer::train::{checkpoint_epochs, BEST, CHECKPOINT};
 
 use super::{data, eval, export, train};
@@ -157,6 +158,8 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<()> {
             }),
         })?;
         run_cell(&grid, &base, c)?;
+        summary::of_cell(&a.grid, &grid, &base, c)?
+            .write(&grid.cell_dir(c).join(summary::SUMMARY_JSON))?;
         write_tables(&grid, &table)?;
         bar.inc(1);
     }

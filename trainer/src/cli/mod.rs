@@ -5,5 +5,6 @@ pub mod experiment;
 pub mod export;
 pub mod infer;
 pub mod replay;
+pub mod report;
 pub mod scene;
 pub mod train;

@@ -1,0 +1,426 @@
+//! The results page (docs/results.md) built from a folder of cell summaries (summary.rs): the
+//! shipped models, our cells beside the paper's in its Table I / II layout with one legend of
+//! recipes, the reach-threshold curves, and every figure with its command and machine.
+//! `mmvae report` (cli/report.rs) writes it; a test holds the committed page to `results/`.
+
+use std::collections::BTreeSet;
+use std::fmt::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::bail;
+use mmvae_runtime::Mixing;
+use mmvae_sim::settings::ArmDrive;
+
+use crate::experiment::{mixing_name, recon_name, tables, Budget, Cell, Grid, Outcome};
+use crate::loss::Recon;
+use crate::summary::{read_dir, Evaluation, Summary, TrainBudget};
+
+/// Legend marks of the recipes after the most common one (which is unmarked).
+const MARKS: [&str; 12] = ["", "ᵃ", "ᵇ", "ᶜ", "ᵈ", "ᵉ", "ᶠ", "ᵍ", "ʰ", "ⁱ", "ʲ", "ᵏ"];
+
+/// How a set of models was made: everything a summary says before its evaluations.
+#[derive(Debug, PartialEq)]
+struct Recipe<'a> {
+    config: &'a str,
+    budget: TrainBudget,
+    train: &'a [String],
+    machine: &'a str,
+}
+
+impl<'a> Recipe<'a> {
+    fn of(s: &'a Summary) -> Self {
+        Recipe {
+            config: &s.config,
+            budget: s.budget,
+            train: &s.train,
+            machine: &s.machine,
+        }
+    }
+}
+
+/// Write the page that `results` makes to `out`.
+pub fn write_page(results: &Path, out: &Path) -> anyhow::Result<()> {
+    mmvae_sim::atomic::write_atomic(out, page(results)?.as_bytes())?;
+    Ok(())
+}
+
+/// The results page, Markdown, from every summary in `results`.
+pub fn page(results: &Path) -> anyhow::Result<String> {
+    let cells = read_dir(results)?;
+    if cells.is_empty() {
+        bail!("{} holds no summary (*.json)", results.display());
+    }
+    for (i, (a, s)) in cells.iter().enumerate() {
+        if let Some((b, _)) = cells[..i].iter().find(|(_, t)| cell_of(t) == cell_of(s)) {
+            bail!(
+                "{} and {} are both the cell {}",
+                b.display(),
+                a.display(),
+                cell_name(s)
+            );
+        }
+    }
+    let mut md = String::from(INTRO);
+    md += &shipped(&cells, results)?;
+    md += &grid_section(&cells, results)?;
+    md += &curves(&cells);
+    md += &figures(&cells, results)?;
+    Ok(md)
+}
+
+const INTRO: &str = "# Results
+
+<!-- Made by `mmvae report results -o docs/results.md` from the cell summaries in `results/`;
+edit those, not this page. -->
+
+Every figure here was measured through the whole system: demonstrations from our simulator,
+our candle trainer, the exported model file, the runtime generating the trajectory from the
+image and the instruction alone, and the Rapier simulation executing the first steps and
+judging them under both protocols of docs/spec.md §6: the paper's text and the authors' code.
+Captioning is the share of scenes whose instruction the model names exactly from the expert's
+trajectory and the image. Each figure's command and machine are in the last section; each
+`mmvae eval` also writes `reach_curve.png` (the reach-threshold curve, axes labelled) and
+`mmvae experiment` writes `summary.json` into each finished cell's folder, the file this page is
+made from.
+";
+
+fn cell_of(s: &Summary) -> Cell {
+    Cell {
+        preset: s.preset.clone(),
+        mixing: s.mixing,
+        recon: s.recon,
+    }
+}
+
+fn cell_name(s: &Summary) -> String {
+    format!(
+        "{} {} {}",
+        s.preset,
+        mixing_name(s.mixing),
+        recon_name(s.recon)
+    )
+}
+
+fn percent(f: f64) -> String {
+    format!("{:.0}", 100.0 * f)
+}
+
+fn caption(f: Option<f64>) -> String {
+    f.map_or("-".into(), |f| format!("{} %", percent(f)))
+}
+
+/// Distinct recipes, most used first (ties in file order), and each summary's recipe index.
+fn recipes(cells: &[(PathBuf, Summary)]) -> (Vec<Recipe<'_>>, Vec<usize>) {
+    let mut distinct: Vec<(Recipe, usize)> = Vec::new();
+    for (_, s) in cells {
+        match distinct.iter_mut().find(|(r, _)| *r == Recipe::of(s)) {
+            Some((_, n)) => *n += 1,
+            None => distinct.push((Recipe::of(s), 1)),
+        }
+    }
+    // A stable sort keeps file order among recipes used equally often.
+    distinct.sort_by_key(|(_, n)| std::cmp::Reverse(*n));
+    let distinct: Vec<Recipe> = distinct.into_iter().map(|(r, _)| r).collect();
+    let index = cells
+        .iter()
+        .map(|(_, s)| distinct.iter().position(|r| *r == Recipe::of(s)).unwrap())
+        .collect();
+    (distinct, index)
+}
+
+/// One sentence of a budget: demonstrations, epochs, batch, arm.
+fn budget_text(b: &TrainBudget) -> String {
+    format!(
+        "{} demonstrations (seed {}, a tenth held out), {} epochs in batches of {}, {} arm",
+        b.demos, b.data_seed, b.epochs, b.batch_size, b.arm
+    )
+}
+
+fn shipped(cells: &[(PathBuf, Summary)], results: &Path) -> anyhow::Result<String> {
+    if cells.iter().all(|(_, s)| s.shipped.is_none()) {
+        return Ok(String::new());
+    }
+    let mut md = String::from("\n## The shipped models\n");
+    for (path, s) in cells.iter().filter(|(_, s)| s.shipped.is_some()) {
+        let file = s.shipped.as_deref().unwrap_or_default();
+        writeln!(md, "\n### `{file}`\n")?;
+        writeln!(
+            md,
+            "{} (trained on `{}`, {}, {} loss), {}; `{}`.",
+            mixing_name(s.mixing).to_uppercase(),
+            s.preset,
+            budget_text(&s.budget),
+            recon_name(s.recon),
+            s.config,
+            summary_file(path, results)
+        )?;
+        if let Some(note) = &s.note {
+            writeln!(md, "\n{note}")?;
+        }
+        md += "\n| evaluated on | scenes (seed) | arm | paper's text | authors' code | captioning |\n|---|---|---|---|---|---|\n";
+        for e in &s.evaluations {
+            writeln!(
+                md,
+                "| `{}` | {} ({}) | {} | {} % | {} % | {} |",
+                e.preset,
+                e.trials,
+                e.seed,
+                e.arm,
+                percent(e.accuracy_paper),
+                percent(e.accuracy_code),
+                caption(e.caption_accuracy)
+            )?;
+        }
+        md += "\n```sh\n";
+        for c in s
+            .train
+            .iter()
+            .chain(s.evaluations.iter().map(|e| &e.command))
+        {
+            writeln!(md, "{c}")?;
+        }
+        writeln!(md, "```\n\nMachine: {}.", s.machine)?;
+    }
+    Ok(md)
+}
+
+/// The summary's file as the page names it: inside the results folder's name.
+fn summary_file(path: &Path, results: &Path) -> String {
+    let folder = results.file_name().unwrap_or_default().to_string_lossy();
+    let name = path.file_name().unwrap_or_default().to_string_lossy();
+    format!("{folder}/{name}")
+}
+
+fn grid_section(cells: &[(PathBuf, Summary)], results: &Path) -> anyhow::Result<String> {
+    let (recipes, index) = recipes(cells);
+    if recipes.len() > MARKS.len() {
+        bail!(
+            "{} holds {} recipes (config, budget, commands, machine); the legend has marks for {}",
+            results.display(),
+            recipes.len(),
+            MARKS.len()
+        );
+    }
+    let outcome = |c: &Cell| {
+        let i = cells.iter().position(|(_, s)| cell_of(s) == *c)?;
+        let e = &cells[i].1.evaluations[0];
+        Some(Outcome {
+            paper: e.accuracy_paper,
+            code: e.accuracy_code,
+            mark: MARKS[index[i]],
+        })
+    };
+    let mut md = String::from(
+        "\n## Our cells beside the paper's\n\n\
+         The paper trained on 10,000 demonstrations per task (20,000 and 30,000 for 2 and 3 \
+         actions) for 400 epochs and tested on 500 scenes; our cells have the budgets of the \
+         legend below: a mark after our figure names the cell's recipe, and unmarked cells have the \
+         first. `-`: not run, or no figure in the paper.\n",
+    );
+    for r in [Recon::Sigma, Recon::Mse] {
+        let presets: BTreeSet<String> = cells
+            .iter()
+            .filter(|(_, s)| s.recon == r)
+            .map(|(_, s)| s.preset.clone())
+            .collect();
+        if !presets.is_empty() {
+            md += &tables(&table_grid(presets.into_iter().collect(), r), &outcome);
+        }
+    }
+    md += "\n### Legend: the recipes\n\n";
+    for (i, r) in recipes.iter().enumerate() {
+        let name = match i {
+            0 => "Unmarked".to_string(),
+            _ => MARKS[i].to_string(),
+        };
+        let n = index.iter().filter(|&&j| j == i).count();
+        writeln!(
+            md,
+            "- {name} ({n} model{}): `{}`, {}; on {}. Made by `{}`.",
+            if n == 1 { "" } else { "s" },
+            r.config,
+            budget_text(&r.budget),
+            r.machine,
+            r.train.join(" && ")
+        )?;
+    }
+    md += "\nThe configs' own comments and docs/training.md say what each recipe's keys do.\n";
+    Ok(md)
+}
+
+/// A grid of the given presets, every mixing and one loss, for laying cells out as the paper's
+/// tables; only its presets, mixings and losses are read, so the rest is left empty.
+fn table_grid(presets: Vec<String>, recon: Recon) -> Grid {
+    Grid {
+        base: PathBuf::new(),
+        out: PathBuf::new(),
+        presets,
+        mixings: vec![Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe],
+        recons: vec![recon],
+        budget: Budget {
+            demos: 0,
+            epochs: 0,
+            batch_size: None,
+            trials: 0,
+            data_seed: 0,
+            eval_seed: 0,
+            arm: ArmDrive::Motors,
+        },
+        train: toml::Table::new(),
+    }
+}
+
+fn curves(cells: &[(PathBuf, Summary)]) -> String {
+    let recorded: Vec<(&Summary, &Evaluation)> = cells
+        .iter()
+        .flat_map(|(_, s)| s.evaluations.iter().map(move |e| (s, e)))
+        .filter(|(_, e)| e.reach_curve.is_some())
+        .collect();
+    fn curve(e: &Evaluation) -> &[(f32, f64)] {
+        e.reach_curve.as_deref().unwrap_or_default()
+    }
+    let total: usize = cells.iter().map(|(_, s)| s.evaluations.len()).sum();
+    let mut md = format!(
+        "\n## Reach-threshold curves\n\nThe paper's Fig. 4: the share of the test scenes whose \
+         grasp point came within so many centimetres of the named object (the paper's criterion \
+         is 6 cm). Recorded for {} of the {total} evaluations below; the others are `null` in \
+         their summaries, and `-` marks a threshold not recorded.\n",
+        recorded.len()
+    );
+    if recorded.is_empty() {
+        return md;
+    }
+    // Thresholds in centimetres, so that 0.06 m and 0.060000002 m are one column.
+    let cm = |t: f32| (t * 100.0).round() as u32;
+    let columns: BTreeSet<u32> = recorded
+        .iter()
+        .flat_map(|(_, e)| curve(e).iter().map(|&(t, _)| cm(t)))
+        .collect();
+    md += "\n| model | evaluated on, arm |";
+    for c in &columns {
+        md += &format!(" {c} cm |");
+    }
+    md += &format!("\n|---|---|{}\n", "---|".repeat(columns.len()));
+    for (s, e) in recorded {
+        let curve = curve(e);
+        md += &format!("| {} | `{}`, {} |", cell_name(s), e.preset, e.arm);
+        for c in &columns {
+            let v = curve.iter().find(|&&(t, _)| cm(t) == *c);
+            md += &format!(" {} |", v.map_or("-".into(), |&(_, f)| percent(f)));
+        }
+        md += "\n";
+    }
+    md
+}
+
+fn figures(cells: &[(PathBuf, Summary)], results: &Path) -> anyhow::Result<String> {
+    let (_, index) = recipes(cells);
+    let mut md = String::from(
+        "\n## Every figure, its command and its machine\n\n\
+         The recipe column names the legend's line that made the model; the command evaluates \
+         it (the model's path is where its recipe leaves it). Accuracy: the paper's text \
+         (the authors' code), %. Captioning `-`: the model has no language (Table II's tasks \
+         have no instruction) or the figure was not recorded.\n\n\
+         | model | recipe | evaluated on, arm | accuracy | captioning | command | summary |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for ((path, s), &i) in cells.iter().zip(&index) {
+        let recipe = match i {
+            0 => "unmarked",
+            _ => MARKS[i],
+        };
+        for e in &s.evaluations {
+            writeln!(
+                md,
+                "| {} | {recipe} | `{}`, {} | {} ({}) | {} | `{}` | `{}` |",
+                cell_name(s),
+                e.preset,
+                e.arm,
+                percent(e.accuracy_paper),
+                percent(e.accuracy_code),
+                caption(e.caption_accuracy),
+                e.command,
+                summary_file(path, results)
+            )?;
+        }
+    }
+    let notes: Vec<_> = cells
+        .iter()
+        .filter(|(_, s)| s.shipped.is_none())
+        .filter_map(|(_, s)| Some((cell_name(s), s.note.as_ref()?)))
+        .collect();
+    if !notes.is_empty() {
+        md += "\nNotes:\n\n";
+        for (name, note) in notes {
+            writeln!(md, "- {name}: {note}")?;
+        }
+    }
+    Ok(md)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::summary::tests::example;
+
+    #[test]
+    fn the_committed_page_is_what_report_makes_of_results() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let made = page(&root.join("results")).unwrap_or_else(|e| panic!("{e:#}"));
+        let committed = std::fs::read_to_string(root.join("docs/results.md")).unwrap();
+        assert!(
+            made == committed,
+            "docs/results.md is not what `mmvae report results -o docs/results.md` makes; rerun it"
+        );
+    }
+
+    #[test]
+    fn a_cell_of_a_second_recipe_is_marked_and_the_legend_names_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut longer = example("left-random", Mixing::Mvae, 0.5);
+        longer.budget.epochs = 40;
+        longer.evaluations[0].reach_curve = Some(vec![(0.02, 0.25), (0.06, 0.75)]);
+        for (name, s) in [
+            ("a.json", example("reach-random", Mixing::Mvae, 0.9)),
+            ("b.json", example("reach-random", Mixing::Mopoe, 0.8)),
+            ("c.json", longer),
+        ] {
+            s.write(&dir.path().join(name)).unwrap();
+        }
+        let md = page(dir.path()).unwrap();
+        assert!(
+            md.contains("| 1 random | mvae | **90** (45) / 97 | **50**ᵃ (25) / 67 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| 1 random | mopoe | **80** (40) / 60 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("- Unmarked (2 models): `trainer/configs/grid-cpu.toml`"),
+            "{md}"
+        );
+        assert!(md.contains("- ᵃ (1 model): `trainer/configs/grid-cpu.toml`, 600 demonstrations (seed 1, a tenth held out), 40 epochs"), "{md}");
+        // Only the tables with cells: no MSE table, no Table II.
+        assert!(
+            !md.contains("mse loss") && !md.contains("Table II layout"),
+            "{md}"
+        );
+        assert!(!md.contains("## The shipped models"), "{md}");
+        assert!(md.contains("Recorded for 1 of the 3 evaluations"), "{md}");
+        assert!(
+            md.contains("| left-random mvae sigma | `left-random`, kinematic | 25 | 75 |"),
+            "{md}"
+        );
+
+        // The same cell twice is an error naming both files.
+        example("reach-random", Mixing::Mvae, 0.1)
+            .write(&dir.path().join("d.json"))
+            .unwrap();
+        let e = format!("{:#}", page(dir.path()).unwrap_err());
+        assert!(
+            e.contains("a.json") && e.contains("d.json") && e.contains("reach-random mvae sigma"),
+            "{e}"
+        );
+    }
+}
