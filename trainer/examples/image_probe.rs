@@ -3,8 +3,8 @@
 //! 100 steps. Target `end` (the default): the first two latent means regress the demonstration's
 //! final end-effector x, y; target `objects`: latent means 2k, 2k + 1 regress the x, y of the
 //! scene's object of kind k (apple, lemon, soap), where one is present, so that a scene with
-//! distractors asks for every object, bound to its kind. Positions in decimetres. A diagnostic
-//! for docs/results.md: it separates "the encoder cannot localise (or bind) the objects" from
+//! distractors asks for every object, bound to its kind. Positions in decimetres. A diagnostic:
+//! it separates "the encoder cannot localise (or bind) the objects" from
 //! "the VAE objective does not ask it to".
 //!
 //! `cargo run -p mmvae-trainer --example image_probe -- CONFIG DATA_DIR STEPS [LR] [end|objects]`

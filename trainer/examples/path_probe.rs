@@ -3,8 +3,8 @@
 //! posterior, as the VAE's subsets decode) -> trajectory decoder, MSE on the normalised
 //! trajectory (no sampling, no KL, no other subset; the config's log-variance ceiling penalty
 //! kept, without which the image expert switches itself off), Adam, batches of 16, and prints the
-//! validation trajectory error (cm, the trainer's metric) every 100 steps. A diagnostic for
-//! docs/results.md: with distractors it separates "the architecture cannot bind the
+//! validation trajectory error (cm, the trainer's metric) every 100 steps. A diagnostic: with
+//! distractors it separates "the architecture cannot bind the
 //! instruction's object to its place in the image" from "the VAE objective does not teach it".
 //!
 //! `cargo run -p mmvae-trainer --example path_probe -- CONFIG DATA_DIR STEPS [LR] [sample]`
