@@ -15,6 +15,7 @@ use mmvae_trainer::experiment::{
 };
 use mmvae_trainer::plot;
 use mmvae_trainer::progress::{say, Progress};
+use mmvae_trainer::summary;
 use mmvae_trainer::train::{checkpoint_epochs, BEST, CHECKPOINT};
 
 use super::{data, eval, export, train};
@@ -187,8 +188,13 @@ fn lock(path: &Path, wait: bool) -> anyhow::Result<Option<std::fs::File>> {
 const CELL_LOCK: &str = ".lock";
 
 /// Generate the cell's dataset (once for all cells and processes that share it), then train,
-/// export and evaluate the cell. None when another process holds the cell.
-fn run_locked_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<Option<()>> {
+/// export and evaluate the cell, and write its summary. None when another process holds it.
+fn run_locked_cell(
+    grid_file: &Path,
+    grid: &Grid,
+    base: &RunConfig,
+    c: &Cell,
+) -> anyhow::Result<Option<()>> {
     let dir = grid.cell_dir(c);
     std::fs::create_dir_all(&dir)?;
     let Some(_held) = lock(&dir.join(CELL_LOCK), false)? else {
@@ -212,6 +218,8 @@ fn run_locked_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<Op
         })?;
     }
     run_cell(grid, base, c)?;
+    summary::of_cell(grid_file, grid, base, c)?
+        .write(&grid.cell_dir(c).join(summary::SUMMARY_JSON))?;
     Ok(Some(()))
 }
 
@@ -299,7 +307,7 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<()> {
             )
         })?;
         say(&format!("[cell {n}] {}", grid.cell_dir(c).display()));
-        if run_locked_cell(&grid, &base, c)?.is_none() {
+        if run_locked_cell(&a.grid, &grid, &base, c)?.is_none() {
             say(&format!("[cell {n}] busy: another process runs it"));
         }
         gather_tables(&grid)?;
@@ -316,7 +324,7 @@ pub fn run(a: &ExperimentArgs) -> anyhow::Result<()> {
             say(&format!("{step}: done"));
         } else {
             say(&step);
-            if run_locked_cell(&grid, &base, c)?.is_none() {
+            if run_locked_cell(&a.grid, &grid, &base, c)?.is_none() {
                 say(&format!("{step}: busy, another process runs it"));
                 busy += 1;
             }
