@@ -36,6 +36,7 @@ pub mod objective;
 pub mod optim;
 pub mod parallel;
 pub mod pictures;
+pub mod pipeline;
 pub mod plot;
 pub mod progress;
 pub mod report;

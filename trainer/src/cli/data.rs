@@ -5,11 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use mmvae_sim::dataset::Dataset;
-use mmvae_sim::generate::{generate_with, GenerateOptions};
 use mmvae_sim::language::words;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
-use mmvae_trainer::progress::Progress;
 
 #[derive(clap::Args)]
 pub struct DataArgs {
@@ -64,25 +62,7 @@ pub fn run(args: &DataArgs) -> anyhow::Result<()> {
 
 fn gen(a: &GenArgs) -> anyhow::Result<()> {
     let preset = Preset::from_name(&a.preset)?;
-    let bar = Progress::new(format!("data gen {}", a.preset), a.n as u64, "demos");
-    let opts = GenerateOptions {
-        settings: SimSettings {
-            arm: a.arm,
-            ..SimSettings::default()
-        },
-        ..GenerateOptions::default()
-    };
-    let meta = generate_with(&preset, a.n, a.seed, &a.out, &opts, |k| {
-        bar.set_position(k as u64)
-    })
-    .with_context(|| format!("generating {} into {}", a.preset, a.out.display()))?;
-    bar.finish(&format!(
-        "{}: {} demonstrations in {} shards, {} discarded by the expert's own check",
-        a.out.display(),
-        meta.count,
-        meta.shards.len(),
-        meta.discarded
-    ));
+    mmvae_trainer::pipeline::generate_data(&preset, a.n, a.seed, a.arm, &a.out)?;
     Ok(())
 }
 

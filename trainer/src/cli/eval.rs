@@ -2,12 +2,11 @@
 
 use std::path::PathBuf;
 
-use mmvae_runtime::Model;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
-use mmvae_trainer::eval::{evaluate, Plan, DEFAULT_STEPS};
-use mmvae_trainer::pictures;
-use mmvae_trainer::progress::{self, Progress};
+use mmvae_trainer::eval::{Plan, DEFAULT_STEPS};
+use mmvae_trainer::pipeline;
+use mmvae_trainer::progress;
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -39,51 +38,18 @@ pub struct EvalArgs {
 }
 
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
-    let model =
-        Model::from_path(&a.model).map_err(|e| anyhow::anyhow!("{}: {e}", a.model.display()))?;
-    let preset = Preset::from_name(&a.preset).map_err(|e| anyhow::anyhow!("{e}"))?;
-    anyhow::ensure!(
-        a.render <= a.trials,
-        "--render {} asks for more scenes than --trials {}",
-        a.render,
-        a.trials
-    );
-    let bar = Progress::new(format!("eval {}", a.preset), a.trials as u64, "scenes");
+    let preset = Preset::from_name(&a.preset)?;
     let plan = Plan {
         trials: a.trials,
         seed: a.seed,
         steps: a.steps,
         arm: a.arm,
     };
-    let report = evaluate(&model, &preset, &plan, || bar.inc(1))?;
-    bar.finish(&format!(
-        "{:.1} % under the paper's text, {:.1} % under the authors' code",
-        100.0 * report.accuracy_paper,
-        100.0 * report.accuracy_code
-    ));
     let out = a
         .out
         .clone()
         .unwrap_or_else(|| a.model.with_extension("eval"));
-    std::fs::create_dir_all(&out)?;
-    let write = |name: &str, bytes: &[u8]| mmvae_sim::atomic::write_atomic(&out.join(name), bytes);
-    write(
-        "eval.json",
-        serde_json::to_string_pretty(&report)?.as_bytes(),
-    )?;
-    write("eval.md", report.markdown().as_bytes())?;
-    let name = a.model.file_stem().unwrap_or_default().to_string_lossy();
-    mmvae_trainer::plot::reach_curves(
-        &out.join("reach_curve.png"),
-        &format!("Reach accuracy against distance, {}", a.preset),
-        &[(name.into_owned(), report.reach_curve.clone())],
-    )?;
-    if a.render > 0 {
-        let dir = out.join("episodes");
-        let bar = Progress::new("render", a.render as u64, "scenes");
-        pictures::render_episodes(&model, &preset, &plan, a.render, &dir, || bar.inc(1))?;
-        bar.finish(&format!("wrote {}", dir.display()));
-    }
+    let report = pipeline::evaluate_model(&a.model, &preset, &plan, a.render, &out)?;
     progress::suspend(|| print!("{}", report.markdown()));
     progress::say(&format!("wrote {}", out.display()));
     Ok(())

@@ -8,17 +8,17 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use mmvae_sim::presets::Preset;
 use mmvae_trainer::config::RunConfig;
-use mmvae_trainer::eval::{Report, DEFAULT_STEPS};
+use mmvae_trainer::eval::{Plan, Report, DEFAULT_STEPS};
 use mmvae_trainer::experiment::{
     bar_chart, mixing_name, recon_name, sbatch_script, tables, Cell, Grid, Outcome, SlurmJob,
 };
+use mmvae_trainer::pipeline::{self, Start};
 use mmvae_trainer::plot;
 use mmvae_trainer::progress::{say, Progress};
 use mmvae_trainer::summary;
-use mmvae_trainer::train::{checkpoint_epochs, BEST, CHECKPOINT};
-
-use super::{data, eval, export, train};
+use mmvae_trainer::train::{checkpoint_epochs, CHECKPOINT};
 
 #[derive(clap::Args)]
 pub struct ExperimentArgs {
@@ -79,7 +79,7 @@ fn is_done(grid: &Grid, c: &Cell) -> bool {
         && checkpoint_epochs(&checkpoint).is_ok_and(|e| e >= grid.budget.epochs)
 }
 
-/// Train (or resume), export and evaluate one cell.
+/// Train (or resume), pick the best epoch and evaluate one cell.
 fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
     let dir = grid.cell_dir(c);
     std::fs::create_dir_all(&dir)?;
@@ -91,34 +91,28 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
     if let Some(b) = grid.budget.batch_size {
         run.train.batch_size = b;
     }
-    let config = dir.join("config.toml");
-    mmvae_sim::atomic::write_atomic(&config, toml::to_string(&run)?.as_bytes())?;
+    // The cell's config, for the record and for `mmvae train --config` by hand.
+    mmvae_sim::atomic::write_atomic(&dir.join("config.toml"), toml::to_string(&run)?.as_bytes())?;
     let run_dir = dir.join("run");
-    train::run(&train::TrainArgs {
-        config: Some(config),
-        data: grid.data_dir(&c.preset),
-        resume: run_dir.join(CHECKPOINT).exists(),
-        out: run_dir.clone(),
-    })?;
-    // The epoch with the lowest validation trajectory error, else the last one.
+    let start = if run_dir.join(CHECKPOINT).exists() {
+        Start::Resume {
+            epochs: Some(run.train.epochs),
+        }
+    } else {
+        Start::Fresh(&run)
+    };
+    pipeline::train(start, &grid.data_dir(&c.preset), &run_dir)?;
     let model = dir.join("model.safetensors");
-    match std::fs::read(run_dir.join(BEST)) {
-        Ok(bytes) => mmvae_sim::atomic::write_atomic(&model, &bytes)?,
-        Err(_) => export::run(&export::ExportArgs {
-            run_dir,
-            output: model.clone(),
-        })?,
-    }
-    eval::run(&eval::EvalArgs {
-        model,
-        preset: c.preset.clone(),
+    pipeline::pick_best(&run_dir, &model)?;
+    let preset = Preset::from_name(&c.preset)?;
+    let plan = Plan {
         trials: grid.budget.trials,
         seed: grid.budget.eval_seed,
         steps: DEFAULT_STEPS,
         arm: grid.budget.arm,
-        render: 0,
-        out: Some(dir.join("eval")),
-    })
+    };
+    pipeline::evaluate_model(&model, &preset, &plan, 0, &dir.join("eval"))?;
+    Ok(())
 }
 
 fn write_tables(grid: &Grid, path: &Path) -> anyhow::Result<()> {
@@ -207,15 +201,9 @@ fn run_locked_cell(
     std::fs::create_dir_all(data.parent().unwrap_or(Path::new(".")))?;
     {
         let _data = lock(&data.with_extension("lock"), true)?;
-        data::run(&data::DataArgs {
-            command: data::DataCommand::Gen(data::GenArgs {
-                preset: c.preset.clone(),
-                n: grid.budget.demos,
-                seed: grid.budget.data_seed,
-                arm: grid.budget.arm,
-                out: data,
-            }),
-        })?;
+        let preset = Preset::from_name(&c.preset)?;
+        let b = &grid.budget;
+        pipeline::generate_data(&preset, b.demos, b.data_seed, b.arm, &data)?;
     }
     run_cell(grid, base, c)?;
     summary::of_cell(grid_file, grid, base, c)?

@@ -2,9 +2,6 @@
 
 use std::path::PathBuf;
 
-use candle_core::Device;
-use mmvae_trainer::train::{Trainer, CHECKPOINT};
-
 #[derive(clap::Args)]
 pub struct ExportArgs {
     /// Run folder written by `mmvae train`.
@@ -15,12 +12,7 @@ pub struct ExportArgs {
 }
 
 pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
-    let t = Trainer::load_checkpoint(&args.run_dir.join(CHECKPOINT), &Device::Cpu)?;
-    mmvae_trainer::export::export(&t.varmap, &t.model.cfg, &args.output)?;
-    eprintln!(
-        "wrote {} (epoch {})",
-        args.output.display(),
-        t.history.len()
-    );
+    let epochs = mmvae_trainer::pipeline::export_last(&args.run_dir, &args.output)?;
+    eprintln!("wrote {} (epoch {epochs})", args.output.display());
     Ok(())
 }

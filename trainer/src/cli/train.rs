@@ -2,12 +2,8 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use candle_core::Device;
-use mmvae_sim::dataset::Dataset;
 use mmvae_trainer::config::RunConfig;
-use mmvae_trainer::data::{split, Tensors};
-use mmvae_trainer::train::{fit, start, Trainer, CHECKPOINT};
+use mmvae_trainer::pipeline::{self, Start};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {
@@ -25,45 +21,18 @@ pub struct TrainArgs {
     pub resume: bool,
 }
 
-/// The GPU when built with `cuda` and one is present, else the CPU.
-pub fn device() -> anyhow::Result<Device> {
-    if cfg!(feature = "cuda") {
-        Ok(Device::cuda_if_available(0)?)
-    } else {
-        Ok(Device::Cpu)
-    }
-}
-
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
-    let device = device()?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let dataset = Dataset::open(&args.data)?;
-    let samples = dataset.load_all()?;
     let config = args
         .config
         .as_deref()
         .map(RunConfig::from_file)
         .transpose()?;
-    let (mut trainer, data, train_idx, val_idx) = if args.resume {
-        let mut t = Trainer::load_checkpoint(&args.out.join(CHECKPOINT), &device)?;
-        if let Some(c) = &config {
-            t.train.epochs = c.train.epochs;
-        }
-        let (train_idx, val_idx) = split(samples.len(), t.train.val_fraction, t.train.seed);
-        let data = Tensors::new(&samples, &t.model, &device)?;
-        (t, data, train_idx, val_idx)
-    } else {
-        let c = config.context("--config is needed unless --resume")?;
-        start(&c, &dataset.meta, &samples, &device)?
+    let start = match (&config, args.resume) {
+        (_, true) => Start::Resume {
+            epochs: config.as_ref().map(|c| c.train.epochs),
+        },
+        (Some(c), false) => Start::Fresh(c),
+        (None, false) => anyhow::bail!("--config is needed unless --resume"),
     };
-    mmvae_trainer::progress::say(&format!(
-        "{} training / {} validation samples, {:?}, {} epochs on {:?}",
-        train_idx.len(),
-        val_idx.len(),
-        trainer.model.cfg.mixing,
-        trainer.train.epochs,
-        device
-    ));
-    fit(&mut trainer, &data, &train_idx, &val_idx, &args.out)
+    pipeline::train(start, &args.data, &args.out)
 }
