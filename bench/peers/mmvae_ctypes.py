@@ -5,11 +5,15 @@ import ctypes as C
 import numpy as np
 
 OK = 0
+# MMVAE_ABI_VERSION of the header these declarations follow; the library must report the same.
+ABI_VERSION = 2
 
 
 class ModelInfo(C.Structure):
+    """`struct mmvae_model_info` of ABI 2."""
     _fields_ = [(n, C.c_size_t) for n in
-                ("image_size", "max_steps", "step_dim", "max_tokens", "vocab_size", "latent_dim")]
+                ("image_size", "image_channels", "max_steps", "step_dim", "max_tokens",
+                 "vocab_size", "latent_dim")]
 
 
 def _ptr(arr, ctype):
@@ -39,6 +43,11 @@ class Library:
             fn = getattr(lib, name)
             fn.argtypes = args
             fn.restype = None if name.endswith("_free") else u32
+        lib.mmvae_abi_version.argtypes = []
+        lib.mmvae_abi_version.restype = u32
+        if lib.mmvae_abi_version() != ABI_VERSION:
+            raise RuntimeError(f"{path} implements ABI {lib.mmvae_abi_version()}; "
+                               f"these declarations follow ABI {ABI_VERSION}")
         self.lib = lib
 
     def check(self, code, what):
