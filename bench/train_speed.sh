@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Training throughput of the candle trainer beside PyTorch eager in one sitting, then the wall time
-# of `mmvae train` on the reach + 1 distractor cell of trainer/configs/grid-distractors.toml.
+# of `mmvae train` on the reach + 1 distractor cell of lab/grids/grid-distractors.toml.
 #
 # Usage: TORCH_VENV=/work/venv-torch bench/train_speed.sh [OUT_DIR]
 #   (environment: STEPS (default 5), ROUNDS (default 2), E2E=0 skips the `mmvae train` run,
@@ -21,7 +21,8 @@ venv=${TORCH_VENV:?set TORCH_VENV to a venv with torch (bench/peers/README.md)}
 target=${CARGO_TARGET_DIR:-$root/target}
 mkdir -p "$out"
 
-cargo build --release -p mmvae-trainer --bin mmvae --example loss_of_batch
+cargo build --release -p mmvae-lab --bin mmvae
+cargo build --release -p mmvae-trainer --example loss_of_batch
 bench=$(cargo bench -p mmvae-trainer --bench train_speed --no-run --message-format=json 2>/dev/null |
   python3 -c 'import json,sys
 for l in sys.stdin:
@@ -38,8 +39,8 @@ cpus() { [ "$1" = 1 ] && echo 1 || echo "0-$(($1 - 1))"; }
 : > "$out/speed.txt"
 for round in $(seq "$rounds"); do
   for threads in 1 2; do
-    for preset in cpu-small paper; do
-      RAYON_NUM_THREADS=1 BENCH_WORKERS=$threads BENCH_STEPS=$steps BENCH_PRESETS=$preset \
+    for recipe in cpu-small paper; do
+      RAYON_NUM_THREADS=1 BENCH_WORKERS=$threads BENCH_STEPS=$steps BENCH_RECIPES=$recipe \
         taskset -c "$(cpus "$threads")" "$bench" | sed "s/^/round $round candle-${threads}t /" |
         tee -a "$out/speed.txt"
     done

@@ -10,13 +10,13 @@ TORCH = re.compile(r"^round \d+ torch-(\d)t +(\S+)-(mvae|mmvae|mopoe): +([\d.]+)
 
 
 def main(path):
-    best = defaultdict(float)  # (impl, threads, preset, mixing) -> samples/s
+    best = defaultdict(float)  # (impl, threads, recipe, mixing) -> samples/s
     for line in open(path):
         for impl, rx in (("candle", CANDLE), ("torch", TORCH)):
             m = rx.match(line)
             if m:
-                threads, preset, mixing, rate = m.groups()
-                key = (impl, int(threads), preset, mixing)
+                threads, recipe, mixing, rate = m.groups()
+                key = (impl, int(threads), recipe, mixing)
                 best[key] = max(best[key], float(rate))
     rows = sorted({(p, m) for (_, _, p, m) in best}, key=lambda r: (r[0] != "cpu-small", r[1]))
 
@@ -26,13 +26,13 @@ def main(path):
     def ratio(a, b):
         return f"{a / b:.2f}" if a and b else "-"
 
-    print("| preset, mixing | candle 1 thread | torch 1 thread | candle / torch | "
+    print("| recipe, mixing | candle 1 thread | torch 1 thread | candle / torch | "
           "candle 2 threads | torch 2 threads | candle / torch | candle 2 / 1 | torch 2 / 1 |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for preset, mixing in rows:
-        c1, t1 = best[("candle", 1, preset, mixing)], best[("torch", 1, preset, mixing)]
-        c2, t2 = best[("candle", 2, preset, mixing)], best[("torch", 2, preset, mixing)]
-        print(f"| {preset} {mixing} | {cell(c1)} | {cell(t1)} | {ratio(c1, t1)} | {cell(c2)} | "
+    for recipe, mixing in rows:
+        c1, t1 = best[("candle", 1, recipe, mixing)], best[("torch", 1, recipe, mixing)]
+        c2, t2 = best[("candle", 2, recipe, mixing)], best[("torch", 2, recipe, mixing)]
+        print(f"| {recipe} {mixing} | {cell(c1)} | {cell(t1)} | {ratio(c1, t1)} | {cell(c2)} | "
               f"{cell(t2)} | {ratio(c2, t2)} | {ratio(c2, c1)} | {ratio(t2, t1)} |")
 
 

@@ -14,7 +14,7 @@ epochs=${EPOCHS:-3}
 trials=${TRIALS:-50}
 
 # The dev profile optimises the numeric dependencies (see Cargo.toml) and shares the test build.
-cargo build -p mmvae-trainer --bin mmvae
+cargo build -p mmvae-lab --bin mmvae
 mmvae=${CARGO_TARGET_DIR:-$root/target}/debug/mmvae
 mkdir -p "$out"
 

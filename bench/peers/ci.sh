@@ -27,12 +27,12 @@ while read -r name config mixing drop; do
   "$target/examples/synth_model" "$work/$name.json" 11 "$work/$name.safetensors"
   models+=("$work/$name.safetensors")
 done <<'LIST'
-small-mvae cpu-small mvae
-small-mmvae cpu-small mmvae
-small-mopoe cpu-small mopoe
-small-mopoe-no-language cpu-small mopoe language
-small-mmvae-no-image cpu-small mmvae image
-small-mvae-memory4 cpu-small mvae memory=4
+small-mvae reach-fixed mvae
+small-mmvae reach-fixed mmvae
+small-mopoe reach-fixed mopoe
+small-mopoe-no-language reach-fixed mopoe language
+small-mmvae-no-image reach-fixed mmvae image
+small-mvae-memory4 reach-fixed mvae memory=4
 paper-mvae paper mvae
 LIST
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Latency side by side, batch 1, on random-weight models of the cpu-small and paper configs:
+# Latency side by side, batch 1, on random-weight models of the reach-fixed and paper configs:
 # our runtime through the C ABI (bench_c.c, pinned to core 1), then from Python: ONNX Runtime
 # with 1 thread (core 1) and 2 threads (cores 0-1), and our runtime through ctypes (core 1).
 # Prints each figure's line after the `uptime` it ran under (the machine is shared).
@@ -39,7 +39,7 @@ if [ "${RT:-0}" = 1 ]; then
 fi
 
 models=()
-for config in cpu-small paper; do
+for config in reach-fixed paper; do
   "$target/debug/examples/synth_model" "$here/configs/$config.json" 1 "$work/$config.safetensors"
   models+=("$work/$config.safetensors")
 done

@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
 """The candle trainer's training model and objective in PyTorch (optional: torch is a 5 GB
 install): every encoder and decoder of a model file in torch's own layers, the MVAE subset ELBOs
-and the MMVAE IWAE / DReG objective of trainer/src/objective.rs with the options of the preset's
+and the MMVAE IWAE / DReG objective of trainer/src/objective.rs with the options of the recipe's
 TOML, and Adam; checked against candle's loss, parts and gradients on one fixed batch, and timed.
 
   torch_train.py check DIR                 # the files of `cargo run --example loss_of_batch -- DIR`
-  torch_train.py speed --threads N [--steps 3] DIR [CASE...]   # CASE = PRESET-MIXING
+  torch_train.py speed --threads N [--steps 3] DIR [CASE...]   # CASE = RECIPE-MIXING
 """
 
 import argparse
@@ -184,9 +184,9 @@ class TrainModel(nn.Module):
 # ---------------------------------------------------------------- objective (objective.rs)
 
 
-def objective_config(preset):
-    """The [train] options of trainer/configs/PRESET.toml with the trainer's serde defaults."""
-    t = tomllib.loads((CONFIGS / f"{preset}.toml").read_text())["train"]
+def objective_config(recipe):
+    """The [train] options of trainer/configs/RECIPE.toml with the trainer's serde defaults."""
+    t = tomllib.loads((CONFIGS / f"{recipe}.toml").read_text())["train"]
     return {"recon": t["recon"], "beta": t.get("beta", 1.0), "mvae_subsets": t["mvae_subsets"],
             "mvae_cross": t.get("mvae_cross", False), "rescale_image": t.get("rescale_image", False),
             "logvar_ceiling": t.get("logvar_ceiling"), "mmvae_objective": t["mmvae_objective"],
@@ -326,7 +326,7 @@ def evaluate(model, b, o, noise):
 
 
 def load_case(stem, perturb=None):
-    """(model, objective options, batch, fed noise, candle's tensors) of DIR/PRESET-MIXING;
+    """(model, objective options, batch, fed noise, candle's tensors) of DIR/RECIPE-MIXING;
     `perturb` names a weight whose first value gets +1e-2 in torch only (a negative check)."""
     cfg, tensors = onnx_export.read_model(f"{stem}.model.safetensors")
     if perturb:
@@ -340,8 +340,8 @@ def load_case(stem, perturb=None):
     if "batch.tokens" in t:
         b["tokens"] = t["batch.tokens"].long()
     noise = [t[f"noise.{i}"] for i in range(sum(k.startswith("noise.") for k in t))]
-    preset = Path(stem).name.rsplit("-", 1)[0]
-    return TrainModel(cfg, tensors), objective_config(preset), b, noise, t
+    recipe = Path(stem).name.rsplit("-", 1)[0]
+    return TrainModel(cfg, tensors), objective_config(recipe), b, noise, t
 
 
 def cases(directory, names):

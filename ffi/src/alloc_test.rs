@@ -1,8 +1,6 @@
 //! The C calls of a control loop allocate nothing after `mmvae_session_new`, on success and on
 //! failure (a counting global allocator around each call, from the very first one).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::ptr;
 
 use crate::error::mmvae_result;
@@ -14,32 +12,14 @@ use crate::session::{
     mmvae_session_generate, mmvae_session_new,
 };
 
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-struct Counting;
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        // SAFETY: forwarded.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, layout: Layout) {
-        // SAFETY: forwarded.
-        unsafe { System.dealloc(p, layout) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: mmvae_testkit::Counting<std::alloc::System> =
+    mmvae_testkit::Counting(std::alloc::System);
 
-fn allocations_in(f: impl FnOnce() -> mmvae_result, want: mmvae_result) -> usize {
-    let before = ALLOCATIONS.with(Cell::get);
-    assert_eq!(f(), want);
-    ALLOCATIONS.with(Cell::get) - before
+fn allocations_in(f: impl FnOnce() -> mmvae_result, want: mmvae_result) -> u64 {
+    let (got, n) = mmvae_testkit::allocations_in(f);
+    assert_eq!(got, want);
+    n
 }
 
 const CONFIG: &str = include_str!("../tests/fixture_config.json");

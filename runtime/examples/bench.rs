@@ -2,81 +2,29 @@
 //! thread, with workspace bytes, allocations during the timed calls, an output checksum, the
 //! FLOP count and the achieved GFLOP/s.
 //!
-//! `cargo run --release -p mmvae-runtime --example bench -- [paper|cpu-small] [calls] [peak GFLOP/s]`
-//! The two configs follow spec §3 (`paper`) and a small CPU-sized variant (`cpu-small`). A quick
-//! runtime-only loop for profiling (`perf record` on it); the figures beside candle, on the
-//! trainer's own presets, come from `trainer/benches/forward_speed.rs`.
+//! `cargo run --release -p mmvae-runtime --example bench -- [paper|reach-fixed] [calls] [peak GFLOP/s]`
+//! The two configs are those of bench/peers/configs/: the paper recipe and the shipped
+//! reach-fixed model. A quick runtime-only loop for profiling (`perf record` on it); the figures
+//! beside candle come from `trainer/benches/forward_speed.rs`.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use mmvae_runtime::cost::generate_flops;
 use mmvae_runtime::{synth, GenerateOptions, Model, ModelConfig, Session};
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: mmvae_testkit::Counting<std::alloc::System> =
+    mmvae_testkit::Counting(std::alloc::System);
 
-const VOCAB: &str =
-    r#"["<pad>", "move", "left", "right", "lift", "reach", "the", "lemon", "apple", "soap"]"#;
-
-fn conv(out: usize) -> String {
-    format!(r#"{{"out": {out}, "kernel": 4, "stride": 2, "padding": 1}}"#)
-}
-
+/// The model of `bench/peers/configs/NAME.json` (a test in trainer/tests/format.rs holds each
+/// to the run config it comes from).
 fn config(name: &str) -> ModelConfig {
-    let (convs, head, coord, hidden, dec_hidden, traj, lang) = match name {
-        "paper" => (
-            [32, 32, 32, 32].map(conv).join(","),
-            "flatten",
-            false,
-            512,
-            "[512, 512, 512]",
-            (100, 32, 1024, 8, 4),
-            (32, 128),
-        ),
-        "cpu-small" => (
-            [16, 32, 32].map(conv).join(","),
-            "spatial_softmax",
-            true,
-            128,
-            "[256, 512]",
-            (70, 32, 128, 2, 2),
-            (32, 64),
-        ),
-        other => panic!("unknown config {other}: use paper or cpu-small"),
-    };
-    let json = format!(
-        r#"{{"format_version": "1.0", "mixing": "mvae", "latent_dim": 32,
-        "image": {{"size": 64, "channels": 3, "coord_conv": {coord}, "enc_convs": [{convs}],
-          "enc_head": "{head}", "enc_hidden": {hidden}, "dec_hidden": {dec_hidden},
-          "dec_channels": 32, "dec_size": 4, "dec_convs": [{}]}},
-        "trajectory": {{"max_len": {}, "dim": 4, "d_model": {}, "heads": 2, "ff": {},
-          "enc_layers": {}, "dec_layers": {}, "mean": [0.1, 0.0, 0.1, 0.0], "std": [0.1, 0.1, 0.1, 1.0]}},
-        "language": {{"vocab": {VOCAB}, "max_len": 4, "d_model": {}, "heads": 2, "ff": {},
-          "enc_layers": 1, "dec_layers": 1}}}}"#,
-        [32, 32, 32, 3].map(conv).join(","),
-        traj.0,
-        traj.1,
-        traj.2,
-        traj.3,
-        traj.4,
-        lang.0,
-        lang.1
+    let path = format!(
+        "{}/../bench/peers/configs/{name}.json",
+        env!("CARGO_MANIFEST_DIR")
     );
+    let json = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{path}: {e} (the configs are paper and reach-fixed)"));
     ModelConfig::from_json(&json).expect("bench config is valid")
 }
 
@@ -105,7 +53,7 @@ fn main() {
     let opts = GenerateOptions::default();
 
     let mut lat = Vec::with_capacity(calls);
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = mmvae_testkit::totals().0;
     for _ in 0..calls {
         let start = Instant::now();
         session
@@ -113,7 +61,7 @@ fn main() {
             .expect("generate");
         lat.push(start.elapsed().as_secs_f64());
     }
-    let allocs = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let allocs = mmvae_testkit::totals().0 - before;
     lat.sort_by(f64::total_cmp);
     let (p50, p99, max) = (
         percentile(&lat, 0.5),

@@ -77,12 +77,10 @@ pub struct ImageConfig {
     pub dec_convs: Vec<ConvSpec>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrajectoryConfig {
-    /// Steps the decoder generates (and the encoder accepts at most).
-    pub max_len: usize,
-    /// Values per step: x, y, z, gripper.
-    pub dim: usize,
+/// The transformer encoder and decoder of a sequence modality (trajectory and language alike).
+/// Its keys sit in the modality's own JSON object, beside `max_len`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TransformerSize {
     pub d_model: usize,
     pub heads: usize,
     pub ff: usize,
@@ -91,6 +89,16 @@ pub struct TrajectoryConfig {
     /// Tokens of the decoder's memory, `latent_proj(z)` split in `d_model` slices (the paper: 1).
     #[serde(default = "one_token")]
     pub memory_tokens: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryConfig {
+    /// Steps the decoder generates (and the encoder accepts at most).
+    pub max_len: usize,
+    /// Values per step: x, y, z, gripper.
+    pub dim: usize,
+    #[serde(flatten)]
+    pub size: TransformerSize,
     /// Per-value normalisation: the model sees (x - mean) / std.
     pub mean: Vec<f32>,
     pub std: Vec<f32>,
@@ -102,14 +110,8 @@ pub struct LanguageConfig {
     pub vocab: Vec<String>,
     /// Tokens per sentence, the end token included where the sentence is shorter.
     pub max_len: usize,
-    pub d_model: usize,
-    pub heads: usize,
-    pub ff: usize,
-    pub enc_layers: usize,
-    pub dec_layers: usize,
-    /// As the trajectory's.
-    #[serde(default = "one_token")]
-    pub memory_tokens: usize,
+    #[serde(flatten)]
+    pub size: TransformerSize,
 }
 
 /// The decoders' memory in files written before `memory_tokens` existed.
@@ -261,56 +263,43 @@ impl ImageConfig {
 /// Decoder memories longer than this are not a design anyone needs, and stay cheap to bound.
 const MAX_MEMORY_TOKENS: usize = 64;
 
-#[allow(clippy::too_many_arguments)]
-fn check_transformer(
-    prefix: &'static [&'static str; 6],
-    d_model: usize,
-    heads: usize,
-    ff: usize,
-    enc_layers: usize,
-    dec_layers: usize,
-    memory_tokens: usize,
-) -> Result<(), Error> {
-    check_dim(prefix[0], d_model)?;
-    check_dim(prefix[1], heads)?;
-    check_dim(prefix[2], ff)?;
-    check_dim(prefix[3], enc_layers)?;
-    check_dim(prefix[4], dec_layers)?;
-    if memory_tokens == 0 || memory_tokens > MAX_MEMORY_TOKENS {
-        return Err(invalid(
-            prefix[5],
-            format!("{memory_tokens} is outside 1..={MAX_MEMORY_TOKENS}"),
-        ));
+impl TransformerSize {
+    /// `fields`: the JSON paths of d_model, heads, ff, enc_layers, dec_layers, memory_tokens.
+    fn validate(&self, fields: &'static [&'static str; 6]) -> Result<(), Error> {
+        check_dim(fields[0], self.d_model)?;
+        check_dim(fields[1], self.heads)?;
+        check_dim(fields[2], self.ff)?;
+        check_dim(fields[3], self.enc_layers)?;
+        check_dim(fields[4], self.dec_layers)?;
+        let (d_model, heads, memory_tokens) = (self.d_model, self.heads, self.memory_tokens);
+        if memory_tokens == 0 || memory_tokens > MAX_MEMORY_TOKENS {
+            return Err(invalid(
+                fields[5],
+                format!("{memory_tokens} is outside 1..={MAX_MEMORY_TOKENS}"),
+            ));
+        }
+        if !d_model.is_multiple_of(heads) {
+            return Err(invalid(
+                fields[1],
+                format!("{heads} heads do not divide d_model {d_model}"),
+            ));
+        }
+        Ok(())
     }
-    if !d_model.is_multiple_of(heads) {
-        return Err(invalid(
-            prefix[1],
-            format!("{heads} heads do not divide d_model {d_model}"),
-        ));
-    }
-    Ok(())
 }
 
 impl TrajectoryConfig {
     fn validate(&self) -> Result<(), Error> {
         check_dim("trajectory.max_len", self.max_len)?;
         check_dim("trajectory.dim", self.dim)?;
-        check_transformer(
-            &[
-                "trajectory.d_model",
-                "trajectory.heads",
-                "trajectory.ff",
-                "trajectory.enc_layers",
-                "trajectory.dec_layers",
-                "trajectory.memory_tokens",
-            ],
-            self.d_model,
-            self.heads,
-            self.ff,
-            self.enc_layers,
-            self.dec_layers,
-            self.memory_tokens,
-        )?;
+        self.size.validate(&[
+            "trajectory.d_model",
+            "trajectory.heads",
+            "trajectory.ff",
+            "trajectory.enc_layers",
+            "trajectory.dec_layers",
+            "trajectory.memory_tokens",
+        ])?;
         if self.mean.len() != self.dim || !self.mean.iter().all(|v| v.is_finite()) {
             return Err(invalid("trajectory.mean", "needs `dim` finite values"));
         }
@@ -327,22 +316,14 @@ impl TrajectoryConfig {
 impl LanguageConfig {
     fn validate(&self) -> Result<(), Error> {
         check_dim("language.max_len", self.max_len)?;
-        check_transformer(
-            &[
-                "language.d_model",
-                "language.heads",
-                "language.ff",
-                "language.enc_layers",
-                "language.dec_layers",
-                "language.memory_tokens",
-            ],
-            self.d_model,
-            self.heads,
-            self.ff,
-            self.enc_layers,
-            self.dec_layers,
-            self.memory_tokens,
-        )?;
+        self.size.validate(&[
+            "language.d_model",
+            "language.heads",
+            "language.ff",
+            "language.enc_layers",
+            "language.dec_layers",
+            "language.memory_tokens",
+        ])?;
         if self.vocab.len() < 2 || self.vocab.len() > MAX_DIM {
             return Err(invalid(
                 "language.vocab",

@@ -39,12 +39,13 @@ pub fn generate_flops(cfg: &ModelConfig, words: usize) -> u64 {
     let z = cfg.latent_dim;
     let mut f = image_flops(cfg);
     if let Some(l) = &cfg.language {
-        f += l.enc_layers * layer_flops(words, l.d_model, l.ff) + 4 * l.d_model * z;
+        f += l.size.enc_layers * layer_flops(words, l.size.d_model, l.size.ff)
+            + 4 * l.size.d_model * z;
     }
     if let Some(t) = &cfg.trajectory {
-        let (rows, d, m) = (t.max_len, t.d_model, t.memory_tokens);
-        let dec_layer = layer_flops(rows, d, t.ff) + cross_flops(rows, m, d);
-        f += 2 * z * d * m + t.dec_layers * dec_layer + 2 * rows * d * t.dim;
+        let (rows, d, m) = (t.max_len, t.size.d_model, t.size.memory_tokens);
+        let dec_layer = layer_flops(rows, d, t.size.ff) + cross_flops(rows, m, d);
+        f += 2 * z * d * m + t.size.dec_layers * dec_layer + 2 * rows * d * t.dim;
     }
     f as u64
 }
@@ -76,7 +77,7 @@ mod tests {
         // A memory of 2 tokens: latent_proj 16 (not 8); cross-attention q 24, k + v 32, scores +
         // values 48, o 24 = 128 (not v + o 16).
         let mut two = cfg.clone();
-        two.trajectory.as_mut().unwrap().memory_tokens = 2;
+        two.trajectory.as_mut().unwrap().size.memory_tokens = 2;
         assert_eq!(generate_flops(&two, 1), 136 + 80 + 360 + 8 + 112);
     }
 }

@@ -9,7 +9,7 @@ use alloc::string::String;
 use alloc::vec;
 use alloc::vec::Vec;
 
-use crate::config::{ImageConfig, LanguageConfig, ModelConfig, TrajectoryConfig};
+use crate::config::{ImageConfig, LanguageConfig, ModelConfig, TrajectoryConfig, TransformerSize};
 
 /// Key of the JSON config inside the safetensors `__metadata__` map.
 pub const CONFIG_KEY: &str = "mmvae.config";
@@ -94,30 +94,34 @@ impl Specs {
     }
 
     fn trajectory(&mut self, c: &TrajectoryConfig, latent: usize) {
-        self.linear("traj_enc.input", c.dim, c.d_model);
-        for i in 0..c.enc_layers {
-            self.transformer_layer(&format!("traj_enc.layers.{i}"), c.d_model, c.ff, false);
-        }
-        self.posterior_heads("traj_enc", c.d_model, latent);
-        self.linear("traj_dec.latent_proj", latent, c.memory_tokens * c.d_model);
-        for i in 0..c.dec_layers {
-            self.transformer_layer(&format!("traj_dec.layers.{i}"), c.d_model, c.ff, true);
-        }
-        self.linear("traj_dec.output", c.d_model, c.dim);
+        self.linear("traj_enc.input", c.dim, c.size.d_model);
+        self.encoder_decoder(("traj_enc", "traj_dec"), &c.size, latent);
+        self.linear("traj_dec.output", c.size.d_model, c.dim);
     }
 
     fn language(&mut self, c: &LanguageConfig, latent: usize) {
         let vocab = c.vocab.len();
-        self.push("lang_enc.embed.weight".into(), vec![vocab, c.d_model]);
-        for i in 0..c.enc_layers {
-            self.transformer_layer(&format!("lang_enc.layers.{i}"), c.d_model, c.ff, false);
+        self.push("lang_enc.embed.weight".into(), vec![vocab, c.size.d_model]);
+        self.encoder_decoder(("lang_enc", "lang_dec"), &c.size, latent);
+        self.linear("lang_dec.output", c.size.d_model, vocab);
+    }
+
+    /// A sequence modality's encoder layers and posterior heads, then its decoder's latent
+    /// projection and layers (the input and output layers are the modality's own).
+    fn encoder_decoder(&mut self, (enc, dec): (&str, &str), size: &TransformerSize, latent: usize) {
+        let (d, ff) = (size.d_model, size.ff);
+        for i in 0..size.enc_layers {
+            self.transformer_layer(&format!("{enc}.layers.{i}"), d, ff, false);
         }
-        self.posterior_heads("lang_enc", c.d_model, latent);
-        self.linear("lang_dec.latent_proj", latent, c.memory_tokens * c.d_model);
-        for i in 0..c.dec_layers {
-            self.transformer_layer(&format!("lang_dec.layers.{i}"), c.d_model, c.ff, true);
+        self.posterior_heads(enc, d, latent);
+        self.linear(
+            &format!("{dec}.latent_proj"),
+            latent,
+            size.memory_tokens * d,
+        );
+        for i in 0..size.dec_layers {
+            self.transformer_layer(&format!("{dec}.layers.{i}"), d, ff, true);
         }
-        self.linear("lang_dec.output", c.d_model, vocab);
     }
 }
 

@@ -46,7 +46,7 @@ pub mod tolerance;
 
 pub use config::{
     ConvSpec, ImageConfig, ImageHead, LanguageConfig, Mixing, Modality, ModelConfig,
-    TrajectoryConfig, FORMAT_VERSION,
+    TrajectoryConfig, TransformerSize, FORMAT_VERSION,
 };
 pub use error::{Error, WordBuf};
 pub use format::{tensor_specs, TensorSpec, CONFIG_KEY};

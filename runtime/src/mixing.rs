@@ -11,11 +11,6 @@ use crate::rng::Rng;
 pub const MAX_EXPERTS: usize = 3;
 pub const MAX_COMPONENTS: usize = (1 << MAX_EXPERTS) - 1;
 
-/// Workspace of the mixing step: experts' (mu, logvar) and components' (mu, var).
-pub fn mixing_scratch(latent: usize) -> usize {
-    2 * (MAX_EXPERTS + MAX_COMPONENTS) * latent
-}
-
 /// `mu`, `var (z,)` = the product of the experts in `subset` (bit i = expert i), with or without
 /// a N(0, I) prior expert, in precision form.
 fn product_of_experts(

@@ -140,18 +140,18 @@ impl Model {
         let trajectory = match &config.trajectory {
             Some(c) => {
                 let w = Width {
-                    d: c.d_model,
-                    heads: c.heads,
-                    ff: c.ff,
+                    d: c.size.d_model,
+                    heads: c.size.heads,
+                    ff: c.size.ff,
                 };
                 Some(TrajectoryWeights {
-                    input: Linear::load(&mut t, "traj_enc.input", c.dim, c.d_model)?,
-                    encoder: Encoder::load(&mut t, "traj_enc", w, c.enc_layers, z)?,
+                    input: Linear::load(&mut t, "traj_enc.input", c.dim, c.size.d_model)?,
+                    encoder: Encoder::load(&mut t, "traj_enc", w, c.size.enc_layers, z)?,
                     decoder: Decoder::load(
                         &mut t,
                         "traj_dec",
                         w,
-                        (c.dec_layers, c.memory_tokens),
+                        (c.size.dec_layers, c.size.memory_tokens),
                         z,
                         c.dim,
                     )?,
@@ -178,18 +178,18 @@ impl Model {
         z: usize,
     ) -> Result<LanguageWeights, Error> {
         let w = Width {
-            d: c.d_model,
-            heads: c.heads,
-            ff: c.ff,
+            d: c.size.d_model,
+            heads: c.size.heads,
+            ff: c.size.ff,
         };
         Ok(LanguageWeights {
             embed: t.take("lang_enc.embed.weight")?,
-            encoder: Encoder::load(t, "lang_enc", w, c.enc_layers, z)?,
+            encoder: Encoder::load(t, "lang_enc", w, c.size.enc_layers, z)?,
             decoder: Decoder::load(
                 t,
                 "lang_dec",
                 w,
-                (c.dec_layers, c.memory_tokens),
+                (c.size.dec_layers, c.size.memory_tokens),
                 z,
                 c.vocab.len(),
             )?,

@@ -169,11 +169,13 @@ impl Session {
         let z = cfg.latent_dim;
         let (t, l) = (cfg.trajectory.as_ref(), cfg.language.as_ref());
         let rows = t.map_or(0, |c| c.max_len).max(l.map_or(0, |c| c.max_len));
-        let d = t.map_or(0, |c| c.d_model).max(l.map_or(0, |c| c.d_model));
-        let ff = t.map_or(0, |c| c.ff).max(l.map_or(0, |c| c.ff));
+        let d = t
+            .map_or(0, |c| c.size.d_model)
+            .max(l.map_or(0, |c| c.size.d_model));
+        let ff = t.map_or(0, |c| c.size.ff).max(l.map_or(0, |c| c.size.ff));
         let memory = t
-            .map_or(0, |c| c.memory_tokens)
-            .max(l.map_or(0, |c| c.memory_tokens));
+            .map_or(0, |c| c.size.memory_tokens)
+            .max(l.map_or(0, |c| c.size.memory_tokens));
         let pe = |rows, d| {
             let mut p = vec![0.0; rows * d];
             positional_encoding(&mut p, rows, d);
@@ -187,8 +189,8 @@ impl Session {
                 (Some(c), Some(w)) => Some(ImageBuffers::new(c, w)),
                 _ => None,
             },
-            pe_traj: t.map_or(Vec::new(), |c| pe(c.max_len, c.d_model)),
-            pe_lang: l.map_or(Vec::new(), |c| pe(c.max_len, c.d_model)),
+            pe_traj: t.map_or(Vec::new(), |c| pe(c.max_len, c.size.d_model)),
+            pe_lang: l.map_or(Vec::new(), |c| pe(c.max_len, c.size.d_model)),
             traj_norm: vec![0.0; t.map_or(0, |c| c.max_len * c.dim)],
             logits: vec![0.0; l.map_or(0, |c| c.max_len * c.vocab.len())],
             expert_mu: vec![0.0; MAX_EXPERTS * z],

@@ -77,8 +77,8 @@ fn single_modality_is_refused() {
 fn memory_tokens_default_to_one_and_out_of_range_names_the_field() {
     // A 1.0 file has no `memory_tokens`: its decoders read one memory token, the paper's.
     let cfg = ModelConfig::from_json(common::SMALL_CONFIG_JSON).unwrap();
-    assert_eq!(cfg.trajectory.as_ref().unwrap().memory_tokens, 1);
-    assert_eq!(cfg.language.as_ref().unwrap().memory_tokens, 1);
+    assert_eq!(cfg.trajectory.as_ref().unwrap().size.memory_tokens, 1);
+    assert_eq!(cfg.language.as_ref().unwrap().size.memory_tokens, 1);
     for (tokens, ok) in [(0, false), (4, true), (64, true), (65, false)] {
         let json = common::SMALL_CONFIG_JSON.replacen(
             "\"dec_layers\": ",
@@ -88,7 +88,7 @@ fn memory_tokens_default_to_one_and_out_of_range_names_the_field() {
         match ModelConfig::from_json(&json) {
             Ok(cfg) => {
                 assert!(ok, "{tokens} memory tokens were accepted");
-                assert_eq!(cfg.trajectory.unwrap().memory_tokens, tokens);
+                assert_eq!(cfg.trajectory.unwrap().size.memory_tokens, tokens);
             }
             Err(Error::ConfigInvalid { field, .. }) => {
                 assert!(!ok, "{tokens} memory tokens were refused");
@@ -96,5 +96,69 @@ fn memory_tokens_default_to_one_and_out_of_range_names_the_field() {
             }
             Err(e) => panic!("unexpected error {e:?}"),
         }
+    }
+}
+
+/// The key paths of a JSON value (`trajectory.d_model`, `image.enc_convs.0.out`, ...).
+fn key_paths(v: &serde_json::Value, path: &str, out: &mut Vec<String>) {
+    let at = |k: &str| format!("{path}.{k}");
+    match v {
+        serde_json::Value::Object(m) => m.iter().for_each(|(k, v)| {
+            out.push(at(k));
+            key_paths(v, &at(k), out);
+        }),
+        serde_json::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .for_each(|(i, v)| key_paths(v, &at(&i.to_string()), out)),
+        _ => {}
+    }
+}
+
+/// Every model config the repository ships (the model files, the C tests' fixture, the peers'
+/// configs) loads, and writes back every key it was read with (the transformer sizes of the
+/// sequence modalities are one struct in the code, flat in the JSON).
+#[test]
+fn every_shipped_config_loads_and_keeps_its_keys() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    let mut texts = Vec::new();
+    for model in ["reach-fixed", "reach-random"] {
+        let bytes = std::fs::read(format!("{root}/models/{model}.safetensors")).unwrap();
+        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+        let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+        let json = header["__metadata__"][mmvae_runtime::CONFIG_KEY]
+            .as_str()
+            .unwrap();
+        mmvae_runtime::Model::from_safetensors(&bytes).unwrap();
+        texts.push((model.to_string(), json.to_string()));
+    }
+    for file in [
+        "ffi/tests/fixture_config.json",
+        "bench/peers/configs/paper.json",
+        "bench/peers/configs/reach-fixed.json",
+    ] {
+        texts.push((
+            file.into(),
+            std::fs::read_to_string(format!("{root}/{file}")).unwrap(),
+        ));
+    }
+    for (name, json) in texts {
+        let cfg = ModelConfig::from_json(&json).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(
+            ModelConfig::from_json(&cfg.to_json()).unwrap(),
+            cfg,
+            "{name}"
+        );
+        let (mut read, mut written) = (Vec::new(), Vec::new());
+        key_paths(&serde_json::from_str(&json).unwrap(), "", &mut read);
+        key_paths(
+            &serde_json::from_str(&cfg.to_json()).unwrap(),
+            "",
+            &mut written,
+        );
+        let lost: Vec<_> = read.iter().filter(|k| !written.contains(k)).collect();
+        assert!(lost.is_empty(), "{name}: {lost:?}");
+        let t = cfg.trajectory.as_ref().unwrap();
+        assert!(t.size.d_model > 0 && t.size.heads > 0, "{name}");
     }
 }

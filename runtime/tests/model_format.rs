@@ -86,13 +86,13 @@ fn symbol(cfg: &ModelConfig, sym: &str, idx: usize) -> usize {
                 img.unwrap().dec_convs[idx - 1].out
             }
         }
-        "d" => t.unwrap().d_model,
-        "ff" => t.unwrap().ff,
+        "d" => t.unwrap().size.d_model,
+        "ff" => t.unwrap().size.ff,
         "n" => t.unwrap().dim,
-        "M" => t.unwrap().memory_tokens * t.unwrap().d_model,
-        "dl" => l.unwrap().d_model,
-        "ffl" => l.unwrap().ff,
-        "Ml" => l.unwrap().memory_tokens * l.unwrap().d_model,
+        "M" => t.unwrap().size.memory_tokens * t.unwrap().size.d_model,
+        "dl" => l.unwrap().size.d_model,
+        "ffl" => l.unwrap().size.ff,
+        "Ml" => l.unwrap().size.memory_tokens * l.unwrap().size.d_model,
         "V" => l.unwrap().vocab.len(),
         other => panic!("unknown symbol {other} in docs/model-format.md"),
     }
@@ -110,10 +110,10 @@ fn layer_count(cfg: &ModelConfig, name: &str) -> usize {
         "img_enc.convs" => img.unwrap().enc_convs.len(),
         "img_dec.fcs" => img.unwrap().dec_hidden.len(),
         "img_dec.deconvs" => img.unwrap().dec_convs.len(),
-        "traj_enc.layers" => t.unwrap().enc_layers,
-        "traj_dec.layers" => t.unwrap().dec_layers,
-        "lang_enc.layers" => l.unwrap().enc_layers,
-        "lang_dec.layers" => l.unwrap().dec_layers,
+        "traj_enc.layers" => t.unwrap().size.enc_layers,
+        "traj_dec.layers" => t.unwrap().size.dec_layers,
+        "lang_enc.layers" => l.unwrap().size.enc_layers,
+        "lang_dec.layers" => l.unwrap().size.dec_layers,
         other => panic!("unknown layer group {other}"),
     }
 }
@@ -176,8 +176,8 @@ fn model_format_doc_matches_tensor_specs() {
     let mut cfg = common::small_config();
     assert_doc_matches(&cfg);
     // Decoder memories of several tokens (another width of `latent_proj`).
-    cfg.trajectory.as_mut().unwrap().memory_tokens = 3;
-    cfg.language.as_mut().unwrap().memory_tokens = 2;
+    cfg.trajectory.as_mut().unwrap().size.memory_tokens = 3;
+    cfg.language.as_mut().unwrap().size.memory_tokens = 2;
     cfg.validate().unwrap();
     assert_doc_matches(&cfg);
     // The other head, no coordinate channels, and no language modality.

@@ -3,7 +3,6 @@
 //! Writing is atomic per file, so an interrupted generation leaves only whole shards, and
 //! `dataset.json` lists only shards that are complete.
 
-use std::collections::HashMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -156,8 +155,50 @@ impl DatasetMeta {
     }
 }
 
-/// The tensors of one shard, in owned little-endian bytes, ready for safetensors.
-struct ShardTensors(Vec<(&'static str, Dtype, Vec<usize>, Vec<u8>)>);
+/// A dimension of a shard tensor: the shard's sample count, the dataset's image side, step
+/// and word caps, or a constant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Dim {
+    N,
+    S,
+    T,
+    L,
+    K(usize),
+}
+
+/// The tensors of a shard, in file order (docs/dataset-format.md, "Shards"; a test holds the
+/// page to this list). The writer and the reader both go through it.
+const SCHEMA: [(&str, Dtype, &[Dim]); 14] = {
+    use Dim::*;
+    [
+        ("images", Dtype::U8, &[N, S, S, K(3)]),
+        ("trajectories", Dtype::F32, &[N, T, K(STEP_DIM)]),
+        ("trajectory_lengths", Dtype::U32, &[N]),
+        ("tokens", Dtype::U32, &[N, L]),
+        ("token_lengths", Dtype::U32, &[N]),
+        ("scene.seed", Dtype::U64, &[N]),
+        ("scene.task", Dtype::U32, &[N]),
+        ("scene.object_count", Dtype::U32, &[N]),
+        ("scene.object_kinds", Dtype::U32, &[N, K(MAX_OBJECTS)]),
+        ("scene.object_poses", Dtype::F32, &[N, K(MAX_OBJECTS), K(7)]),
+        ("scene.target", Dtype::U32, &[N]),
+        ("scene.has_drawer", Dtype::U8, &[N]),
+        ("scene.drawer", Dtype::F32, &[N, K(4)]),
+        ("scene.robot_base", Dtype::F32, &[N, K(3)]),
+    ]
+};
+
+fn shape(dims: &[Dim], n: usize, meta: &DatasetMeta) -> Vec<usize> {
+    dims.iter()
+        .map(|d| match *d {
+            Dim::N => n,
+            Dim::S => meta.image_size,
+            Dim::T => meta.max_traj_len,
+            Dim::L => meta.max_sentence_len,
+            Dim::K(k) => k,
+        })
+        .collect()
+}
 
 fn le_bytes<T: Copy, const N: usize>(
     values: impl Iterator<Item = T>,
@@ -165,6 +206,9 @@ fn le_bytes<T: Copy, const N: usize>(
 ) -> Vec<u8> {
     values.flat_map(to).collect()
 }
+
+/// The tensors of one shard in SCHEMA order, as owned little-endian bytes.
+struct ShardTensors([Vec<u8>; SCHEMA.len()]);
 
 impl ShardTensors {
     fn build(samples: &[Sample], meta: &DatasetMeta) -> Result<Self, String> {
@@ -233,82 +277,27 @@ impl ShardTensors {
             .iter()
             .flat_map(|x| x.scene.drawer.unwrap_or([0.0; 4]))
             .collect();
-        Ok(Self(vec![
-            (
-                "images",
-                Dtype::U8,
-                vec![n, s, s, 3],
-                samples
-                    .iter()
-                    .flat_map(|x| x.image.iter().copied())
-                    .collect(),
-            ),
-            ("trajectories", Dtype::F32, vec![n, t, STEP_DIM], f32s(traj)),
-            (
-                "trajectory_lengths",
-                Dtype::U32,
-                vec![n],
-                per(&|x| x.trajectory.len() as u32),
-            ),
-            ("tokens", Dtype::U32, vec![n, l], u32s(tokens)),
-            (
-                "token_lengths",
-                Dtype::U32,
-                vec![n],
-                per(&|x| x.tokens.len() as u32),
-            ),
-            (
-                "scene.seed",
-                Dtype::U64,
-                vec![n],
-                le_bytes(samples.iter().map(|x| x.scene.seed), u64::to_le_bytes),
-            ),
-            (
-                "scene.task",
-                Dtype::U32,
-                vec![n],
-                per(&|x| x.scene.task as u32),
-            ),
-            (
-                "scene.object_count",
-                Dtype::U32,
-                vec![n],
-                per(&|x| x.scene.objects.len() as u32),
-            ),
-            (
-                "scene.object_kinds",
-                Dtype::U32,
-                vec![n, MAX_OBJECTS],
-                u32s(kinds),
-            ),
-            (
-                "scene.object_poses",
-                Dtype::F32,
-                vec![n, MAX_OBJECTS, 7],
-                f32s(poses),
-            ),
-            (
-                "scene.target",
-                Dtype::U32,
-                vec![n],
-                per(&|x| x.scene.target as u32),
-            ),
-            (
-                "scene.has_drawer",
-                Dtype::U8,
-                vec![n],
-                samples
-                    .iter()
-                    .map(|x| x.scene.drawer.is_some() as u8)
-                    .collect(),
-            ),
-            ("scene.drawer", Dtype::F32, vec![n, 4], f32s(drawer)),
-            (
-                "scene.robot_base",
-                Dtype::F32,
-                vec![n, 3],
-                f32s(samples.iter().flat_map(|x| x.scene.robot_base).collect()),
-            ),
+        Ok(Self([
+            samples
+                .iter()
+                .flat_map(|x| x.image.iter().copied())
+                .collect(),
+            f32s(traj),
+            per(&|x| x.trajectory.len() as u32),
+            u32s(tokens),
+            per(&|x| x.tokens.len() as u32),
+            le_bytes(samples.iter().map(|x| x.scene.seed), u64::to_le_bytes),
+            per(&|x| x.scene.task as u32),
+            per(&|x| x.scene.objects.len() as u32),
+            u32s(kinds),
+            f32s(poses),
+            per(&|x| x.scene.target as u32),
+            samples
+                .iter()
+                .map(|x| x.scene.drawer.is_some() as u8)
+                .collect(),
+            f32s(drawer),
+            f32s(samples.iter().flat_map(|x| x.scene.robot_base).collect()),
         ]))
     }
 }
@@ -324,11 +313,12 @@ pub fn write_shard(
         detail,
     };
     let tensors = ShardTensors::build(samples, meta).map_err(shard_err)?;
-    let views = tensors
-        .0
+    let views = SCHEMA
         .iter()
-        .map(|(name, dtype, shape, bytes)| {
-            Ok((*name, TensorView::new(*dtype, shape.clone(), bytes)?))
+        .zip(&tensors.0)
+        .map(|((name, dtype, dims), bytes)| {
+            let view = TensorView::new(*dtype, shape(dims, samples.len(), meta), bytes)?;
+            Ok((*name, view))
         })
         .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()
         .map_err(|e| shard_err(e.to_string()))?;
@@ -336,24 +326,28 @@ pub fn write_shard(
     write_atomic(path, &bytes).map_err(io_err(path))
 }
 
-/// A shard's tensor, checked for dtype and shape.
-fn tensor<'a>(
+/// A shard's tensors in SCHEMA order, each checked for dtype and shape.
+fn columns<'a>(
     st: &SafeTensors<'a>,
-    name: &str,
-    dtype: Dtype,
-    shape: &[usize],
-) -> Result<&'a [u8], String> {
-    let v = st
-        .tensor(name)
-        .map_err(|e| format!("tensor `{name}`: {e}"))?;
-    if v.dtype() != dtype || v.shape() != shape {
-        return Err(format!(
-            "tensor `{name}` is {:?} {:?}, expected {dtype:?} {shape:?}",
-            v.dtype(),
-            v.shape()
-        ));
+    n: usize,
+    meta: &DatasetMeta,
+) -> Result<[&'a [u8]; SCHEMA.len()], String> {
+    let mut out = [&[][..]; SCHEMA.len()];
+    for (slot, (name, dtype, dims)) in out.iter_mut().zip(SCHEMA) {
+        let want = shape(dims, n, meta);
+        let v = st
+            .tensor(name)
+            .map_err(|e| format!("tensor `{name}`: {e}"))?;
+        if v.dtype() != dtype || v.shape() != want {
+            return Err(format!(
+                "tensor `{name}` is {:?} {:?}, expected {dtype:?} {want:?}",
+                v.dtype(),
+                v.shape()
+            ));
+        }
+        *slot = v.data();
     }
-    Ok(v.data())
+    Ok(out)
 }
 
 fn u32s(b: &[u8]) -> Vec<u32> {
@@ -369,30 +363,12 @@ fn f32s(b: &[u8]) -> Vec<f32> {
 fn decode_shard(bytes: &[u8], n: usize, meta: &DatasetMeta) -> Result<Vec<Sample>, String> {
     let st = SafeTensors::deserialize(bytes).map_err(|e| e.to_string())?;
     let (t, l, s) = (meta.max_traj_len, meta.max_sentence_len, meta.image_size);
-    let images = tensor(&st, "images", Dtype::U8, &[n, s, s, 3])?;
-    let traj = f32s(tensor(&st, "trajectories", Dtype::F32, &[n, t, STEP_DIM])?);
-    let traj_len = u32s(tensor(&st, "trajectory_lengths", Dtype::U32, &[n])?);
-    let tokens = u32s(tensor(&st, "tokens", Dtype::U32, &[n, l])?);
-    let tok_len = u32s(tensor(&st, "token_lengths", Dtype::U32, &[n])?);
-    let seeds = tensor(&st, "scene.seed", Dtype::U64, &[n])?;
-    let task = u32s(tensor(&st, "scene.task", Dtype::U32, &[n])?);
-    let count = u32s(tensor(&st, "scene.object_count", Dtype::U32, &[n])?);
-    let kinds = u32s(tensor(
-        &st,
-        "scene.object_kinds",
-        Dtype::U32,
-        &[n, MAX_OBJECTS],
-    )?);
-    let poses = f32s(tensor(
-        &st,
-        "scene.object_poses",
-        Dtype::F32,
-        &[n, MAX_OBJECTS, 7],
-    )?);
-    let target = u32s(tensor(&st, "scene.target", Dtype::U32, &[n])?);
-    let has_drawer = tensor(&st, "scene.has_drawer", Dtype::U8, &[n])?;
-    let drawer = f32s(tensor(&st, "scene.drawer", Dtype::F32, &[n, 4])?);
-    let base = f32s(tensor(&st, "scene.robot_base", Dtype::F32, &[n, 3])?);
+    let [images, traj, traj_len, tokens, tok_len, seeds, task, count, kinds, poses, target, has_drawer, drawer, base] =
+        columns(&st, n, meta)?;
+    let (traj, traj_len, tokens, tok_len) =
+        (f32s(traj), u32s(traj_len), u32s(tokens), u32s(tok_len));
+    let (task, count, kinds, poses) = (u32s(task), u32s(count), u32s(kinds), f32s(poses));
+    let (target, drawer, base) = (u32s(target), f32s(drawer), f32s(base));
     (0..n)
         .map(|i| {
             let (tl, kl, oc) = (traj_len[i] as usize, tok_len[i] as usize, count[i] as usize);
@@ -473,19 +449,49 @@ impl Dataset {
         }
         Ok(all)
     }
-
-    /// The vocabulary as a word -> id map.
-    pub fn vocab_ids(&self) -> HashMap<&str, u32> {
-        self.meta
-            .vocab
-            .iter()
-            .enumerate()
-            .map(|(i, w)| (w.as_str(), i as u32))
-            .collect()
-    }
 }
 
 /// File name of shard `index`.
 pub fn shard_file_name(index: usize) -> String {
     format!("shard-{index:05}.safetensors")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// docs/dataset-format.md's shard table lists exactly SCHEMA: names, dtypes and shapes in
+    /// file order.
+    #[test]
+    fn the_format_page_lists_the_shard_schema() {
+        let page = include_str!("../../docs/dataset-format.md");
+        let section = &page[page.find("## Shards").unwrap()..page.find("## Splits").unwrap()];
+        let documented: Vec<(String, String, String)> = section
+            .lines()
+            .filter(|l| l.starts_with("| `"))
+            .map(|l| {
+                let cells: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
+                let unquote = |c: &str| c.trim_matches('`').to_string();
+                (unquote(cells[0]), cells[1].to_string(), unquote(cells[2]))
+            })
+            .collect();
+        let code: Vec<(String, String, String)> = SCHEMA
+            .iter()
+            .map(|(name, dtype, dims)| {
+                let dims: Vec<String> = dims
+                    .iter()
+                    .map(|d| match d {
+                        Dim::K(k) => k.to_string(),
+                        other => format!("{other:?}"),
+                    })
+                    .collect();
+                (
+                    name.to_string(),
+                    format!("{dtype:?}"),
+                    format!("[{}]", dims.join(", ")),
+                )
+            })
+            .collect();
+        assert_eq!(documented, code);
+    }
 }

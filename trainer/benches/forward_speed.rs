@@ -1,10 +1,10 @@
 //! Generate latency on one thread: the runtime's `Session::generate` beside the candle trainer's
 //! `MultimodalVae::generate` (batch 1), on the same model file and the same inputs, for the
-//! `cpu-small` config (the shipped models/reach-fixed.safetensors) and the `paper` config
+//! `reach-fixed` model (the shipped models/reach-fixed.safetensors) and the `paper` config
 //! (trainer/configs/paper.toml with random weights from `synth::random_model_bytes`).
 //!
 //! `RAYON_NUM_THREADS=1 taskset -c 1 cargo bench -p mmvae-trainer --bench forward_speed --
-//! [runtime calls, default 10000] [candle calls, default 2000] [presets, default cpu-small,paper]`
+//! [runtime calls, default 10000] [candle calls, default 2000] [models, default reach-fixed,paper]`
 //!
 //! Prints per side p50 / p99 / p99.9 / max latency, the mean on-CPU time per call (all threads),
 //! heap allocations and minor page faults during the timed calls, an output checksum, FLOP per call
@@ -12,9 +12,7 @@
 //! from /proc/cpuinfo, formula printed), the session's workspace and the load average.
 //! Figures and how to read them: docs/performance.md, "Runtime vs candle".
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{bail, Context};
@@ -25,21 +23,9 @@ use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::model::MultimodalVae;
 use mmvae_trainer::synthetic;
 
-struct Counting;
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: mmvae_testkit::Counting<std::alloc::System> =
+    mmvae_testkit::Counting(std::alloc::System);
 
 const INSTRUCTION: &str = "move left the soap";
 
@@ -51,13 +37,13 @@ fn time_calls(calls: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow
     let mut secs = vec![0.0; calls];
     let cpu_start = process_cpu_ns();
     let faults_start = minor_faults();
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = mmvae_testkit::totals().0;
     for sec in secs.iter_mut() {
         let start = Instant::now();
         f()?;
         *sec = start.elapsed().as_secs_f64();
     }
-    let allocations = ALLOCATIONS.load(Ordering::Relaxed) - before;
+    let allocations = mmvae_testkit::totals().0 - before;
     let faults = minor_faults()
         .zip(faults_start)
         .map(|(end, start)| end - start);
@@ -96,7 +82,7 @@ fn process_cpu_ns() -> Option<u64> {
 
 struct Timing {
     secs: Vec<f64>, // sorted
-    allocations: usize,
+    allocations: u64,
     faults: Option<u64>, // minor page faults during the timed calls
     cpu: Option<f64>,    // mean seconds on the CPU per call
 }
@@ -172,12 +158,12 @@ fn peak_flops() -> anyhow::Result<(f64, String)> {
     Ok((peak / 1e9, how))
 }
 
-/// The model file of a preset: the shipped trained model, or paper.toml with random weights.
-fn model_file(preset: &str, dir: &Path) -> anyhow::Result<PathBuf> {
+/// The model file of a name: the shipped trained model, or paper.toml with random weights.
+fn model_file(name: &str, dir: &Path) -> anyhow::Result<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let shipped = root.join("../models/reach-fixed.safetensors");
-    match preset {
-        "cpu-small" => Ok(shipped),
+    match name {
+        "reach-fixed" => Ok(shipped),
         "paper" => {
             // the shipped model's dataset sizes: 64 px images, 100 steps, 4 words
             let shipped = Model::from_path(shipped)?;
@@ -189,12 +175,12 @@ fn model_file(preset: &str, dir: &Path) -> anyhow::Result<PathBuf> {
             std::fs::write(&path, synth::random_model_bytes(&cfg, 1))?;
             Ok(path)
         }
-        other => bail!("unknown preset {other}: use cpu-small or paper"),
+        other => bail!("unknown model {other}: use reach-fixed or paper"),
     }
 }
 
-fn bench(preset: &str, dir: &Path, calls: (usize, usize), peak: f64) -> anyhow::Result<()> {
-    let path = model_file(preset, dir)?;
+fn bench(name: &str, dir: &Path, calls: (usize, usize), peak: f64) -> anyhow::Result<()> {
+    let path = model_file(name, dir)?;
     let model = Model::from_path(&path)?;
     let candle = MultimodalVae::load(&path)?;
     let cfg = model.config();
@@ -235,7 +221,7 @@ fn bench(preset: &str, dir: &Path, calls: (usize, usize), peak: f64) -> anyhow::
         .map(|(a, b)| (a - b).abs())
         .fold(0f32, f32::max);
     println!(
-        "{preset}: {}, {flops} FLOP per call, workspace {} bytes",
+        "{name}: {}, {flops} FLOP per call, workspace {} bytes",
         path.display(),
         session.workspace_bytes()
     );
@@ -267,7 +253,7 @@ fn main() -> anyhow::Result<()> {
         })
     };
     let calls = (arg(0, 10_000)?, arg(1, 2_000)?);
-    let presets = args.get(2).map_or("cpu-small,paper", String::as_str);
+    let models = args.get(2).map_or("reach-fixed,paper", String::as_str);
     let (peak, how) = peak_flops()?;
     println!("peak FP32: {how}");
     // the machine may be shared: its load beside every figure
@@ -281,8 +267,8 @@ fn main() -> anyhow::Result<()> {
         std::env::var("RAYON_NUM_THREADS").unwrap_or_default()
     );
     let dir = tempfile::tempdir()?;
-    for preset in presets.split(',') {
-        bench(preset, dir.path(), calls, peak)?;
+    for model in models.split(',') {
+        bench(model, dir.path(), calls, peak)?;
     }
     Ok(())
 }

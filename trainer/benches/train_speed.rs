@@ -1,15 +1,13 @@
 //! Training throughput (samples/s) of each mixing method at the `cpu-small` and `paper` sizes,
 //! on synthetic 64x64 images (trajectories stored with a 100-step cap; the model trains at its
 //! `max_len`, the longest synthetic demonstration: 8 steps). Timed over BENCH_STEPS optimiser steps
-//! (default 3) of BENCH_BATCH samples (default 32) after one warm-up step; BENCH_PRESETS picks
-//! presets (default "cpu-small,paper"), BENCH_MIXINGS the mixings (default "mvae,mmvae,mopoe"),
+//! (default 3) of BENCH_BATCH samples (default 32) after one warm-up step; BENCH_RECIPES picks
+//! recipes (default "cpu-small,paper"), BENCH_MIXINGS the mixings (default "mvae,mmvae,mopoe"),
 //! BENCH_WORKERS the data-parallel workers of a step (default 1; with more, run it with
 //! RAYON_NUM_THREADS=1 so that each worker's kernels stay on its own core). Each line also gives
 //! the bytes allocated and the page faults per timed step.
 
-use std::alloc::{GlobalAlloc, Layout};
 use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use candle_core::Device;
@@ -19,33 +17,10 @@ use mmvae_trainer::noise::Noise;
 use mmvae_trainer::parallel::{self, worker_stream};
 use mmvae_trainer::synthetic;
 
-/// The allocator of the `mmvae` binary (so the figures are those of `mmvae train`), counting
-/// the bytes it hands out.
-struct Counting;
-
-static ALLOCATED: AtomicU64 = AtomicU64::new(0);
-
-// SAFETY: every call is forwarded to mimalloc unchanged; the counter only observes sizes.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCATED.fetch_add(l.size() as u64, Ordering::Relaxed);
-        unsafe { mimalloc::MiMalloc.alloc(l) }
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        ALLOCATED.fetch_add(l.size() as u64, Ordering::Relaxed);
-        unsafe { mimalloc::MiMalloc.alloc_zeroed(l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, new: usize) -> *mut u8 {
-        ALLOCATED.fetch_add(new as u64, Ordering::Relaxed);
-        unsafe { mimalloc::MiMalloc.realloc(p, l, new) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { mimalloc::MiMalloc.dealloc(p, l) }
-    }
-}
-
+/// The allocator of the `mmvae` binary (so the figures are those of `mmvae train`), counted.
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: mmvae_testkit::Counting<mimalloc::MiMalloc> =
+    mmvae_testkit::Counting(mimalloc::MiMalloc);
 
 /// Minor page faults of this process so far (field 10 of /proc/self/stat; 0 where absent).
 fn page_faults() -> u64 {
@@ -70,7 +45,7 @@ fn main() -> anyhow::Result<()> {
     let (steps, batch) = (env_or("BENCH_STEPS", 3), env_or("BENCH_BATCH", 32));
     let workers = env_or("BENCH_WORKERS", 1);
     let mixings = std::env::var("BENCH_MIXINGS").unwrap_or("mvae,mmvae,mopoe".into());
-    let presets = std::env::var("BENCH_PRESETS").unwrap_or("cpu-small,paper".into());
+    let recipes = std::env::var("BENCH_RECIPES").unwrap_or("cpu-small,paper".into());
     let device = if cfg!(feature = "cuda") {
         Device::cuda_if_available(0)?
     } else {
@@ -80,10 +55,10 @@ fn main() -> anyhow::Result<()> {
     let meta = synthetic::meta(batch, 64, 100);
     let idx: Vec<usize> = (0..batch).collect();
     println!("device {device:?}, batch {batch}, {steps} timed steps, {workers} workers");
-    for preset in presets.split(',') {
+    for recipe in recipes.split(',') {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("configs")
-            .join(format!("{preset}.toml"));
+            .join(format!("{recipe}.toml"));
         let mut run = RunConfig::from_file(&path)?;
         run.train.val_fraction = 0.0;
         for name in mixings.split(',') {
@@ -101,7 +76,7 @@ fn main() -> anyhow::Result<()> {
                 Ok(())
             };
             step(&mut t)?;
-            let (bytes, faults) = (ALLOCATED.load(Ordering::Relaxed), page_faults());
+            let (bytes, faults) = (mmvae_testkit::totals().1, page_faults());
             let start = Instant::now();
             for _ in 0..steps {
                 step(&mut t)?;
@@ -109,11 +84,11 @@ fn main() -> anyhow::Result<()> {
             let secs = start.elapsed().as_secs_f64();
             let per_step = |v: u64| v as f64 / steps as f64;
             println!(
-                "{preset:>9} {name:>8}: {:8.1} samples/s ({:.0} ms/step, {:.0} MB allocated and \
+                "{recipe:>9} {name:>8}: {:8.1} samples/s ({:.0} ms/step, {:.0} MB allocated and \
                  {:.0} page faults a step{})",
                 (steps * batch) as f64 / secs,
                 secs * 1000.0 / steps as f64,
-                per_step(ALLOCATED.load(Ordering::Relaxed) - bytes) / 1e6,
+                per_step(mmvae_testkit::totals().1 - bytes) / 1e6,
                 per_step(page_faults() - faults),
                 if mixing == Mixing::Mmvae {
                     format!(", K = {}", obj.k)

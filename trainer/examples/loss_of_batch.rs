@@ -1,10 +1,10 @@
 //! Candle's training objective on one fixed batch, written out for a peer to recompute
-//! (bench/peers/torch_train.py): per preset and mixing, the initial model file, the batch, the
+//! (bench/peers/torch_train.py): per recipe and mixing, the initial model file, the batch, the
 //! latent noise `evaluate` draws (in its order), and candle's loss, named parts and gradients.
 //!
-//! `cargo run -p mmvae-trainer --example loss_of_batch -- OUT_DIR [PRESET,..] [BATCH]`
-//! (presets default "cpu-small,paper", batch 32: the synthetic batch of `train_speed`) writes
-//! `OUT_DIR/PRESET-MIXING.model.safetensors` and `OUT_DIR/PRESET-MIXING.batch.safetensors`.
+//! `cargo run -p mmvae-trainer --example loss_of_batch -- OUT_DIR [RECIPE,..] [BATCH]`
+//! (recipes default "cpu-small,paper", batch 32: the synthetic batch of `train_speed`) writes
+//! `OUT_DIR/RECIPE-MIXING.model.safetensors` and `OUT_DIR/RECIPE-MIXING.batch.safetensors`.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -26,9 +26,9 @@ const NOISE: (u64, u64) = (0, 0);
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(out) = args.first().map(PathBuf::from) else {
-        bail!("usage: loss_of_batch OUT_DIR [PRESET,..] [BATCH]");
+        bail!("usage: loss_of_batch OUT_DIR [RECIPE,..] [BATCH]");
     };
-    let presets = args.get(1).map_or("cpu-small,paper", String::as_str);
+    let recipes = args.get(1).map_or("cpu-small,paper", String::as_str);
     let batch: usize = match args.get(2) {
         Some(b) => b
             .parse()
@@ -36,19 +36,19 @@ fn main() -> anyhow::Result<()> {
         None => 32,
     };
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    for preset in presets.split(',') {
+    for recipe in recipes.split(',') {
         for mixing in [Mixing::Mvae, Mixing::Mmvae] {
-            write_case(&out, preset, mixing, batch)?;
+            write_case(&out, recipe, mixing, batch)?;
         }
     }
     Ok(())
 }
 
-/// Build the preset's model on the synthetic batch, evaluate once and write both files.
-fn write_case(out: &Path, preset: &str, mixing: Mixing, n: usize) -> anyhow::Result<()> {
+/// Build the recipe's model on the synthetic batch, evaluate once and write both files.
+fn write_case(out: &Path, recipe: &str, mixing: Mixing, n: usize) -> anyhow::Result<()> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("configs")
-        .join(format!("{preset}.toml"));
+        .join(format!("{recipe}.toml"));
     let mut run = RunConfig::from_file(&path)?;
     run.train.val_fraction = 0.0;
     let name = serde_json::to_string(&mixing)?
@@ -61,7 +61,7 @@ fn write_case(out: &Path, preset: &str, mixing: Mixing, n: usize) -> anyhow::Res
     let obj = t.train.objective();
     let e = evaluate(&t.model, &batch, &obj, &mut Noise::new(NOISE.0, NOISE.1))?;
     let grads = e.gradients()?;
-    let stem = out.join(format!("{preset}-{name}"));
+    let stem = out.join(format!("{recipe}-{name}"));
     export(
         &t.varmap,
         &t.model.cfg,
@@ -86,7 +86,7 @@ fn write_case(out: &Path, preset: &str, mixing: Mixing, n: usize) -> anyhow::Res
     }
     let meta = HashMap::from([(CONFIG_KEY.to_string(), t.model.cfg.to_json())]);
     write_tensors(&stem.with_extension("batch.safetensors"), &tensors, meta)?;
-    println!("{preset:>9} {name:>6}: loss {loss:.6} {parts:?}");
+    println!("{recipe:>9} {name:>6}: loss {loss:.6} {parts:?}");
     Ok(())
 }
 

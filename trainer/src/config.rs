@@ -270,18 +270,53 @@ impl RunConfig {
             t.insert("size".into(), (facts.image_size as i64).into());
         }
         let json = serde_json::to_string(&m)?;
+        let parsed: ModelConfig =
+            serde_json::from_str(&json).map_err(|e| anyhow::anyhow!("[model]: {e}"))?;
         let mut unknown = Vec::new();
-        let parsed: Result<ModelConfig, _> =
-            serde_ignored::deserialize(&mut serde_json::Deserializer::from_str(&json), |path| {
-                // serde_ignored writes an Option's inside as `?`: `trajectory.?.memory_token`.
-                let path = path.to_string();
-                let keys: Vec<&str> = path.split('.').filter(|k| *k != "?").collect();
-                unknown.push(format!("`{}`", keys.join(".")));
-            });
+        unknown_keys(
+            &serde_json::from_str(&json)?,
+            &serde_json::to_value(&parsed)?,
+            "",
+            &mut unknown,
+        );
         if !unknown.is_empty() {
             bail!("[model]: unknown key {}", unknown.join(", "));
         }
-        parsed.map_err(|e| anyhow::anyhow!("[model]: {e}"))?;
         Ok(json)
+    }
+}
+
+/// The keys of `input` that `output`, the parsed config written back, does not have: the keys
+/// no field took, as `` `a.b` `` paths. (The sequence modalities' transformer sizes are
+/// flattened into their objects, which hides leftover keys from serde itself.)
+fn unknown_keys(
+    input: &serde_json::Value,
+    output: &serde_json::Value,
+    path: &str,
+    out: &mut Vec<String>,
+) {
+    use serde_json::Value;
+    let at = |key: &str| {
+        if path.is_empty() {
+            key.to_string()
+        } else {
+            format!("{path}.{key}")
+        }
+    };
+    match (input, output) {
+        (Value::Object(i), Value::Object(o)) => {
+            for (key, value) in i {
+                match o.get(key) {
+                    Some(written) => unknown_keys(value, written, &at(key), out),
+                    None => out.push(format!("`{}`", at(key))),
+                }
+            }
+        }
+        (Value::Array(i), Value::Array(o)) => {
+            for (k, (value, written)) in i.iter().zip(o).enumerate() {
+                unknown_keys(value, written, &at(&k.to_string()), out);
+            }
+        }
+        _ => {}
     }
 }

@@ -69,15 +69,24 @@ impl Tensors {
             .image
             .as_ref()
             .map(|c| {
-                let bytes = c.size * c.size * 3;
+                let bytes = c.size * c.size * c.channels;
                 if let Some(i) = samples.iter().position(|s| s.image.len() != bytes) {
-                    bail!("sample {i}: image is not {}x{}x3", c.size, c.size);
+                    bail!(
+                        "sample {i}: image is not {0}x{0}x{1} (image.size x image.size x \
+                         image.channels)",
+                        c.size,
+                        c.channels
+                    );
                 }
                 let flat: Vec<u8> = samples
                     .iter()
                     .flat_map(|s| s.image.iter().copied())
                     .collect();
-                Ok(Tensor::from_vec(flat, (n, c.size, c.size, 3), device)?)
+                Ok(Tensor::from_vec(
+                    flat,
+                    (n, c.size, c.size, c.channels),
+                    device,
+                )?)
             })
             .transpose()?;
         let mut traj_len = Vec::new();

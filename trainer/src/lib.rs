@@ -1,4 +1,6 @@
-//! mmvae-trainer: candle models, losses and the training loop that export mmvae model files.
+//! mmvae-trainer: the learning library. candle models, losses, the training loop, and the export
+//! to mmvae model files. The command line and the experiment pipeline that drive it are in
+//! `mmvae-lab`.
 //! `spec §N` in comments is section N of docs/spec.md (the paper's facts).
 //!
 //! - [`nn`]: linear layers and transformer blocks; [`conv`]: convolution layers; [`image`],
@@ -7,22 +9,17 @@
 //! - [`model`]: the multimodal VAE and its inference API; [`mixing`]: PoE, mixtures, KL.
 //! - [`loss`]: MSE, sigma-VAE and masked cross-entropy; [`objective`]: the three methods'
 //!   training objectives (MVAE subsets, MMVAE IWAE / DReG, MoPoE).
-//! - [`data`], [`noise`], [`init`], [`optim`], [`train`], [`plot`]: the training pipeline;
+//! - [`data`], [`noise`], [`init`], [`optim`], [`train`]: the training loop;
 //!   [`progress`]: progress bars on a terminal, lines in logs;
-//!   [`parallel`]: data-parallel steps; [`alloc`]: the binaries' allocator settings.
+//!   [`parallel`]: data-parallel steps; [`alloc`]: the binaries' allocator settings;
+//!   [`plot`]: the charts (loss curves here, the lab's reach curves and bars).
 //! - [`config`]: TOML run configs; [`export`]: model files of docs/model-format.md.
-//! - [`eval`]: closed-loop evaluation of a model file in the simulator; [`pictures`]: what
-//!   the robot did in a scene (PNG and GIF); [`experiment`]: the
-//!   grid of runs and the paper-layout tables; [`summary`]: a finished cell's summary file;
-//!   [`report`]: docs/results.md from the committed summaries.
-//! - [`synthetic`]: a small synthetic dataset for tests and benches.
+//! - [`synthetic`]: a small synthetic dataset and a tiny model config for tests and benches.
 
 pub mod alloc;
 pub mod config;
 pub mod conv;
 pub mod data;
-pub mod eval;
-pub mod experiment;
 pub mod export;
 pub mod fused;
 pub mod image;
@@ -35,12 +32,8 @@ pub mod noise;
 pub mod objective;
 pub mod optim;
 pub mod parallel;
-pub mod pictures;
-pub mod pipeline;
 pub mod plot;
 pub mod progress;
-pub mod report;
 pub mod sequence;
-pub mod summary;
 pub mod synthetic;
 pub mod train;

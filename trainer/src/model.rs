@@ -55,8 +55,8 @@ impl MultimodalVae {
             .as_ref()
             .map(|c| {
                 Ok::<_, candle_core::Error>((
-                    SeqEncoder::load(c.into(), c.dim, None, z, vb.pp("traj_enc"))?,
-                    SeqDecoder::load(c.into(), c.dim, z, vb.pp("traj_dec"))?,
+                    SeqEncoder::load((c.max_len, c.size), c.dim, None, z, vb.pp("traj_enc"))?,
+                    SeqDecoder::load((c.max_len, c.size), c.dim, z, vb.pp("traj_dec"))?,
                 ))
             })
             .transpose()?;
@@ -66,8 +66,8 @@ impl MultimodalVae {
             .map(|c| {
                 let v = c.vocab.len();
                 Ok::<_, candle_core::Error>((
-                    SeqEncoder::load(c.into(), 0, Some(v), z, vb.pp("lang_enc"))?,
-                    SeqDecoder::load(c.into(), v, z, vb.pp("lang_dec"))?,
+                    SeqEncoder::load((c.max_len, c.size), 0, Some(v), z, vb.pp("lang_enc"))?,
+                    SeqDecoder::load((c.max_len, c.size), v, z, vb.pp("lang_dec"))?,
                 ))
             })
             .transpose()?;

@@ -5,49 +5,10 @@
 
 use candle_core::{Result, Tensor};
 use candle_nn::{embedding, Embedding, Module, VarBuilder};
+use mmvae_runtime::TransformerSize;
 
 use crate::mixing::Gaussian;
 use crate::nn::{linear, masked_mean, positional_encoding, DecoderLayer, EncoderLayer, Linear};
-
-/// Sizes shared by both sequence modalities.
-#[derive(Debug, Clone, Copy)]
-pub struct SeqDims {
-    pub max_len: usize,
-    pub d_model: usize,
-    pub heads: usize,
-    pub ff: usize,
-    pub enc_layers: usize,
-    pub dec_layers: usize,
-    pub memory_tokens: usize,
-}
-
-impl From<&mmvae_runtime::TrajectoryConfig> for SeqDims {
-    fn from(c: &mmvae_runtime::TrajectoryConfig) -> Self {
-        Self {
-            max_len: c.max_len,
-            d_model: c.d_model,
-            heads: c.heads,
-            ff: c.ff,
-            enc_layers: c.enc_layers,
-            dec_layers: c.dec_layers,
-            memory_tokens: c.memory_tokens,
-        }
-    }
-}
-
-impl From<&mmvae_runtime::LanguageConfig> for SeqDims {
-    fn from(c: &mmvae_runtime::LanguageConfig) -> Self {
-        Self {
-            max_len: c.max_len,
-            d_model: c.d_model,
-            heads: c.heads,
-            ff: c.ff,
-            enc_layers: c.enc_layers,
-            dec_layers: c.dec_layers,
-            memory_tokens: c.memory_tokens,
-        }
-    }
-}
 
 /// How a sequence encoder turns its input into (b, t, d) vectors.
 pub enum SeqInput {
@@ -67,8 +28,9 @@ pub struct SeqEncoder {
 
 impl SeqEncoder {
     /// `vocab = None` for a trajectory of `dim` values per step, `Some(v)` for tokens.
+    /// `max_len`: the most steps or words the encoder takes.
     pub fn load(
-        dims: SeqDims,
+        (max_len, dims): (usize, TransformerSize),
         step_dim: usize,
         vocab: Option<usize>,
         latent: usize,
@@ -87,7 +49,7 @@ impl SeqEncoder {
             layers,
             mu: linear(d, latent, vb.pp("mu"))?,
             logvar: linear(d, latent, vb.pp("logvar"))?,
-            pe: positional_encoding(dims.max_len, d, vb.device())?,
+            pe: positional_encoding(max_len, d, vb.device())?,
         })
     }
 
@@ -119,7 +81,12 @@ pub struct SeqDecoder {
 }
 
 impl SeqDecoder {
-    pub fn load(dims: SeqDims, out_dim: usize, latent: usize, vb: VarBuilder) -> Result<Self> {
+    pub fn load(
+        (max_len, dims): (usize, TransformerSize),
+        out_dim: usize,
+        latent: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         let d = dims.d_model;
         let layers = (0..dims.dec_layers)
             .map(|i| DecoderLayer::load(d, dims.heads, dims.ff, vb.pp(format!("layers.{i}"))))
@@ -129,7 +96,7 @@ impl SeqDecoder {
             memory_tokens: dims.memory_tokens,
             layers,
             output: linear(d, out_dim, vb.pp("output"))?,
-            queries: positional_encoding(dims.max_len, d, vb.device())?.unsqueeze(0)?,
+            queries: positional_encoding(max_len, d, vb.device())?.unsqueeze(0)?,
         })
     }
 

@@ -2,7 +2,11 @@
 //! in the image and on the instruction ("reach the apple" descends onto it, "lift" also rises),
 //! so each modality carries information the others need.
 
-use mmvae_sim::dataset::{DatasetMeta, Sample, GENERATOR_VERSION};
+use std::path::Path;
+
+use mmvae_sim::dataset::{
+    shard_file_name, write_shard, DatasetMeta, Sample, ShardInfo, GENERATOR_VERSION,
+};
 use mmvae_sim::scene::{ObjectKind, Placement, Scene, Task};
 use mmvae_sim::settings::SimSettings;
 
@@ -77,6 +81,74 @@ pub fn sample(i: usize, size: usize, max_len: usize) -> Sample {
 
 pub fn samples(n: usize, size: usize, max_len: usize) -> Vec<Sample> {
     (0..n).map(|i| sample(i, size, max_len)).collect()
+}
+
+/// Write `samples` (of `image_size` pixels and at most `max_traj_len` steps) as a dataset folder.
+pub fn write_dataset(
+    dir: &Path,
+    samples: &[Sample],
+    image_size: usize,
+    max_traj_len: usize,
+) -> anyhow::Result<DatasetMeta> {
+    let mut m = meta(samples.len(), image_size, max_traj_len);
+    for (k, chunk) in samples.chunks(m.shard_size).enumerate() {
+        let file = shard_file_name(k);
+        write_shard(&dir.join(&file), chunk, &m)?;
+        m.shards.push(ShardInfo {
+            file,
+            count: chunk.len(),
+        });
+    }
+    m.write(dir)?;
+    Ok(m)
+}
+
+/// The run config of the tests' tiny model (16 pixels, 8 steps): every option of the image encoder reachable through `coord_conv` / `head`.
+pub fn tiny_toml(mixing: &str, coord_conv: bool, head: &str, extra_train: &str) -> String {
+    format!(
+        r#"
+[model]
+mixing = "{mixing}"
+latent_dim = 8
+
+[model.image]
+channels = 3
+coord_conv = {coord_conv}
+enc_convs = [{{ out = 8, kernel = 4, stride = 2, padding = 1 }}, {{ out = 8, kernel = 3, stride = 1, padding = 1 }}]
+enc_head = "{head}"
+enc_hidden = 32
+dec_hidden = [32, 128]
+dec_channels = 8
+dec_size = 4
+dec_convs = [{{ out = 8, kernel = 4, stride = 2, padding = 1 }}, {{ out = 3, kernel = 4, stride = 2, padding = 1 }}]
+
+[model.trajectory]
+d_model = 16
+heads = 2
+ff = 32
+enc_layers = 1
+dec_layers = 1
+
+[model.language]
+d_model = 16
+heads = 2
+ff = 32
+enc_layers = 1
+dec_layers = 1
+
+[train]
+seed = 3
+epochs = 2
+batch_size = 16
+lr = 3e-3
+val_fraction = 0.1
+recon = "sigma"
+mvae_subsets = "original"
+mmvae_objective = "dreg"
+k = 2
+{extra_train}
+"#
+    )
 }
 
 #[cfg(test)]

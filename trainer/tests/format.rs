@@ -9,6 +9,7 @@ use std::collections::BTreeSet;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use mmvae_runtime::{tensor_specs, ModelConfig, CONFIG_KEY};
+use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::data::Tensors;
 use mmvae_trainer::export::export;
 use mmvae_trainer::model::MultimodalVae;
@@ -48,11 +49,34 @@ fn check_names(cfg: &ModelConfig) {
     );
 }
 
+/// The model configs of the runtime bench and the ONNX peers (bench/peers/configs/) are the
+/// models of the run configs they name, at the simulator's sizes: one name, one model. Only
+/// the normalisation statistics and the format version are the file's own.
+#[test]
+fn the_peers_model_configs_are_those_of_their_run_configs() {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
+    for (json, toml) in [
+        ("paper", "trainer/configs/paper.toml"),
+        ("reach-fixed", "models/reach-fixed.train.toml"),
+    ] {
+        let path = format!("{root}/bench/peers/configs/{json}.json");
+        let file = ModelConfig::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        let t = file.trajectory.as_ref().unwrap();
+        let run = RunConfig::from_file(std::path::Path::new(&format!("{root}/{toml}"))).unwrap();
+        let mut model = run
+            .model_config(&common::meta(1, 64, 100), 100, &t.mean, &t.std)
+            .unwrap();
+        // The files are read as the oldest format version that holds them.
+        model.format_version.clone_from(&file.format_version);
+        assert_eq!(file, model, "{path} against {toml}");
+    }
+}
+
 #[test]
 fn varmap_names_equal_tensor_specs_for_presets_and_fixture() {
     let stats = ([0.0; 4], [1.0; 4]);
     for name in ["paper", "cpu-small"] {
-        let cfg = common::preset(name)
+        let cfg = common::recipe(name)
             .model_config(&common::meta(1, 64, 100), 100, &stats.0, &stats.1)
             .unwrap();
         check_names(&cfg);

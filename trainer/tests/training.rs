@@ -1,9 +1,7 @@
 //! The training loop's files and determinism: a resumed run equals an uninterrupted one, the
-//! metrics CSV and loss PNG are written, and `mmvae train / export / infer` work end to end.
+//! metrics CSV and loss PNG are written.
 
 mod common;
-
-use std::process::Command;
 
 use candle_core::Device;
 use mmvae_trainer::progress::Progress;
@@ -184,6 +182,16 @@ fn misspelt_model_keys_are_named_with_the_file() {
             "enc_hidden = 32\nenc_hiden = 32",
             "`image.enc_hiden`",
         ),
+        (
+            "[model.language]\n",
+            "[model.language]\nhead = 2\n",
+            "`language.head`",
+        ),
+        (
+            "enc_convs = [{ out = 8,",
+            "enc_convs = [{ strides = 2, out = 8,",
+            "`image.enc_convs.0.strides`",
+        ),
     ] {
         std::fs::write(&path, good.replacen(from, to, 1)).unwrap();
         let err = format!(
@@ -269,97 +277,6 @@ fn the_cosine_schedule_anneals_the_learning_rate_to_zero_over_the_run() {
     let bad = common::tiny_toml("mvae", false, "flatten", "lr_schedule = \"linear\"");
     let err = mmvae_trainer::config::RunConfig::parse(&bad).unwrap_err();
     assert!(format!("{err:#}").contains("lr_schedule"), "{err:#}");
-}
-
-#[test]
-fn cli_trains_exports_and_infers() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("data");
-    std::fs::create_dir(&data).unwrap();
-    common::write_dataset(&data, &common::samples(12));
-    let config = dir.path().join("tiny.toml");
-    std::fs::write(
-        &config,
-        common::tiny_toml("mopoe", true, "spatial_softmax", "").replace("epochs = 2", "epochs = 1"),
-    )
-    .unwrap();
-    let run_dir = dir.path().join("run");
-    let exe = env!("CARGO_BIN_EXE_mmvae");
-    let ok = |args: &[&std::ffi::OsStr]| {
-        let out = Command::new(exe).args(args).output().unwrap();
-        assert!(
-            out.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        String::from_utf8_lossy(&out.stdout).into_owned()
-    };
-    ok(&[
-        "train".as_ref(),
-        "--config".as_ref(),
-        config.as_os_str(),
-        "--data".as_ref(),
-        data.as_os_str(),
-        "--out".as_ref(),
-        run_dir.as_os_str(),
-    ]);
-    ok(&[
-        "train".as_ref(),
-        "--config".as_ref(),
-        config.as_os_str(),
-        "--data".as_ref(),
-        data.as_os_str(),
-        "--out".as_ref(),
-        run_dir.as_os_str(),
-        "--resume".as_ref(),
-    ]);
-    let model = dir.path().join("model.safetensors");
-    ok(&[
-        "export".as_ref(),
-        run_dir.as_os_str(),
-        "-o".as_ref(),
-        model.as_os_str(),
-    ]);
-    let out = ok(&[
-        "infer".as_ref(),
-        "--model".as_ref(),
-        model.as_os_str(),
-        "--data".as_ref(),
-        data.as_os_str(),
-        "--count".as_ref(),
-        "4".as_ref(),
-    ]);
-    assert!(
-        out.contains("mean x,y,z error") && out.contains("/4 exact"),
-        "{out}"
-    );
-    // A config that does not fit the dataset is refused with the field named.
-    let bad = dir.path().join("bad.toml");
-    std::fs::write(
-        &bad,
-        std::fs::read_to_string(&config)
-            .unwrap()
-            .replace("heads = 2", "heads = 3"),
-    )
-    .unwrap();
-    let out = Command::new(exe)
-        .args([
-            "train".as_ref(),
-            "--config".as_ref(),
-            bad.as_os_str(),
-            "--data".as_ref(),
-            data.as_os_str(),
-            "--out".as_ref(),
-            dir.path().join("r2").as_os_str(),
-        ])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("heads"),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
 }
 
 #[test]

@@ -11,7 +11,7 @@ fuzz_target!(|data: &[u8]| {
     };
     let cfg = model.config();
     // Keep each run fast: only small models go on to a forward pass.
-    let small = cfg.trajectory.as_ref().is_some_and(|t| t.max_len * t.d_model <= 4096);
+    let small = cfg.trajectory.as_ref().is_some_and(|t| t.max_len * t.size.d_model <= 4096);
     if !small {
         return;
     }

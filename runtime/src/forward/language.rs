@@ -17,7 +17,7 @@ pub fn encode(
     mu: &mut [f32],
     logvar: &mut [f32],
 ) {
-    let d = cfg.d_model;
+    let d = cfg.size.d_model;
     // embedding rows + pe
     let x = b.input();
     for (t, (row, &id)) in x[..words * d].chunks_exact_mut(d).zip(tokens).enumerate() {

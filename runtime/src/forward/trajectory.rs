@@ -20,7 +20,7 @@ pub fn encode(
     mu: &mut [f32],
     logvar: &mut [f32],
 ) {
-    let (n, d) = (cfg.dim, cfg.d_model);
+    let (n, d) = (cfg.dim, cfg.size.d_model);
     // (x - mean) / std per value
     for (row_out, row) in norm[..steps * n]
         .chunks_exact_mut(n)

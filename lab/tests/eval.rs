@@ -1,10 +1,10 @@
 //! Closed-loop evaluation: reports are consistent with their trials, deterministic for a seed,
-//! and refuse a model whose vocabulary is not the simulator's.
+//! and refuse a model whose vocabulary or step width is not the simulator's.
 
+use mmvae_lab::eval::{evaluate, Plan};
 use mmvae_runtime::{synth, Model, ModelConfig};
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::ArmDrive;
-use mmvae_trainer::eval::{evaluate, Plan};
 
 fn config(vocab: &str) -> ModelConfig {
     ModelConfig::from_json(&format!(
@@ -72,6 +72,29 @@ fn foreign_vocabulary_is_refused() {
 }
 
 #[test]
+fn a_model_whose_steps_are_not_the_simulators_is_refused() {
+    let mut cfg = config(SIM_VOCAB);
+    let t = cfg.trajectory.as_mut().unwrap();
+    (t.dim, t.mean, t.std) = (3, vec![0.0; 3], vec![1.0; 3]);
+    let model = Model::from_safetensors(&synth::random_model_bytes(&cfg, 5)).unwrap();
+    let preset = Preset::from_name("reach-random").unwrap();
+    let err = evaluate(&model, &preset, &plan(1, 1, 5), || {}).unwrap_err();
+    assert!(format!("{err:#}").contains("3 values per step"), "{err:#}");
+}
+
+#[test]
+fn a_model_whose_image_is_not_the_cameras_is_refused() {
+    let mut cfg = config(SIM_VOCAB);
+    let image = cfg.image.as_mut().unwrap();
+    image.channels = 1;
+    image.dec_convs.last_mut().unwrap().out = 1;
+    let model = Model::from_safetensors(&synth::random_model_bytes(&cfg, 5)).unwrap();
+    let preset = Preset::from_name("reach-random").unwrap();
+    let err = evaluate(&model, &preset, &plan(1, 1, 5), || {}).unwrap_err();
+    assert!(format!("{err:#}").contains("64x64x1"), "{err:#}");
+}
+
+#[test]
 fn a_model_without_language_is_evaluated_on_a_preset_without_instructions() {
     let mut cfg = config(SIM_VOCAB);
     cfg.language = None;
@@ -104,7 +127,7 @@ fn the_motor_driven_arm_executes_when_the_plan_names_it() {
         (ArmDrive::Kinematic, ArmDrive::Motors)
     );
     assert!(motors.markdown().contains("motor-driven arm"));
-    let reach = |r: &mmvae_trainer::eval::Report| -> Vec<f32> {
+    let reach = |r: &mmvae_lab::eval::Report| -> Vec<f32> {
         r.per_trial
             .iter()
             .map(|t| t.verdict.distances.reach_euclidean)

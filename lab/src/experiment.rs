@@ -6,12 +6,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use mmvae_runtime::Mixing;
-use mmvae_sim::presets::Preset;
+use mmvae_sim::presets::{Layout, Preset};
+use mmvae_sim::scene::Task;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_trainer::loss::Recon;
 use serde::Deserialize;
 
-use crate::loss::Recon;
-use crate::plot::BarChart;
+use crate::charts::BarChart;
+use crate::paper;
 
 /// A grid file. Paths inside it are relative to the file itself.
 #[derive(Debug, Clone, Deserialize)]
@@ -76,7 +78,7 @@ impl Grid {
         g.check()
             .with_context(|| format!("grid {}", path.display()))?;
         // The base config and the grid's [train] keys are checked now, not at the first cell.
-        crate::config::RunConfig::from_file(&g.base)
+        mmvae_trainer::config::RunConfig::from_file(&g.base)
             .and_then(|base| base.with_train(&g.train))
             .with_context(|| format!("grid {}", path.display()))?;
         Ok(g)
@@ -270,79 +272,6 @@ impl Outcome {
     }
 }
 
-/// Table I's task columns: (preset prefix, heading).
-const TABLE1_TASKS: [(&str, &str); 6] = [
-    ("reach", "reach"),
-    ("left", "move left"),
-    ("right", "move right"),
-    ("lift", "lift"),
-    ("right-lift", "2 actions"),
-    ("right-left-lift", "3 actions"),
-];
-const TABLE1_SCENES: [(&str, &str); 4] = [
-    ("fixed", "1 fixed"),
-    ("random", "1 random"),
-    ("1distractor", "+1 distractor"),
-    ("2distractors", "+2 distractors"),
-];
-const TABLE2_TASKS: [(&str, &str); 4] = [
-    ("reach", "reach"),
-    ("reach-lift", "reach+lift"),
-    ("reach-lift-insert", "+insert"),
-    ("reach-lift-insert-close", "+close"),
-];
-
-/// The paper's Table I (MSE, sigma-VAE) in task-column order, per scene row and mixing.
-fn table1(scene: &str, m: Mixing) -> Option<([u8; 6], [u8; 6])> {
-    use Mixing::*;
-    Some(match (scene, m) {
-        ("fixed", Mvae) => ([100, 100, 100, 100, 59, 28], [100, 100, 100, 100, 67, 30]),
-        ("fixed", Mmvae) => ([100, 100, 100, 100, 100, 67], [100; 6]),
-        ("fixed", Mopoe) => ([100, 100, 100, 100, 66, 12], [100, 100, 100, 100, 67, 22]),
-        ("random", Mvae) => ([67, 50, 51, 39, 22, 18], [97, 67, 63, 54, 28, 20]),
-        ("random", Mmvae) => ([7, 5, 1, 4, 4, 1], [35, 13, 5, 9, 4, 6]),
-        ("random", Mopoe) => ([5, 11, 8, 2, 4, 10], [60, 11, 17, 10, 15, 21]),
-        ("1distractor", Mvae) => ([21, 19, 21, 10, 16, 12], [32, 21, 23, 14, 19, 12]),
-        ("1distractor", Mmvae) => ([5, 2, 6, 3, 3, 1], [7, 6, 6, 4, 4, 3]),
-        ("1distractor", Mopoe) => ([10, 10, 8, 2, 4, 6], [21, 12, 15, 4, 6, 6]),
-        ("2distractors", Mvae) => ([15, 15, 11, 4, 10, 6], [20, 16, 14, 6, 10, 7]),
-        ("2distractors", Mmvae) => ([0, 0, 1, 0, 1, 4], [6, 5, 2, 1, 4, 5]),
-        ("2distractors", Mopoe) => ([8, 8, 6, 1, 3, 3], [9, 10, 10, 3, 7, 3]),
-        _ => return None,
-    })
-}
-
-/// The paper's Table II (sigma-VAE only; MVAE and MMVAE), Var. 1-3, in task-row order.
-fn table2(task: usize, m: Mixing) -> Option<[u8; 3]> {
-    let mvae = [[100, 97, 92], [72, 54, 50], [58, 45, 37], [16, 14, 13]];
-    let mmvae = [[69, 67, 64], [52, 39, 25], [39, 12, 11], [1, 0, 0]];
-    match m {
-        Mixing::Mvae => mvae.get(task).copied(),
-        Mixing::Mmvae => mmvae.get(task).copied(),
-        Mixing::Mopoe => None,
-    }
-}
-
-/// The paper's accuracy (%) for a preset, mixing and loss, where the paper reports one.
-pub fn paper_accuracy(preset: &str, m: Mixing, r: Recon) -> Option<u8> {
-    for (i, (task, _)) in TABLE1_TASKS.iter().enumerate() {
-        for (scene, _) in TABLE1_SCENES {
-            if preset == format!("{task}-{scene}") {
-                let (mse, sigma) = table1(scene, m)?;
-                return Some(if r == Recon::Mse { mse[i] } else { sigma[i] });
-            }
-        }
-    }
-    for (i, (task, _)) in TABLE2_TASKS.iter().enumerate() {
-        for v in 1..=3 {
-            if preset == format!("{task}-var{v}") && r == Recon::Sigma {
-                return table2(i, m).map(|row| row[v - 1]);
-            }
-        }
-    }
-    None
-}
-
 /// "ours (code) / paper" for one cell: ours under the paper's text and, in brackets, under the
 /// authors' code; "-" where a side has no number.
 fn cell_text(ours: Option<Outcome>, paper: Option<u8>) -> String {
@@ -362,24 +291,31 @@ fn cell_text(ours: Option<Outcome>, paper: Option<u8>) -> String {
 fn row(
     grid: &Grid,
     (heading, m, r): (&str, Mixing, Recon),
-    presets: &[String],
+    presets: &[Preset],
     outcome: &dyn Fn(&Cell) -> Option<Outcome>,
 ) -> Option<String> {
-    let has = |p: &String| grid.presets.contains(p);
+    let has = |p: &Preset| grid.presets.contains(&p.name);
     if !presets.iter().any(has) {
         return None;
     }
     let mut md = format!("| {heading} | {} |", mixing_name(m));
     for preset in presets {
         let cell = Cell {
-            preset: preset.clone(),
+            preset: preset.name.clone(),
             mixing: m,
             recon: r,
         };
         let ours = has(preset).then(|| outcome(&cell)).flatten();
-        md += &format!(" {} |", cell_text(ours, paper_accuracy(preset, m, r)));
+        md += &format!(" {} |", cell_text(ours, paper::accuracy(preset, m, r)));
     }
     Some(md + "\n")
+}
+
+/// The presets of a table row, in column order.
+fn presets_of(cells: impl Iterator<Item = (Vec<Task>, Layout)>) -> Vec<Preset> {
+    cells
+        .map(|(tasks, layout)| paper::preset(&tasks, layout).expect("a table cell is a preset"))
+        .collect()
 }
 
 /// Markdown tables in the layout of the paper's Tables I and II for every (mixing, recon) of
@@ -389,8 +325,12 @@ pub fn tables(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> String
     let mut md = String::new();
     for &r in &grid.recons {
         let mut rows = String::new();
-        for (scene, heading) in TABLE1_SCENES {
-            let presets = TABLE1_TASKS.map(|(t, _)| format!("{t}-{scene}"));
+        for (complexity, heading) in paper::TABLE1_ROWS {
+            let presets = presets_of(
+                paper::TABLE1_COLUMNS
+                    .iter()
+                    .map(|(tasks, _)| (tasks.to_vec(), Layout::Tabletop(complexity))),
+            );
             for &m in &grid.mixings {
                 rows += &row(grid, (heading, m, r), &presets, outcome).unwrap_or_default();
             }
@@ -402,20 +342,30 @@ pub fn tables(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> String
                  | model |",
                 recon_name(r)
             );
-            md += &TABLE1_TASKS.map(|(_, h)| format!(" {h} |")).concat();
-            md += &format!("\n|---|---|{}\n{rows}", "---|".repeat(TABLE1_TASKS.len()));
+            md += &paper::TABLE1_COLUMNS
+                .map(|(_, h)| format!(" {h} |"))
+                .concat();
+            md += &format!(
+                "\n|---|---|{}\n{rows}",
+                "---|".repeat(paper::TABLE1_COLUMNS.len())
+            );
         }
         let mut rows = String::new();
-        for (task, heading) in TABLE2_TASKS {
-            let presets = [1, 2, 3].map(|v| format!("{task}-var{v}"));
+        for (task, heading) in paper::TABLE2_ROWS {
+            let presets = presets_of(
+                paper::TABLE2_COLUMNS
+                    .iter()
+                    .map(|(v, _)| (vec![task], Layout::Drawer(*v))),
+            );
             for &m in &grid.mixings {
                 rows += &row(grid, (heading, m, r), &presets, outcome).unwrap_or_default();
             }
         }
         if !rows.is_empty() {
             md += &format!(
-                "\n### Table II layout: task length x variability, {} loss\n\n| task | model | Var. 1 | Var. 2 | Var. 3 |\n|---|---|---|---|---|\n{rows}",
-                recon_name(r)
+                "\n### Table II layout: task length x variability, {} loss\n\n| task | model |{}\n|---|---|---|---|---|\n{rows}",
+                recon_name(r),
+                paper::TABLE2_COLUMNS.map(|(_, h)| format!(" {h} |")).concat()
             );
         }
     }
@@ -430,7 +380,9 @@ pub fn bar_chart(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> Bar
         .iter()
         .map(|c| {
             let ours = outcome(c);
-            let paper = paper_accuracy(&c.preset, c.mixing, c.recon);
+            let paper = Preset::from_name(&c.preset)
+                .ok()
+                .and_then(|p| paper::accuracy(&p, c.mixing, c.recon));
             let label = format!(
                 "{} {} {}",
                 c.preset,
@@ -481,55 +433,6 @@ mod tests {
                 arm: ArmDrive::Motors,
             },
             train: toml::Table::new(),
-        }
-    }
-
-    #[test]
-    fn paper_numbers_are_looked_up_by_preset_mixing_and_loss() {
-        assert_eq!(
-            paper_accuracy("reach-random", Mixing::Mvae, Recon::Sigma),
-            Some(97)
-        );
-        assert_eq!(
-            paper_accuracy("reach-random", Mixing::Mvae, Recon::Mse),
-            Some(67)
-        );
-        assert_eq!(
-            paper_accuracy("right-left-lift-fixed", Mixing::Mmvae, Recon::Sigma),
-            Some(100)
-        );
-        assert_eq!(
-            paper_accuracy("lift-2distractors", Mixing::Mopoe, Recon::Mse),
-            Some(1)
-        );
-        assert_eq!(
-            paper_accuracy("reach-lift-insert-close-var1", Mixing::Mvae, Recon::Sigma),
-            Some(16)
-        );
-        assert_eq!(
-            paper_accuracy("reach-var3", Mixing::Mmvae, Recon::Sigma),
-            Some(64)
-        );
-        // Table II has no MSE column and no MoPoE row.
-        assert_eq!(paper_accuracy("reach-var3", Mixing::Mvae, Recon::Mse), None);
-        assert_eq!(
-            paper_accuracy("reach-var3", Mixing::Mopoe, Recon::Sigma),
-            None
-        );
-    }
-
-    #[test]
-    fn every_table_preset_is_a_real_preset() {
-        let names: Vec<String> = Preset::all().into_iter().map(|p| p.name).collect();
-        for (t, _) in TABLE1_TASKS {
-            for (s, _) in TABLE1_SCENES {
-                assert!(names.contains(&format!("{t}-{s}")), "{t}-{s}");
-            }
-        }
-        for (t, _) in TABLE2_TASKS {
-            for v in 1..=3 {
-                assert!(names.contains(&format!("{t}-var{v}")), "{t}-var{v}");
-            }
         }
     }
 
@@ -617,7 +520,10 @@ mod tests {
         assert!(format!("{e:#}").contains("mixing"), "{e:#}");
 
         // The base config and the [train] keys are checked when the grid is read.
-        let cpu_small = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/cpu-small.toml");
+        let cpu_small = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../trainer/configs/cpu-small.toml"
+        );
         let base = std::fs::read_to_string(cpu_small).unwrap().replacen(
             "[model]\n",
             "[model]\nlatent_dimm = 3\n",
@@ -648,72 +554,5 @@ mod tests {
         );
         let e = Outcome::from_eval_json(r#"{"accuracy_paper": 0.5}"#).unwrap_err();
         assert!(e.to_string().contains("accuracy_code"), "{e}");
-    }
-
-    /// A table row: its first two labels (empty where the row has fewer) and its "a / b" pairs.
-    type PairRow = (String, String, Vec<(u8, u8)>);
-
-    /// The rows of the `| ... |` tables of a Markdown section that hold "a / b" pairs.
-    fn pair_rows(section: &str) -> Vec<PairRow> {
-        section
-            .lines()
-            .filter(|l| l.starts_with('|') && l.contains(" / "))
-            .map(|l| {
-                let cells: Vec<&str> = l.trim_matches('|').split('|').map(str::trim).collect();
-                let first = cells.iter().position(|c| c.contains(" / ")).unwrap();
-                let pairs = cells[first..]
-                    .iter()
-                    .map(|c| {
-                        let (a, b) = c.split_once(" / ").unwrap();
-                        (a.parse().unwrap(), b.parse().unwrap())
-                    })
-                    .collect();
-                let label = |i: usize| cells.get(i).filter(|_| i < first).map_or("", |c| c);
-                (label(0).to_string(), label(1).to_string(), pairs)
-            })
-            .collect()
-    }
-
-    #[test]
-    fn the_spec_page_holds_the_numbers_of_the_code() {
-        let page = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/spec.md"))
-            .unwrap();
-        let section = &page[page.find("## §7").unwrap()..page.find("## §8").unwrap()];
-        let (table_one, table_two) = section.split_at(section.find("Table II").unwrap());
-        let mut scene = String::new();
-        let mut rows = 0;
-        for (label, model, pairs) in pair_rows(table_one) {
-            if !label.is_empty() {
-                scene = label;
-            }
-            let key = match scene.as_str() {
-                "1 fixed" => "fixed",
-                "1 random" => "random",
-                "+ 1 distractor" => "1distractor",
-                "+ 2 distractors" => "2distractors",
-                other => panic!("scene row {other:?}"),
-            };
-            let m = match model.as_str() {
-                "MVAE" => Mixing::Mvae,
-                "MMVAE" => Mixing::Mmvae,
-                "MoPoE" => Mixing::Mopoe,
-                other => panic!("model {other:?}"),
-            };
-            let (mse, sigma) = table1(key, m).unwrap();
-            let code: Vec<(u8, u8)> = mse.into_iter().zip(sigma).collect();
-            assert_eq!(pairs, code, "{scene} {model}");
-            rows += 1;
-        }
-        assert_eq!(rows, 12);
-        let two = pair_rows(table_two);
-        assert_eq!(two.len(), 4);
-        for (i, (_, _, pairs)) in two.iter().enumerate() {
-            let (mvae, mmvae) = (
-                table2(i, Mixing::Mvae).unwrap(),
-                table2(i, Mixing::Mmvae).unwrap(),
-            );
-            let code: Vec<(u8, u8)> = mvae.into_iter().zip(mmvae).collect();
-            assert_eq!(pairs, &code, "Table II row {i}");
-        }
     }
 }

@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
+use mmvae_lab::pipeline::{self, Start};
 use mmvae_trainer::config::RunConfig;
-use mmvae_trainer::pipeline::{self, Start};
 
 #[derive(clap::Args)]
 pub struct TrainArgs {

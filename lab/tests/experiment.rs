@@ -44,9 +44,9 @@ fn a_tiny_grid_trains_evaluates_tabulates_and_resumes() {
         assert!(config.contains("batch_size = 4"), "{config}");
         assert!(config.contains("test_path_weight = 0.5"), "{config}");
         // The cell's summary for results/: its budget, the command that made it, what it scored.
-        let summary = mmvae_trainer::summary::Summary::from_file(&cell.join("summary.json"))
+        let summary = mmvae_lab::summary::Summary::from_file(&cell.join("summary.json"))
             .unwrap_or_else(|e| panic!("{e:#}"));
-        let report: mmvae_trainer::eval::Report = serde_json::from_str(&eval).unwrap();
+        let report: mmvae_lab::eval::Report = serde_json::from_str(&eval).unwrap();
         let e = &summary.evaluations[0];
         assert_eq!(
             (e.accuracy_paper, e.accuracy_code, e.trials, e.seed),
@@ -176,7 +176,7 @@ fn a_grid_with_an_unknown_preset_fails_naming_it() {
 
 #[test]
 fn the_committed_grids_parse_and_name_real_presets() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("grids");
     for (file, cells, arm) in [
         ("grid-cpu.toml", 36 * 3, ArmDrive::Kinematic),
         ("grid-mse.toml", 4 * 3, ArmDrive::Kinematic),
@@ -184,7 +184,7 @@ fn the_committed_grids_parse_and_name_real_presets() {
         ("grid-distractors-3k.toml", 2, ArmDrive::Kinematic),
         ("grid-paper.toml", 36 * 3 * 2, ArmDrive::Motors),
     ] {
-        let grid = mmvae_trainer::experiment::Grid::from_file(&dir.join(file)).unwrap();
+        let grid = mmvae_lab::experiment::Grid::from_file(&dir.join(file)).unwrap();
         assert_eq!(grid.cells().len(), cells, "{file}");
         assert_eq!(grid.budget.arm, arm, "{file}");
         mmvae_trainer::config::RunConfig::from_file(&grid.base)

@@ -4,6 +4,7 @@
 
 use anyhow::Context;
 use mmvae_runtime::{GenerateOptions, Model, Session, TrajectoryConfig};
+use mmvae_sim::dataset::STEP_DIM;
 use mmvae_sim::expert::demonstrate;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::scene::Scene;
@@ -88,12 +89,20 @@ impl SceneInputs {
     }
 }
 
+/// The model's trajectory modality, which the simulator must be able to execute.
 fn trajectory_config(model: &Model) -> anyhow::Result<&TrajectoryConfig> {
-    model
+    let cfg = model
         .config()
         .trajectory
         .as_ref()
-        .context("the model has no trajectory modality")
+        .context("the model has no trajectory modality")?;
+    anyhow::ensure!(
+        cfg.dim == STEP_DIM,
+        "the model's trajectory has {} values per step; the simulator executes {STEP_DIM} \
+         (x, y, z, gripper)",
+        cfg.dim
+    );
+    Ok(cfg)
 }
 
 /// The trajectory `model` generates from `inputs`: absolute grasp-point targets and gripper
@@ -112,9 +121,9 @@ pub fn generate_trajectory(
         &mut out,
         &GenerateOptions::default(),
     )?;
-    Ok(out[..n * cfg.dim]
-        .chunks_exact(4)
-        .map(|c| [c[0], c[1], c[2], c[3]])
+    Ok(out[..n * STEP_DIM]
+        .chunks_exact(STEP_DIM)
+        .map(|c| c.try_into().expect("STEP_DIM values"))
         .collect())
 }
 
@@ -129,18 +138,13 @@ fn run_trial(
     let inputs = SceneInputs::of(model, &scene);
     let traj = generate_trajectory(model, session, &inputs)?;
     let verdict = mmvae_sim::replay::replay_with(&scene, &traj, plan.steps, &plan.settings());
-    let caption_correct = match model.config().language {
-        Some(_) if preset.has_language() => {
+    let caption_correct = match &model.config().language {
+        Some(language) if preset.has_language() => {
             let demo = demonstrate(&scene, &plan.settings());
-            let flat: Vec<f32> = demo
-                .trajectory
-                .iter()
-                .take(trajectory_config(model)?.max_len)
-                .flatten()
-                .copied()
-                .collect();
-            let mut words = [0u32; 16];
-            let k = session.caption(model, &flat, flat.len() / 4, &inputs.image, &mut words)?;
+            let steps = demo.trajectory.len().min(trajectory_config(model)?.max_len);
+            let flat: Vec<f32> = demo.trajectory[..steps].iter().flatten().copied().collect();
+            let mut words = vec![0u32; language.max_len];
+            let k = session.caption(model, &flat, steps, &inputs.image, &mut words)?;
             Some(words[..k] == inputs.tokens[..])
         }
         _ => None,
@@ -185,6 +189,15 @@ pub fn evaluate(
             "the model's vocabulary {:?} is not the simulator's {:?}",
             lang.vocab,
             mmvae_sim::language::VOCAB
+        );
+    }
+    if let Some(image) = &model.config().image {
+        let (s, c) = (mmvae_sim::camera::IMAGE_SIZE, 3);
+        anyhow::ensure!(
+            (image.size, image.channels) == (s, c),
+            "the model's image is {0}x{0}x{1}; the simulator's camera gives {s}x{s}x{c} (RGB)",
+            image.size,
+            image.channels
         );
     }
     let per_trial = per_scene(model, trials, |session, i| {

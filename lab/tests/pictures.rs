@@ -5,14 +5,14 @@
 use std::process::Command;
 
 use image::{AnimationDecoder, Rgb, RgbImage};
+use mmvae_lab::eval::{evaluate, Plan};
+use mmvae_lab::pictures::{
+    picture, render_episodes, Scenario, EXECUTED, PLANNED_CLOSED, PLANNED_OPEN, SCALE, TARGET,
+};
 use mmvae_runtime::Model;
 use mmvae_sim::camera::{Camera, IMAGE_SIZE};
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::ArmDrive;
-use mmvae_trainer::eval::{evaluate, Plan};
-use mmvae_trainer::pictures::{
-    picture, render_episodes, Scenario, EXECUTED, PLANNED_CLOSED, PLANNED_OPEN, SCALE, TARGET,
-};
 
 const SIDE: usize = IMAGE_SIZE * SCALE;
 

@@ -62,7 +62,7 @@ pub fn run(args: &DataArgs) -> anyhow::Result<()> {
 
 fn gen(a: &GenArgs) -> anyhow::Result<()> {
     let preset = Preset::from_name(&a.preset)?;
-    mmvae_trainer::pipeline::generate_data(&preset, a.n, a.seed, a.arm, &a.out)?;
+    mmvae_lab::pipeline::generate_data(&preset, a.n, a.seed, a.arm, &a.out)?;
     Ok(())
 }
 

@@ -8,21 +8,22 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use mmvae_sim::presets::Preset;
-use mmvae_trainer::config::RunConfig;
-use mmvae_trainer::eval::{Plan, Report, DEFAULT_STEPS};
-use mmvae_trainer::experiment::{
+use mmvae_lab::charts;
+use mmvae_lab::eval::{Plan, Report, DEFAULT_STEPS};
+use mmvae_lab::experiment::{
     bar_chart, mixing_name, recon_name, sbatch_script, tables, Cell, Grid, Outcome, SlurmJob,
 };
-use mmvae_trainer::pipeline::{self, Start};
+use mmvae_lab::pipeline::{self, Start};
+use mmvae_lab::summary;
+use mmvae_sim::presets::Preset;
+use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::plot;
 use mmvae_trainer::progress::{say, Progress};
-use mmvae_trainer::summary;
 use mmvae_trainer::train::{checkpoint_epochs, CHECKPOINT};
 
 #[derive(clap::Args)]
 pub struct ExperimentArgs {
-    /// Grid file, e.g. trainer/configs/grid-cpu.toml.
+    /// Grid file, e.g. lab/grids/grid-cpu.toml.
     pub grid: PathBuf,
     /// Print the grid's cells, numbered from 0, and whether each is done, busy or to do.
     #[arg(long, conflicts_with_all = ["cell", "slurm", "tables"])]
@@ -147,7 +148,7 @@ fn write_tables(grid: &Grid, path: &Path) -> anyhow::Result<()> {
                 Some((name, report.reach_curve))
             })
             .collect();
-        plot::reach_curves(
+        charts::reach_curves(
             &dir.join(format!("reach_curve-{preset}.png")),
             &format!("Reach accuracy against distance, {preset}"),
             &curves,

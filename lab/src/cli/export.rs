@@ -12,7 +12,7 @@ pub struct ExportArgs {
 }
 
 pub fn run(args: &ExportArgs) -> anyhow::Result<()> {
-    let epochs = mmvae_trainer::pipeline::export_last(&args.run_dir, &args.output)?;
+    let epochs = mmvae_lab::pipeline::export_last(&args.run_dir, &args.output)?;
     eprintln!("wrote {} (epoch {epochs})", args.output.display());
     Ok(())
 }

@@ -9,12 +9,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use mmvae_runtime::Mixing;
 use mmvae_sim::settings::ArmDrive;
+use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::loss::Recon;
 use serde::{Deserialize, Serialize};
 
-use crate::config::RunConfig;
 use crate::eval::Report;
 use crate::experiment::{Cell, Grid};
-use crate::loss::Recon;
 
 /// The file name `mmvae experiment` gives a finished cell's summary, in the cell's folder.
 pub const SUMMARY_JSON: &str = "summary.json";
@@ -224,7 +224,7 @@ pub(crate) mod tests {
             preset: preset.into(),
             mixing,
             recon: Recon::Sigma,
-            config: "trainer/configs/grid-cpu.toml".into(),
+            config: "lab/grids/grid-cpu.toml".into(),
             budget: TrainBudget {
                 demos: 600,
                 data_seed: 1,
@@ -232,7 +232,7 @@ pub(crate) mod tests {
                 batch_size: 16,
                 arm: ArmDrive::Kinematic,
             },
-            train: vec!["mmvae experiment trainer/configs/grid-cpu.toml".into()],
+            train: vec!["mmvae experiment lab/grids/grid-cpu.toml".into()],
             machine: "2 cores of a test CPU".into(),
             note: None,
             evaluations: vec![Evaluation {

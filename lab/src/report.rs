@@ -10,9 +10,9 @@ use std::path::{Path, PathBuf};
 use anyhow::bail;
 use mmvae_runtime::Mixing;
 use mmvae_sim::settings::ArmDrive;
+use mmvae_trainer::loss::Recon;
 
 use crate::experiment::{mixing_name, recon_name, tables, Budget, Cell, Grid, Outcome};
-use crate::loss::Recon;
 use crate::summary::{read_dir, Evaluation, Summary, TrainBudget};
 
 /// Legend marks of the recipes after the most common one (which is unmarked).
@@ -397,10 +397,10 @@ mod tests {
             "{md}"
         );
         assert!(
-            md.contains("- Unmarked (2 models): `trainer/configs/grid-cpu.toml`"),
+            md.contains("- Unmarked (2 models): `lab/grids/grid-cpu.toml`"),
             "{md}"
         );
-        assert!(md.contains("- ᵃ (1 model): `trainer/configs/grid-cpu.toml`, 600 demonstrations (seed 1, a tenth held out), 40 epochs"), "{md}");
+        assert!(md.contains("- ᵃ (1 model): `lab/grids/grid-cpu.toml`, 600 demonstrations (seed 1, a tenth held out), 40 epochs"), "{md}");
         // Only the tables with cells: no MSE table, no Table II.
         assert!(
             !md.contains("mse loss") && !md.contains("Table II layout"),

@@ -12,5 +12,5 @@ pub struct ReportArgs {
 }
 
 pub fn run(a: &ReportArgs) -> anyhow::Result<()> {
-    mmvae_trainer::report::write_page(&a.results, &a.output)
+    mmvae_lab::report::write_page(&a.results, &a.output)
 }

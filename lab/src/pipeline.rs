@@ -12,12 +12,12 @@ use mmvae_sim::dataset::{Dataset, DatasetMeta};
 use mmvae_sim::generate::{generate_with, GenerateOptions};
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::data::{split, Tensors};
+use mmvae_trainer::progress::{say, Progress};
+use mmvae_trainer::train::{fit, start, Trainer, BEST, CHECKPOINT};
 
-use crate::config::RunConfig;
-use crate::data::{split, Tensors};
 use crate::eval::{evaluate, Plan, Report};
-use crate::progress::{say, Progress};
-use crate::train::{fit, start, Trainer, BEST, CHECKPOINT};
 
 /// Generate `n` demonstrations of `preset` into `out` (finished shards there are kept).
 pub fn generate_data(
@@ -98,7 +98,7 @@ pub fn train(start_from: Start, data: &Path, out: &Path) -> anyhow::Result<()> {
 /// Export the run folder's last checkpoint as a model file; returns the epochs it trained.
 pub fn export_last(run_dir: &Path, output: &Path) -> anyhow::Result<usize> {
     let t = Trainer::load_checkpoint(&run_dir.join(CHECKPOINT), &Device::Cpu)?;
-    crate::export::export(&t.varmap, &t.model.cfg, output)?;
+    mmvae_trainer::export::export(&t.varmap, &t.model.cfg, output)?;
     Ok(t.history.len())
 }
 
@@ -146,7 +146,7 @@ pub fn evaluate_model(
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
     write("eval.md", report.markdown().as_bytes())?;
-    crate::plot::reach_curves(
+    crate::charts::reach_curves(
         &out.join("reach_curve.png"),
         &format!("Reach accuracy against distance, {}", preset.name),
         &[(name.into_owned(), report.reach_curve.clone())],

@@ -1,0 +1,22 @@
+//! mmvae-lab: the experiment pipeline over the trainer and the simulator, and the `mmvae`
+//! command line on top of it. `spec §N` in comments is section N of docs/spec.md.
+//!
+//! - [`pipeline`]: the main job's steps as typed functions: generate data, train (fresh or
+//!   resumed), export, pick the best model, evaluate. Each `mmvae` command is argument parsing
+//!   plus one of these.
+//! - [`eval`]: closed-loop evaluation of a model file in the simulator, through the runtime;
+//!   [`pictures`]: what the robot did in a scene (PNG and GIF).
+//! - [`experiment`]: grids of presets x mixings x losses, run cell by cell (locks, Slurm
+//!   arrays) and gathered into the paper-layout tables; [`paper`]: the paper's numbers.
+//! - [`summary`]: a finished cell's summary file; [`report`]: docs/results.md from the
+//!   committed summaries; [`charts`]: reach curves (the paper's Fig. 4) and bars beside the
+//!   paper.
+
+pub mod charts;
+pub mod eval;
+pub mod experiment;
+pub mod paper;
+pub mod pictures;
+pub mod pipeline;
+pub mod report;
+pub mod summary;

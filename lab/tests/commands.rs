@@ -1,0 +1,172 @@
+//! The `mmvae` commands end to end: `train` (and `--resume`), `export` and `infer` on a tiny
+//! synthetic dataset; `scene` and `replay` as the README's C section runs them: the expert's
+//! trajectory of the written scene replays to success, staying put to failure, and a broken
+//! trajectory file is refused with its line.
+
+use std::path::Path;
+use std::process::Command;
+
+use mmvae_sim::expert::demonstrate;
+use mmvae_sim::scene_files::{read_scene_file, trajectory_csv};
+use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_trainer::synthetic;
+
+fn mmvae(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_mmvae"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// `mmvae replay` of `csv` in the scene of `dir`, executing `steps` steps.
+fn replay(dir: &Path, csv: &str, steps: usize) -> std::process::Output {
+    let path = dir.join("traj.csv");
+    std::fs::write(&path, csv).unwrap();
+    let scene = dir.join("scene.json");
+    mmvae(&[
+        "replay",
+        "--scene",
+        scene.to_str().unwrap(),
+        "--trajectory",
+        path.to_str().unwrap(),
+        "--arm",
+        "kinematic",
+        "--steps",
+        &steps.to_string(),
+        "--json",
+    ])
+}
+
+#[test]
+fn a_written_scene_replays_the_experts_trajectory_to_success() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = mmvae(&[
+        "scene",
+        "--preset",
+        "lift-1distractor",
+        "--seed",
+        "3",
+        "-o",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{out:?}");
+    let file = read_scene_file(&dir.path().join("scene.json")).unwrap();
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout).trim(),
+        file.instruction
+    );
+    assert!(
+        file.instruction.starts_with("lift the "),
+        "{}",
+        file.instruction
+    );
+
+    let settings = SimSettings {
+        arm: ArmDrive::Kinematic,
+        ..SimSettings::default()
+    };
+    let demo = demonstrate(&file.scene, &settings);
+    let verdict = |out: std::process::Output| {
+        assert!(out.status.success(), "{out:?}");
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let steps = demo.trajectory.len();
+    let done = verdict(replay(dir.path(), &trajectory_csv(&demo.trajectory), steps));
+    assert_eq!(done["paper"], true, "{done}");
+    assert_eq!(done["code"], true, "{done}");
+    let idle = verdict(replay(
+        dir.path(),
+        &trajectory_csv(&demo.trajectory[..1]),
+        steps,
+    ));
+    assert_eq!(idle["paper"], false, "{idle}");
+
+    let broken = replay(dir.path(), "x,y,z,gripper\n0.1,0.2\n", steps);
+    assert!(!broken.status.success());
+    let err = String::from_utf8_lossy(&broken.stderr);
+    assert!(err.contains("traj.csv line 2"), "{err}");
+}
+
+#[test]
+fn cli_trains_exports_and_infers() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    std::fs::create_dir(&data).unwrap();
+    synthetic::write_dataset(&data, &synthetic::samples(12, 16, 8), 16, 8).unwrap();
+    let config = dir.path().join("tiny.toml");
+    std::fs::write(
+        &config,
+        synthetic::tiny_toml("mopoe", true, "spatial_softmax", "")
+            .replace("epochs = 2", "epochs = 1"),
+    )
+    .unwrap();
+    let run_dir = dir.path().join("run");
+    let exe = env!("CARGO_BIN_EXE_mmvae");
+    let ok = |args: &[&std::ffi::OsStr]| {
+        let out = Command::new(exe).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let train: [&std::ffi::OsStr; 7] = [
+        "train".as_ref(),
+        "--config".as_ref(),
+        config.as_os_str(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--out".as_ref(),
+        run_dir.as_os_str(),
+    ];
+    ok(&train);
+    ok(&[&train[..], &["--resume".as_ref()]].concat());
+    let model = dir.path().join("model.safetensors");
+    ok(&[
+        "export".as_ref(),
+        run_dir.as_os_str(),
+        "-o".as_ref(),
+        model.as_os_str(),
+    ]);
+    let out = ok(&[
+        "infer".as_ref(),
+        "--model".as_ref(),
+        model.as_os_str(),
+        "--data".as_ref(),
+        data.as_os_str(),
+        "--count".as_ref(),
+        "4".as_ref(),
+    ]);
+    assert!(
+        out.contains("mean x,y,z error") && out.contains("/4 exact"),
+        "{out}"
+    );
+    // A config that does not fit the dataset is refused with the field named.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        std::fs::read_to_string(&config)
+            .unwrap()
+            .replace("heads = 2", "heads = 3"),
+    )
+    .unwrap();
+    let out = Command::new(exe)
+        .args([
+            "train".as_ref(),
+            "--config".as_ref(),
+            bad.as_os_str(),
+            "--data".as_ref(),
+            data.as_os_str(),
+            "--out".as_ref(),
+            dir.path().join("r2").as_os_str(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("heads"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
