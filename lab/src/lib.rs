@@ -6,8 +6,9 @@
 //!   plus one of these.
 //! - [`eval`]: closed-loop evaluation of a model file in the simulator, through the runtime;
 //!   [`pictures`]: what the robot did in a scene (PNG and GIF).
-//! - [`experiment`]: grids of presets x mixings x losses, run cell by cell (locks, Slurm
-//!   arrays) and gathered into the paper-layout tables; [`paper`]: the paper's numbers.
+//! - [`experiment`]: grids of presets x mixings x losses, their cells and folders, the
+//!   paper-layout tables and the Slurm script; [`runner`]: runs a grid's cells under locks
+//!   and gathers the tables; [`paper`]: the paper's numbers.
 //! - [`summary`]: a finished cell's summary file; [`report`]: docs/results.md from the
 //!   committed summaries; [`charts`]: reach curves (the paper's Fig. 4) and bars beside the
 //!   paper.
@@ -19,4 +20,5 @@ pub mod paper;
 pub mod pictures;
 pub mod pipeline;
 pub mod report;
+pub mod runner;
 pub mod summary;
