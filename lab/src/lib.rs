@@ -4,6 +4,7 @@
 //! - [`pipeline`]: the main job's steps as typed functions: generate data, train (fresh or
 //!   resumed), export, pick the best model, evaluate. Each `mmvae` command is argument parsing
 //!   plus one of these.
+//! - [`inspect`]: what a dataset holds, and what the candle model makes of its samples.
 //! - [`eval`]: closed-loop evaluation of a model file in the simulator, through the runtime;
 //!   [`pictures`]: what the robot did in a scene (PNG and GIF).
 //! - [`experiment`]: grids of presets x mixings x losses, their cells and folders, the
@@ -16,6 +17,7 @@
 pub mod charts;
 pub mod eval;
 pub mod experiment;
+pub mod inspect;
 pub mod paper;
 pub mod pictures;
 pub mod pipeline;

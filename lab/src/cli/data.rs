@@ -3,9 +3,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use mmvae_sim::dataset::Dataset;
-use mmvae_sim::language::words;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
 
@@ -66,60 +63,14 @@ fn gen(a: &GenArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Minimum, mean and maximum of some values.
-fn spread(v: impl Iterator<Item = f32>) -> (f32, f32, f32) {
-    let (mut lo, mut hi, mut sum, mut n) = (f32::INFINITY, f32::NEG_INFINITY, 0.0, 0);
-    for x in v {
-        (lo, hi, sum, n) = (lo.min(x), hi.max(x), sum + x, n + 1);
-    }
-    (lo, sum / n.max(1) as f32, hi)
-}
-
 fn show(a: &ShowArgs) -> anyhow::Result<()> {
-    let ds = Dataset::open(&a.dir)?;
-    let m = &ds.meta;
-    let samples = ds.load_all()?;
-    println!(
-        "{}: preset {}, seed {}, {} demonstrations ({} discarded), {} shards",
-        a.dir.display(),
-        m.preset,
-        m.seed,
-        m.count,
-        m.discarded,
-        m.shards.len()
-    );
-    let (lo, mean, hi) = spread(samples.iter().map(|s| s.trajectory.len() as f32));
-    println!(
-        "trajectory steps: min {lo}, mean {mean:.1}, max {hi} (stored as {})",
-        m.max_traj_len
-    );
-    for (axis, k) in [("x", 0), ("y", 1)] {
-        let (lo, mean, hi) = spread(
-            samples
-                .iter()
-                .map(|s| s.scene.objects[s.scene.target].pose[k]),
-        );
-        println!("target object {axis}: min {lo:.3}, mean {mean:.3}, max {hi:.3} m");
-    }
-    let mut tasks = std::collections::BTreeMap::new();
-    for s in &samples {
-        *tasks.entry(format!("{:?}", s.scene.task)).or_insert(0) += 1;
-    }
-    println!("tasks: {tasks:?}");
-    for s in samples.iter().take(3) {
-        println!(
-            "instruction: {:?}",
-            words(&s.tokens).map_err(anyhow::Error::msg)?.join(" ")
-        );
-    }
     let sheet = a
         .sheet
         .clone()
         .unwrap_or_else(|| a.dir.join("contact-sheet.png"));
-    let n = a.samples.min(samples.len());
-    mmvae_sim::sheet::contact_sheet(&samples[..n], m.image_size, 4, 3)
-        .save(&sheet)
-        .with_context(|| format!("writing {}", sheet.display()))?;
-    println!("contact sheet: {}", sheet.display());
+    println!(
+        "{}",
+        mmvae_lab::inspect::describe_dataset(&a.dir, &sheet, a.samples)?
+    );
     Ok(())
 }
