@@ -51,6 +51,12 @@ pub struct TrainConfig {
     pub lr: f64,
     #[serde(default)]
     pub lr_schedule: LrSchedule,
+    /// Epochs over which the learning rate ramps linearly from 0 to the schedule's value, step
+    /// by step (0: none): Adam's first steps move every weight by about `lr` in the sign of
+    /// its first gradients, which can silence most ReLU units of the image encoder at once
+    /// (docs/training.md).
+    #[serde(default)]
+    pub lr_warmup_epochs: f64,
     /// Decoupled weight decay (AdamW); 0 = Adam.
     #[serde(default)]
     pub weight_decay: f64,
@@ -81,6 +87,14 @@ pub struct TrainConfig {
     /// of image (+ instruction), no draw, no KL (0: none; docs/training.md).
     #[serde(default)]
     pub test_path_weight: f64,
+    /// Weight of the grounding head's squared error: the named object's x, y predicted from the
+    /// image + instruction point estimate by a training-only head (0: none; docs/training.md).
+    #[serde(default)]
+    pub target_position_weight: f64,
+    /// Weight of the objects head's masked squared error: every object's x, y, bound to its
+    /// kind, read linearly from the image expert's mean (0: none; docs/training.md).
+    #[serde(default)]
+    pub object_positions_weight: f64,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert for MMVAE.
     #[serde(default = "default_k")]
@@ -100,14 +114,19 @@ impl TrainConfig {
         }
     }
 
-    /// The learning rate after `progress` epochs (fractional) of `epochs`.
+    /// The learning rate after `progress` epochs (fractional) of `epochs`: the schedule's,
+    /// times the warm-up ramp.
     pub fn lr_at(&self, progress: f64) -> f64 {
-        match self.lr_schedule {
+        let lr = match self.lr_schedule {
             LrSchedule::Constant => self.lr,
             LrSchedule::Cosine => {
                 let f = (progress / self.epochs as f64).clamp(0.0, 1.0);
                 0.5 * self.lr * (1.0 + (std::f64::consts::PI * f).cos())
             }
+        };
+        match self.lr_warmup_epochs {
+            w if w > 0.0 => lr * (progress / w).min(1.0),
+            _ => lr,
         }
     }
 
@@ -120,6 +139,8 @@ impl TrainConfig {
             rescale_image: self.rescale_image,
             logvar_ceiling: self.logvar_ceiling,
             test_path_weight: self.test_path_weight,
+            target_position_weight: self.target_position_weight,
+            object_positions_weight: self.object_positions_weight,
             mmvae_objective: self.mmvae_objective,
             k: self.k,
         }
@@ -146,6 +167,10 @@ impl TrainConfig {
                 self.kl_warmup_epochs >= 0.0 && self.kl_warmup_epochs.is_finite(),
                 "train.kl_warmup_epochs must not be negative",
             ),
+            (
+                self.lr_warmup_epochs >= 0.0 && self.lr_warmup_epochs.is_finite(),
+                "train.lr_warmup_epochs must not be negative",
+            ),
             (self.k > 0, "train.k must be positive"),
             (self.workers > 0, "train.workers must be positive"),
             (
@@ -155,6 +180,14 @@ impl TrainConfig {
             (
                 self.test_path_weight >= 0.0 && self.test_path_weight.is_finite(),
                 "train.test_path_weight must be finite and not negative",
+            ),
+            (
+                self.target_position_weight >= 0.0 && self.target_position_weight.is_finite(),
+                "train.target_position_weight must be finite and not negative",
+            ),
+            (
+                self.object_positions_weight >= 0.0 && self.object_positions_weight.is_finite(),
+                "train.object_positions_weight must be finite and not negative",
             ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {

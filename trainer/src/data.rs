@@ -4,7 +4,9 @@
 use anyhow::{bail, Context};
 use candle_core::{Device, Tensor};
 use mmvae_sim::dataset::{Sample, STEP_DIM};
+use mmvae_sim::scene::ObjectKind;
 
+use crate::grounding::OBJECT_VALUES;
 use crate::model::{Inputs, MultimodalVae};
 use crate::noise::Noise;
 use crate::parallel::Shard;
@@ -17,6 +19,12 @@ pub struct Tensors {
     pub traj_len: Vec<usize>,     // (N,)
     pub tokens: Option<Tensor>,   // (N, L) u32
     pub tok_len: Vec<usize>,      // (N,)
+    /// The named object's table x, y (`scene.objects[scene.target]`), in the normalised units
+    /// of the trajectory's first two values (the grounding head's target).
+    pub target_xy: Option<Tensor>, // (N, 2) f32
+    /// Every object's x, y by kind (apple, lemon, soap), same units, and 1 where the kind is
+    /// in the scene, 0 where not (the objects head's target).
+    pub objects_xy: Option<(Tensor, Tensor)>, // (N, OBJECT_VALUES) f32 each
 }
 
 /// One mini-batch: the same fields for `len()` rows.
@@ -27,6 +35,8 @@ pub struct Batch {
     pub traj_len: Vec<usize>,
     pub tokens: Option<Tensor>,
     pub tok_len: Vec<usize>,
+    pub target_xy: Option<Tensor>,
+    pub objects_xy: Option<(Tensor, Tensor)>,
     /// This batch's place in a data-parallel step (None: the whole batch).
     pub shard: Option<Shard>,
 }
@@ -127,6 +137,16 @@ impl Tensors {
             })
             .transpose()?;
         let traj = traj_raw.as_ref().map(|t| model.normalise(t)).transpose()?;
+        let target_xy = cfg
+            .trajectory
+            .as_ref()
+            .map(|c| target_positions(samples, &c.mean, &c.std, device))
+            .transpose()?;
+        let objects_xy = cfg
+            .trajectory
+            .as_ref()
+            .map(|c| object_positions(samples, &c.mean, &c.std, device))
+            .transpose()?;
         Ok(Self {
             images,
             traj,
@@ -134,6 +154,8 @@ impl Tensors {
             traj_len,
             tokens,
             tok_len,
+            target_xy,
+            objects_xy,
         })
     }
 
@@ -166,9 +188,64 @@ impl Tensors {
             traj_len: lens(&self.traj_len),
             tokens: sel(&self.tokens)?,
             tok_len: lens(&self.tok_len),
+            target_xy: sel(&self.target_xy)?,
+            objects_xy: match &self.objects_xy {
+                Some((v, m)) => Some((v.index_select(&ids, 0)?, m.index_select(&ids, 0)?)),
+                None => None,
+            },
             shard: None,
         })
     }
+}
+
+/// The named object's x, y per sample (N, 2), as `(value - mean) / std` with the trajectory's
+/// statistics of x and y; a scene whose `target` names no object is an error naming the sample.
+fn target_positions(
+    samples: &[Sample],
+    mean: &[f32],
+    std: &[f32],
+    device: &Device,
+) -> anyhow::Result<Tensor> {
+    let mut flat = Vec::with_capacity(samples.len() * 2);
+    for (i, s) in samples.iter().enumerate() {
+        let Some(target) = s.scene.objects.get(s.scene.target) else {
+            bail!(
+                "sample {i}: scene target {} of {} objects",
+                s.scene.target,
+                s.scene.objects.len()
+            );
+        };
+        flat.extend((0..2).map(|k| (target.pose[k] - mean[k]) / std[k]));
+    }
+    Ok(Tensor::from_vec(flat, (samples.len(), 2), device)?)
+}
+
+/// Every object's x, y by kind (N, OBJECT_VALUES), normalised as `target_positions`, and the
+/// mask of the kinds present (a kind twice in a scene: its last placement).
+fn object_positions(
+    samples: &[Sample],
+    mean: &[f32],
+    std: &[f32],
+    device: &Device,
+) -> anyhow::Result<(Tensor, Tensor)> {
+    let width = OBJECT_VALUES;
+    let mut values = vec![0f32; samples.len() * width];
+    let mut mask = vec![0f32; samples.len() * width];
+    for (row, s) in samples.iter().enumerate() {
+        for o in &s.scene.objects {
+            let k = ObjectKind::ALL.iter().position(|&kind| kind == o.kind);
+            let k = k.context("an object kind outside ObjectKind::ALL")?;
+            for a in 0..2 {
+                values[row * width + 2 * k + a] = (o.pose[a] - mean[a]) / std[a];
+                mask[row * width + 2 * k + a] = 1.0;
+            }
+        }
+    }
+    let shape = (samples.len(), width);
+    Ok((
+        Tensor::from_vec(values, shape, device)?,
+        Tensor::from_vec(mask, shape, device)?,
+    ))
 }
 
 /// Seeded shuffle of `0..n`; the first `val_fraction` is validation (at least one row when the

@@ -4,7 +4,8 @@
 //! - [`nn`]: linear layers and transformer blocks; [`conv`]: convolution layers; [`image`],
 //!   [`sequence`]: per-modality encoders and decoders; [`fused`]: the CPU kernels behind them,
 //!   each one op with its own backward pass.
-//! - [`model`]: the multimodal VAE and its inference API; [`mixing`]: PoE, mixtures, KL.
+//! - [`model`]: the multimodal VAE and its inference API; [`mixing`]: PoE, mixtures, KL;
+//!   [`grounding`]: the training-only head that predicts the named object's place.
 //! - [`loss`]: MSE, sigma-VAE and masked cross-entropy; [`objective`]: the three methods'
 //!   training objectives (MVAE subsets, MMVAE IWAE / DReG, MoPoE).
 //! - [`data`], [`noise`], [`init`], [`optim`], [`train`], [`plot`]: the training pipeline;
@@ -25,6 +26,7 @@ pub mod eval;
 pub mod experiment;
 pub mod export;
 pub mod fused;
+pub mod grounding;
 pub mod image;
 pub mod init;
 pub mod loss;

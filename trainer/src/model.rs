@@ -9,6 +9,7 @@ use candle_core::{DType, Device, Tensor, D};
 use candle_nn::VarBuilder;
 use mmvae_runtime::{Mixing, Modality, ModelConfig};
 
+use crate::grounding::{ObjectsHead, TargetHead};
 use crate::image::{ImageDecoder, ImageEncoder};
 use crate::mixing::{mixture_mode, nonempty_subsets, product_of_experts, Gaussian};
 use crate::sequence::{SeqDecoder, SeqEncoder};
@@ -31,6 +32,11 @@ pub struct MultimodalVae {
     lang: Option<(SeqEncoder, SeqDecoder)>,
     traj_mean: Option<Tensor>, // (1, 1, dim)
     traj_std: Option<Tensor>,  // (1, 1, dim)
+    /// Training only: the grounding head (`grounding`), whose variables are not the model's
+    /// (`train::Trainer` builds it from a VarMap of its own); None in a loaded model file.
+    pub target_head: Option<TargetHead>,
+    /// Training only: the objects head (`grounding`), as `target_head`.
+    pub objects_head: Option<ObjectsHead>,
     device: Device,
 }
 
@@ -80,6 +86,8 @@ impl MultimodalVae {
             img,
             traj,
             lang,
+            target_head: None,
+            objects_head: None,
             device: dev,
         })
     }

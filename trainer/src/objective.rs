@@ -51,6 +51,10 @@ pub struct ObjectiveConfig {
     pub logvar_ceiling: Option<f64>,
     /// Weight of `test_path_nll` in the loss (0: not computed).
     pub test_path_weight: f64,
+    /// Weight of `target_position_nll`, the grounding head's squared error (0: not computed).
+    pub target_position_weight: f64,
+    /// Weight of `object_positions_nll`, the objects head's masked squared error (0: none).
+    pub object_positions_weight: f64,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert (MMVAE).
     pub k: usize,
@@ -159,7 +163,80 @@ pub fn evaluate(
         e.loss = (&e.loss + (&mean * cfg.test_path_weight)?)?;
         e.parts.push(("test_path", mean));
     }
+    if cfg.target_position_weight > 0.0 {
+        let err = target_position_nll(model, batch, &experts)?;
+        e.loss = (&e.loss + (&err * cfg.target_position_weight)?)?;
+        e.parts.push(("target_position", err));
+    }
+    if cfg.object_positions_weight > 0.0 {
+        let err = object_positions_nll(model, batch, &experts)?;
+        e.loss = (&e.loss + (&err * cfg.object_positions_weight)?)?;
+        e.parts.push(("object_positions", err));
+    }
     Ok(e)
+}
+
+/// Batch mean of the masked squared error (normalised units) between every present object's
+/// x, y by kind and what the objects head (`grounding::ObjectsHead`) reads linearly from the
+/// image expert's mean: the image encoder is asked directly to localise the objects and bind
+/// each to its kind, which the VAE's terms ask only through decoders that start by ignoring it.
+pub fn object_positions_nll(
+    model: &MultimodalVae,
+    batch: &Batch,
+    experts: &[(Modality, Gaussian)],
+) -> anyhow::Result<Tensor> {
+    let head = model
+        .objects_head
+        .as_ref()
+        .context("object_positions_weight needs the objects head (train::Trainer builds it)")?;
+    let (target, mask) = batch
+        .objects_xy
+        .as_ref()
+        .context("batch has no object positions")?;
+    let (_, image) = experts
+        .iter()
+        .find(|(m, _)| *m == Modality::Image)
+        .context("object_positions_weight needs the image modality")?;
+    let pred = head.forward(&image.mu)?;
+    Ok(crate::grounding::masked_position_loss(&pred, target, mask)?)
+}
+
+/// The point estimate that generation decodes: `MultimodalVae::joint` of every expert but the
+/// trajectory's.
+fn test_time_latent(
+    model: &MultimodalVae,
+    experts: &[(Modality, Gaussian)],
+) -> anyhow::Result<Tensor> {
+    let given: Vec<Gaussian> = experts
+        .iter()
+        .filter(|(m, _)| *m != Modality::Trajectory)
+        .map(|(_, q)| q.clone())
+        .collect();
+    anyhow::ensure!(
+        !given.is_empty(),
+        "the test-time path needs a modality besides the trajectory"
+    );
+    Ok(model.joint(&given)?.0)
+}
+
+/// Batch mean of the squared distance (normalised units) between the named object's x, y and
+/// what the grounding head (`grounding::TargetHead`) reads from the test-time latent of image
+/// (+ instruction): a supervised signal that this latent must say where the named object is.
+pub fn target_position_nll(
+    model: &MultimodalVae,
+    batch: &Batch,
+    experts: &[(Modality, Gaussian)],
+) -> anyhow::Result<Tensor> {
+    let head = model
+        .target_head
+        .as_ref()
+        .context("target_position_weight needs the grounding head (train::Trainer builds it)")?;
+    let target = batch
+        .target_xy
+        .as_ref()
+        .context("batch has no target positions")?;
+    let pred = head.forward(&test_time_latent(model, experts)?)?;
+    Ok(crate::grounding::target_position_loss(&pred, target)?)
 }
 
 /// Per-row trajectory reconstruction loss (b,) from the point estimate that generation decodes
@@ -173,16 +250,7 @@ pub fn test_path_nll(
     experts: &[(Modality, Gaussian)],
     kind: Recon,
 ) -> anyhow::Result<Tensor> {
-    let given: Vec<Gaussian> = experts
-        .iter()
-        .filter(|(m, _)| *m != Modality::Trajectory)
-        .map(|(_, q)| q.clone())
-        .collect();
-    anyhow::ensure!(
-        !given.is_empty(),
-        "test_path_weight needs a modality besides the trajectory"
-    );
-    let (mean, _) = model.joint(&given)?;
+    let mean = test_time_latent(model, experts)?;
     let target = batch.traj.as_ref().context("batch has no trajectories")?;
     let pred = model.decode_trajectory(&mean)?;
     Ok(gaussian_nll(target, &pred, kind, 1, batch.shard.as_ref())?)

@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::TrainConfig;
 use crate::data::{trajectory_error, Tensors};
 use crate::export::write_tensors;
+use crate::grounding::{ObjectsHead, TargetHead, HEAD_PREFIX, OBJECTS_PREFIX};
 use crate::model::MultimodalVae;
 use crate::noise::Noise;
 use crate::objective::evaluate;
@@ -56,7 +57,12 @@ struct State {
 
 pub struct Trainer {
     pub model: MultimodalVae,
+    /// The model's variables: exactly the tensors of the model file (`export`).
     pub varmap: VarMap,
+    /// Training-only variables (the grounding heads, `grounding::HEAD_PREFIX`,
+    /// `OBJECTS_PREFIX`): optimised and checkpointed with the model's, never exported. Empty
+    /// unless `target_position_weight` or `object_positions_weight` is positive.
+    pub aux: VarMap,
     pub train: TrainConfig,
     pub opt: Adam,
     pub history: Vec<EpochMetrics>,
@@ -73,29 +79,41 @@ impl Trainer {
     /// A fresh model with seeded weights.
     pub fn new(cfg: &ModelConfig, train: &TrainConfig, device: &Device) -> anyhow::Result<Self> {
         let varmap = VarMap::new();
-        let model = MultimodalVae::new(cfg, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
+        let mut model =
+            MultimodalVae::new(cfg, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
         crate::init::seeded_init(&varmap, train.seed)?;
-        let opt = Adam::new(
-            sorted_vars(&varmap),
-            train.lr,
-            train.weight_decay,
-            train.amsgrad,
-        )?;
+        let aux = VarMap::new();
+        let vb = VarBuilder::from_varmap(&aux, DType::F32, device);
+        if train.target_position_weight > 0.0 {
+            model.target_head = Some(TargetHead::load(cfg.latent_dim, vb.pp(HEAD_PREFIX))?);
+        }
+        if train.object_positions_weight > 0.0 {
+            model.objects_head = Some(ObjectsHead::load(cfg.latent_dim, vb.pp(OBJECTS_PREFIX))?);
+        }
+        crate::init::seeded_init(&aux, train.seed)?;
+        let mut named = sorted_vars(&varmap);
+        named.extend(sorted_vars(&aux));
+        let opt = Adam::new(named, train.lr, train.weight_decay, train.amsgrad)?;
         Ok(Self {
             model,
             varmap,
+            aux,
             train: train.clone(),
             opt,
             history: Vec::new(),
         })
     }
 
-    /// The trained variables in name order.
+    /// The trained variables: the model's in name order, then the training-only ones.
+    pub fn named_vars(&self) -> Vec<(String, Var)> {
+        let mut v = sorted_vars(&self.varmap);
+        v.extend(sorted_vars(&self.aux));
+        v
+    }
+
+    /// The trained variables, in `named_vars` order.
     pub fn vars(&self) -> Vec<Var> {
-        sorted_vars(&self.varmap)
-            .into_iter()
-            .map(|(_, v)| v)
-            .collect()
+        self.named_vars().into_iter().map(|(_, v)| v).collect()
     }
 
     /// One pass over `train_idx` in a seeded order; returns (mean loss, mean parts).
@@ -187,7 +205,7 @@ impl Trainer {
     /// Write the model, the optimiser state and the history to `path` atomically.
     pub fn save_checkpoint(&self, path: &Path) -> anyhow::Result<()> {
         let mut tensors = Vec::new();
-        for (name, var) in sorted_vars(&self.varmap) {
+        for (name, var) in self.named_vars() {
             let [m, v, vmax] = &self.opt.state[&name];
             tensors.push((format!("model.{name}"), var.as_tensor().clone()));
             tensors.push((format!("adam.m.{name}"), m.clone()));
@@ -217,7 +235,7 @@ impl Trainer {
                 .remove(&k)
                 .with_context(|| format!("checkpoint lacks `{k}`"))
         };
-        for (name, var) in sorted_vars(&t.varmap) {
+        for (name, var) in t.named_vars() {
             var.set(&take(format!("model.{name}"))?)?;
             let s = [
                 take(format!("adam.m.{name}"))?,
