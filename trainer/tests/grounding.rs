@@ -1,4 +1,4 @@
-//! Issue 21 (language grounding with distractors): `[train] target_position_weight` adds the
+//! Grounding the named object among distractors: `[train] target_position_weight` adds the
 //! squared error of a training-only head that reads the named object's x, y from the image +
 //! instruction point estimate, `object_positions_weight` that of a head that reads every
 //! object's x, y by kind from the image expert's mean, and `lr_warmup_epochs` ramps the
