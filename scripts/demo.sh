@@ -27,3 +27,9 @@ resume=()
 "$mmvae" train --config "$out/cpu-small.toml" --data "$out/data" --out "$out/run" "${resume[@]}"
 "$mmvae" export "$out/run" -o "$out/model.safetensors"
 "$mmvae" eval "$out/model.safetensors" --preset "$preset" --trials "$trials" --seed 2 --out "$out/eval"
+
+# Language choosing the object: the shipped reach + 1 distractor model (docs/results.md) on
+# unseen scenes with two objects; one line per drawn scene says what the instruction named,
+# where the grasp point went and the verdicts (pictures in $out/distractor/episodes/).
+"$mmvae" eval "$root/models/reach-1distractor.safetensors" --preset reach-1distractor \
+  --trials "$trials" --seed 2 --arm kinematic --render 3 --out "$out/distractor"

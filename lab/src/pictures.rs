@@ -160,15 +160,40 @@ pub fn animation(episode: &Episode, filming: &Filming) -> anyhow::Result<Vec<u8>
     Ok(gif)
 }
 
-/// "success" or "failure" under each protocol, and the closest approach.
-fn verdict_line(v: &Verdict) -> String {
+/// Two caption lines: "success" or "failure" under each protocol; the object the grasp point
+/// came nearest to (where there are several) and its closest approach to the named one.
+fn verdict_lines(v: &Verdict, scene: &Scene, path: &[[f32; 3]]) -> [String; 2] {
     let word = |ok: bool| if ok { "success" } else { "failure" };
-    format!(
-        "paper's text: {}, authors' code: {}; closest {:.1} cm",
-        word(v.paper),
-        word(v.code),
-        100.0 * v.distances.reach_euclidean
-    )
+    let went = match scene.objects.len() {
+        1 => String::new(),
+        _ => format!("went to the {}; ", nearest_object(scene, path)),
+    };
+    [
+        format!(
+            "paper's text: {}, authors' code: {}",
+            word(v.paper),
+            word(v.code)
+        ),
+        format!(
+            "{went}closest to the {}: {:.1} cm",
+            scene.objects[scene.target].kind.word(),
+            100.0 * v.distances.reach_euclidean
+        ),
+    ]
+}
+
+/// The kind of the object whose centre the executed grasp-point path came closest to.
+fn nearest_object(scene: &Scene, path: &[[f32; 3]]) -> &'static str {
+    let closest = |o: &[f32; 7]| {
+        path.iter()
+            .map(|p| (p[0] - o[0]).hypot(p[1] - o[1]).hypot(p[2] - o[2]))
+            .fold(f32::INFINITY, f32::min)
+    };
+    scene
+        .objects
+        .iter()
+        .min_by(|a, b| closest(&a.pose).total_cmp(&closest(&b.pose)))
+        .map_or("table", |o| o.kind.word())
 }
 
 fn instruction_line(scene: &Scene) -> String {
@@ -186,6 +211,8 @@ pub struct Rendered {
     pub png: PathBuf,
     pub gif: PathBuf,
     pub verdict: Verdict,
+    /// What the picture says under the image: the scene and instruction, then the verdicts.
+    pub caption: Vec<String>,
 }
 
 /// Generate, execute, film and draw test scene `index` of `plan` into `dir`.
@@ -204,20 +231,23 @@ pub fn render_episode(
     let episode = film(&scene, &traj, plan.steps, &plan.settings(), &filming);
     let o = scene.objects[scene.target].pose;
     let shown = &traj[..traj.len().min(plan.steps)];
+    let [verdicts, approach] = verdict_lines(&episode.verdict, &scene, &episode.path);
+    let caption = vec![
+        format!(
+            "{} test scene {index} (seed {}): {}",
+            preset.name,
+            plan.seed,
+            instruction_line(&scene)
+        ),
+        verdicts,
+        approach,
+    ];
     let png = picture(&Scenario {
         image: &inputs.image,
         planned: shown,
         executed: &episode.path,
         target: [o[0], o[1], o[2]],
-        caption: vec![
-            format!(
-                "{} test scene {index} (seed {}): {}",
-                preset.name,
-                plan.seed,
-                instruction_line(&scene)
-            ),
-            verdict_line(&episode.verdict),
-        ],
+        caption: caption.clone(),
     })?;
     let name = format!("scene-{index:03}");
     let out = Rendered {
@@ -225,6 +255,7 @@ pub fn render_episode(
         png: dir.join(format!("{name}.png")),
         gif: dir.join(format!("{name}.gif")),
         verdict: episode.verdict,
+        caption,
     };
     write_png(&out.png, &png)?;
     mmvae_sim::atomic::write_atomic(&out.gif, &animation(&episode, &filming)?)?;

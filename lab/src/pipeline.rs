@@ -154,8 +154,12 @@ pub fn evaluate_model(
     if render > 0 {
         let dir = out.join("episodes");
         let bar = Progress::new("render", render as u64, "scenes");
-        crate::pictures::render_episodes(&model, preset, plan, render, &dir, || bar.inc(1))?;
+        let rendered =
+            crate::pictures::render_episodes(&model, preset, plan, render, &dir, || bar.inc(1))?;
         bar.finish(&format!("wrote {}", dir.display()));
+        for r in &rendered {
+            say(&format!("{}: {}", r.png.display(), r.caption.join("; ")));
+        }
     }
     Ok(report)
 }
