@@ -53,12 +53,13 @@ python3 "$root/bench/train_speed_table.py" "$out/speed.txt" | tee "$out/table.md
 
 [ "${E2E:-1}" = 0 ] && exit 0
 # `mmvae train` on the grid cell: its data (600 demonstrations, seed 1, kinematic arm) and its
-# config (cpu-small, 40 epochs in batches of 16, test_path_weight 16), with WORKERS_E2E workers.
+# config (cpu-small, 40 epochs in batches of 16, the [train] keys of lab/grids/grid-distractors.toml),
+# with WORKERS_E2E workers.
 workers=${WORKERS_E2E:-2}
 "$target/release/mmvae" data gen --preset reach-1distractor --n 600 --seed 1 --arm kinematic \
   --out "$out/e2e-data"
 sed "s/^epochs = .*/epochs = 40/; s/^batch_size = .*/batch_size = 16/; s/^k = 4$/k = 4\n\
-test_path_weight = 16.0\nworkers = $workers/" "$root/trainer/configs/cpu-small.toml" > "$out/e2e.toml"
+test_path_weight = 16.0\nlr_warmup_epochs = 2.0\nobject_positions_weight = 256.0\nworkers = $workers/" "$root/trainer/configs/cpu-small.toml" > "$out/e2e.toml"
 rm -rf "$out/e2e-run"
 start=$(date +%s.%N)
 RAYON_NUM_THREADS=1 taskset -c "$(cpus "$workers")" "$target/release/mmvae" train \

@@ -181,7 +181,6 @@ fn the_committed_grids_parse_and_name_real_presets() {
         ("grid-cpu.toml", 36 * 3, ArmDrive::Kinematic),
         ("grid-mse.toml", 4 * 3, ArmDrive::Kinematic),
         ("grid-distractors.toml", 12, ArmDrive::Kinematic),
-        ("grid-distractors-3k.toml", 2, ArmDrive::Kinematic),
         ("grid-paper.toml", 36 * 3 * 2, ArmDrive::Motors),
     ] {
         let grid = mmvae_lab::experiment::Grid::from_file(&dir.join(file)).unwrap();
