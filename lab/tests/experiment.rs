@@ -180,7 +180,7 @@ fn the_committed_grids_parse_and_name_real_presets() {
     for (file, cells, arm) in [
         ("grid-cpu.toml", 36 * 3, ArmDrive::Kinematic),
         ("grid-mse.toml", 4 * 3, ArmDrive::Kinematic),
-        ("grid-distractors.toml", 12, ArmDrive::Kinematic),
+        ("grid-distractors.toml", 12 * 3, ArmDrive::Kinematic),
         ("grid-paper.toml", 36 * 3 * 2, ArmDrive::Motors),
     ] {
         let grid = mmvae_lab::experiment::Grid::from_file(&dir.join(file)).unwrap();
