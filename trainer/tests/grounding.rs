@@ -61,27 +61,13 @@ fn target_position_term_is_the_heads_squared_error_against_the_scene() {
         })
         .sum::<f64>()
         / rows.len() as f64;
-    let loss_and_term = |weight: f64| {
-        let mut obj = t.train.objective();
-        obj.target_position_weight = weight;
-        let e = evaluate(&t.model, &batch, &obj, &mut Noise::new(5, 0)).unwrap();
-        let term = e.parts.iter().find(|(k, _)| *k == "target_position");
-        (
-            e.loss.to_scalar::<f32>().unwrap() as f64,
-            term.map(|(_, v)| v.to_scalar::<f32>().unwrap() as f64),
-        )
-    };
-    let (plain, none) = loss_and_term(0.0);
-    assert_eq!(none, None, "no term at weight 0");
-    let (with, term) = loss_and_term(3.0);
-    let term = term.unwrap();
-    assert!(want > 0.0);
-    assert!((term - want).abs() < 1e-4 * want, "{term} vs {want}");
-    let rise = with - plain;
-    assert!(
-        (rise - 3.0 * want).abs() < 1e-3 * want,
-        "{rise} vs {}",
-        3.0 * want
+    common::check_weighted_term(
+        &t,
+        &batch,
+        ("target_position", |o, w| o.target_position_weight = w),
+        3.0,
+        want,
+        "target_position",
     );
 }
 

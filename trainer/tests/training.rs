@@ -328,8 +328,6 @@ fn mvae_cross_reconstructs_every_modality_from_every_subset() {
 fn the_test_path_term_is_the_error_of_the_trajectory_that_generation_decodes() {
     // The term, computed here from `encode` (image + instruction, the posterior mean) and the
     // normalised targets, and the loss raised by exactly weight x term, for both PoE mixings.
-    use mmvae_trainer::noise::Noise;
-    use mmvae_trainer::objective::evaluate;
     let samples = common::samples(8);
     let meta = common::meta(8, common::SIZE, common::T);
     for mixing in ["mvae", "mopoe"] {
@@ -354,30 +352,13 @@ fn the_test_path_term_is_the_error_of_the_trajectory_that_generation_decodes() {
             .sqr()
             .unwrap();
         let want = sq.sum_all().unwrap().to_scalar::<f32>().unwrap() as f64 / 8.0;
-        let loss_and_term = |weight: f64| {
-            let mut obj = t.train.objective();
-            obj.test_path_weight = weight;
-            let e = evaluate(&t.model, &batch, &obj, &mut Noise::new(5, 0)).unwrap();
-            let term = e.parts.iter().find(|(k, _)| *k == "test_path");
-            (
-                e.loss.to_scalar::<f32>().unwrap() as f64,
-                term.map(|(_, v)| v.to_scalar::<f32>().unwrap() as f64),
-            )
-        };
-        let (plain, none) = loss_and_term(0.0);
-        assert_eq!(none, None, "{mixing}: no term at weight 0");
-        let (with, term) = loss_and_term(2.0);
-        let term = term.unwrap();
-        assert!(want > 0.0);
-        assert!(
-            (term - want).abs() < 1e-4 * want,
-            "{mixing}: {term} vs {want}"
-        );
-        let rise = with - plain;
-        assert!(
-            (rise - 2.0 * want).abs() < 1e-3 * want,
-            "{mixing}: {rise} vs {}",
-            2.0 * want
+        common::check_weighted_term(
+            &t,
+            &batch,
+            ("test_path", |o, w| o.test_path_weight = w),
+            2.0,
+            want,
+            mixing,
         );
     }
 }

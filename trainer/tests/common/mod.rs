@@ -39,3 +39,50 @@ pub fn recipe(name: &str) -> RunConfig {
         .join(format!("{name}.toml"));
     RunConfig::from_file(&path).unwrap()
 }
+
+/// The objective on `batch` with `set(cfg, weight)` applied, at weight 0 and at `weight`: the
+/// part `name` is absent at 0, equals `want` (which must be positive) at `weight`, and raises
+/// the loss by exactly `weight * want`. `label` names the case in a failure.
+pub fn check_weighted_term(
+    t: &mmvae_trainer::train::Trainer,
+    batch: &mmvae_trainer::data::Batch,
+    (name, set): (
+        &str,
+        fn(&mut mmvae_trainer::objective::ObjectiveConfig, f64),
+    ),
+    weight: f64,
+    want: f64,
+    label: &str,
+) {
+    let loss_and_term = |w: f64| {
+        let mut obj = t.train.objective();
+        set(&mut obj, w);
+        let e = mmvae_trainer::objective::evaluate(
+            &t.model,
+            batch,
+            &obj,
+            &mut mmvae_trainer::noise::Noise::new(5, 0),
+        )
+        .unwrap();
+        let term = e.parts.iter().find(|(k, _)| *k == name);
+        (
+            e.loss.to_scalar::<f32>().unwrap() as f64,
+            term.map(|(_, v)| v.to_scalar::<f32>().unwrap() as f64),
+        )
+    };
+    let (plain, none) = loss_and_term(0.0);
+    assert_eq!(none, None, "{label}: no term at weight 0");
+    let (with, term) = loss_and_term(weight);
+    let term = term.unwrap();
+    assert!(want > 0.0);
+    assert!(
+        (term - want).abs() < 1e-4 * want,
+        "{label}: {term} vs {want}"
+    );
+    let rise = with - plain;
+    assert!(
+        (rise - weight * want).abs() < 1e-3 * want,
+        "{label}: {rise} vs {}",
+        weight * want
+    );
+}
