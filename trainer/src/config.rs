@@ -302,20 +302,15 @@ impl RunConfig {
         if let Some(toml::Value::Table(t)) = m.get_mut("image") {
             t.insert("size".into(), (facts.image_size as i64).into());
         }
-        let json = serde_json::to_string(&m)?;
-        let parsed: ModelConfig =
-            serde_json::from_str(&json).map_err(|e| anyhow::anyhow!("[model]: {e}"))?;
+        let input = serde_json::to_value(&m)?;
+        let parsed =
+            ModelConfig::deserialize(&input).map_err(|e| anyhow::anyhow!("[model]: {e}"))?;
         let mut unknown = Vec::new();
-        unknown_keys(
-            &serde_json::from_str(&json)?,
-            &serde_json::to_value(&parsed)?,
-            "",
-            &mut unknown,
-        );
+        unknown_keys(&input, &serde_json::to_value(&parsed)?, "", &mut unknown);
         if !unknown.is_empty() {
             bail!("[model]: unknown key {}", unknown.join(", "));
         }
-        Ok(json)
+        Ok(input.to_string())
     }
 }
 
