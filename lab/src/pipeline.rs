@@ -3,12 +3,12 @@
 //! Each `mmvae` command parses its arguments and calls one of them; `mmvae experiment`
 //! composes them for every cell of a grid.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use candle_core::Device;
 use mmvae_runtime::Model;
-use mmvae_sim::dataset::{Dataset, DatasetMeta};
+use mmvae_sim::dataset::{load_together, DatasetMeta};
 use mmvae_sim::generate::{generate_with, GenerateOptions};
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
@@ -65,13 +65,12 @@ pub enum Start<'a> {
     Resume { epochs: Option<usize> },
 }
 
-/// Train on the dataset folder `data` into the run folder `out`: checkpoint every epoch,
-/// metrics.csv, loss.png, best.safetensors.
-pub fn train(start_from: Start, data: &Path, out: &Path) -> anyhow::Result<()> {
+/// Train on the dataset folders `data` (one, or several read as one) into the run folder
+/// `out`: checkpoint every epoch, metrics.csv, loss.png, best.safetensors.
+pub fn train(start_from: Start, data: &[PathBuf], out: &Path) -> anyhow::Result<()> {
     let device = device()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let dataset = Dataset::open(data)?;
-    let samples = dataset.load_all()?;
+    let (meta, samples) = load_together(data)?;
     let (mut trainer, tensors, train_idx, val_idx) = match start_from {
         Start::Resume { epochs } => {
             let mut t = Trainer::load_checkpoint(&out.join(CHECKPOINT), &device)?;
@@ -82,7 +81,7 @@ pub fn train(start_from: Start, data: &Path, out: &Path) -> anyhow::Result<()> {
             let tensors = Tensors::new(&samples, &t.model, &device)?;
             (t, tensors, train_idx, val_idx)
         }
-        Start::Fresh(config) => start(config, &dataset.meta, &samples, &device)?,
+        Start::Fresh(config) => start(config, &meta, &samples, &device)?,
     };
     say(&format!(
         "{} training / {} validation samples, {:?}, {} epochs on {:?}",

@@ -63,7 +63,7 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
     } else {
         Start::Fresh(&run)
     };
-    pipeline::train(start, &grid.data_dir(&c.preset), &run_dir)?;
+    pipeline::train(start, &[grid.data_dir(&c.preset)], &run_dir)?;
     let model = dir.join("model.safetensors");
     pipeline::pick_best(&run_dir, &model)?;
     let preset = Preset::from_name(&c.preset)?;

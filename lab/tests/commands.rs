@@ -93,6 +93,10 @@ fn cli_trains_exports_and_infers() {
     let data = dir.path().join("data");
     std::fs::create_dir(&data).unwrap();
     synthetic::write_dataset(&data, &synthetic::samples(12, 16, 8), 16, 8).unwrap();
+    // A second folder: the run trains on both as one set (one model for several presets).
+    let data2 = dir.path().join("data2");
+    std::fs::create_dir(&data2).unwrap();
+    synthetic::write_dataset(&data2, &synthetic::samples(6, 16, 8), 16, 8).unwrap();
     let config = dir.path().join("tiny.toml");
     std::fs::write(
         &config,
@@ -111,16 +115,29 @@ fn cli_trains_exports_and_infers() {
         );
         String::from_utf8_lossy(&out.stdout).into_owned()
     };
-    let train: [&std::ffi::OsStr; 7] = [
+    let train: [&std::ffi::OsStr; 9] = [
         "train".as_ref(),
         "--config".as_ref(),
         config.as_os_str(),
         "--data".as_ref(),
         data.as_os_str(),
+        "--data".as_ref(),
+        data2.as_os_str(),
         "--out".as_ref(),
         run_dir.as_os_str(),
     ];
-    ok(&train);
+    let out = Command::new(exe).args(train).output().unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    let counts = log
+        .split_once(" training / ")
+        .map(|(a, b)| (a.rsplit(' ').next().unwrap(), b.split(' ').next().unwrap()));
+    let (train_n, val_n) = counts.unwrap_or_else(|| panic!("no sample counts in {log}"));
+    assert_eq!(
+        train_n.parse::<usize>().unwrap() + val_n.parse::<usize>().unwrap(),
+        18,
+        "{log}"
+    );
     ok(&[&train[..], &["--resume".as_ref()]].concat());
     let model = dir.path().join("model.safetensors");
     ok(&[

@@ -451,6 +451,48 @@ impl Dataset {
     }
 }
 
+/// Several dataset folders read as one training set (one model for several presets): every
+/// sample, folder after folder in the order given, and one description of them all. The facts
+/// a model takes from its data must agree across the folders (the vocabulary, the image size);
+/// the stored lengths are the largest of any folder, `preset` joins the presets with `+`,
+/// `count` and `discarded` are sums. `shards` is empty: the description names no folder.
+pub fn load_together(dirs: &[PathBuf]) -> Result<(DatasetMeta, Vec<Sample>), DatasetError> {
+    let Some((first_dir, rest)) = dirs.split_first() else {
+        return Err(DatasetError::Meta {
+            path: PathBuf::new(),
+            field: "--data".into(),
+            message: "no dataset folder given".into(),
+        });
+    };
+    let first = Dataset::open(first_dir)?;
+    let mut samples = first.load_all()?;
+    let mut meta = DatasetMeta {
+        shards: Vec::new(),
+        ..first.meta.clone()
+    };
+    for dir in rest {
+        let d = Dataset::open(dir)?;
+        let differs = |field: &str| DatasetError::Meta {
+            path: dir.join(META_FILE),
+            field: field.into(),
+            message: format!("differs from {}'s", first_dir.join(META_FILE).display()),
+        };
+        if d.meta.vocab != first.meta.vocab {
+            return Err(differs("vocab"));
+        }
+        if d.meta.image_size != first.meta.image_size {
+            return Err(differs("image_size"));
+        }
+        samples.extend(d.load_all()?);
+        meta.preset = format!("{}+{}", meta.preset, d.meta.preset);
+        meta.count += d.meta.count;
+        meta.discarded += d.meta.discarded;
+        meta.max_traj_len = meta.max_traj_len.max(d.meta.max_traj_len);
+        meta.max_sentence_len = meta.max_sentence_len.max(d.meta.max_sentence_len);
+    }
+    Ok((meta, samples))
+}
+
 /// File name of shard `index`.
 pub fn shard_file_name(index: usize) -> String {
     format!("shard-{index:05}.safetensors")

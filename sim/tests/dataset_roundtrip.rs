@@ -2,8 +2,8 @@
 //! names the field that is wrong.
 
 use mmvae_sim::dataset::{
-    shard_file_name, write_shard, Dataset, DatasetError, DatasetMeta, Sample, ShardInfo,
-    GENERATOR_VERSION,
+    load_together, shard_file_name, write_shard, Dataset, DatasetError, DatasetMeta, Sample,
+    ShardInfo, GENERATOR_VERSION,
 };
 use mmvae_sim::scene::{ObjectKind, Placement, Scene, Task};
 use mmvae_sim::settings::SimSettings;
@@ -67,7 +67,12 @@ fn samples() -> Vec<Sample> {
 }
 
 fn write_dataset(dir: &std::path::Path, samples: &[Sample]) -> DatasetMeta {
-    let mut m = meta(samples.len());
+    write_described(dir, samples, meta(samples.len()))
+}
+
+/// `samples` as a dataset folder under `m` (its shards and count filled in).
+fn write_described(dir: &std::path::Path, samples: &[Sample], mut m: DatasetMeta) -> DatasetMeta {
+    m.count = samples.len();
     for (k, chunk) in samples.chunks(m.shard_size).enumerate() {
         let file = shard_file_name(k);
         write_shard(&dir.join(&file), chunk, &m).unwrap();
@@ -78,6 +83,41 @@ fn write_dataset(dir: &std::path::Path, samples: &[Sample]) -> DatasetMeta {
     }
     m.write(dir).unwrap();
     m
+}
+
+#[test]
+fn folders_load_together_in_order_and_must_agree_on_the_model_facts() {
+    let dirs: Vec<tempfile::TempDir> = (0..3).map(|_| tempfile::tempdir().unwrap()).collect();
+    let path = |i: usize| dirs[i].path().to_path_buf();
+    let all = samples();
+    write_dataset(&path(0), &all[..2]);
+    let mut other = meta(0);
+    other.preset = "reach-random".into();
+    other.max_traj_len = 9;
+    other.max_sentence_len = 3;
+    write_described(&path(1), &all[2..], other);
+    let (m, read) = load_together(&[path(0), path(1)]).unwrap();
+    assert_eq!(read, all);
+    assert_eq!(
+        (
+            m.preset.as_str(),
+            m.count,
+            m.discarded,
+            m.max_traj_len,
+            m.max_sentence_len
+        ),
+        ("lift-2distractors+reach-random", 3, 2, 9, 4)
+    );
+    assert!(m.shards.is_empty());
+
+    let mut words = meta(0);
+    words.vocab.push("cup".into());
+    write_described(&path(2), &all[..1], words);
+    let err = load_together(&[path(0), path(2)]).unwrap_err().to_string();
+    assert!(err.contains("`vocab`"), "{err}");
+    assert!(err.contains(&path(2).display().to_string()), "{err}");
+    let err = load_together(&[]).unwrap_err().to_string();
+    assert!(err.contains("no dataset folder"), "{err}");
 }
 
 #[test]

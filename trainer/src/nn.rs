@@ -1,12 +1,12 @@
 //! Transformer building blocks (post-LayerNorm, exact GELU) as plain structs with `forward`.
 //!
-//! LayerNorm, the attention softmax and GELU are the `fused` ops (candle-nn's fused LayerNorm
+//! LayerNorm, the attention core and GELU are the `fused` ops (candle-nn's fused LayerNorm
 //! and softmax have no backward pass).
 
 use candle_core::{Device, Result, Tensor};
 use candle_nn::VarBuilder;
 
-use crate::fused::{gelu::gelu_erf, layer_norm::layer_norm, softmax::masked_softmax, Activation};
+use crate::fused::{attention::attention, gelu::gelu_erf, layer_norm::layer_norm, Activation};
 
 /// A linear layer, weight (out, in) and bias (out) as candle-nn names them; one fused op with
 /// its activation on the CPU (`fused::linear`).
@@ -77,14 +77,6 @@ impl Attention {
         })
     }
 
-    /// (b, t, d) -> (b, heads, t, d / heads)
-    fn split(&self, x: &Tensor) -> Result<Tensor> {
-        let (b, t, d) = x.dims3()?;
-        x.reshape((b, t, self.heads, d / self.heads))?
-            .transpose(1, 2)?
-            .contiguous()
-    }
-
     /// `q_in` (b, tq, d) attends to `kv_in` (b, tk, d); with `lengths`, sample i to its first
     /// `lengths[i]` keys only.
     pub fn forward(
@@ -93,15 +85,11 @@ impl Attention {
         kv_in: &Tensor,
         lengths: Option<&[usize]>,
     ) -> Result<Tensor> {
-        let (b, tq, d) = q_in.dims3()?;
-        let q = self.split(&self.q_proj.forward(q_in)?)?;
-        let k = self.split(&self.k_proj.forward(kv_in)?)?;
-        let v = self.split(&self.v_proj.forward(kv_in)?)?;
-        let scale = 1.0 / ((d / self.heads) as f64).sqrt();
-        let scores = q.matmul(&k.t()?.contiguous()?)?;
-        let out = masked_softmax(&scores, scale, lengths)?.matmul(&v)?;
-        let out = out.transpose(1, 2)?.contiguous()?.reshape((b, tq, d))?;
-        self.o_proj.forward(&out)
+        let q = self.q_proj.forward(q_in)?;
+        let k = self.k_proj.forward(kv_in)?;
+        let v = self.v_proj.forward(kv_in)?;
+        self.o_proj
+            .forward(&attention(&q, &k, &v, self.heads, lengths)?)
     }
 
     /// Attention to a memory of one token: its softmax weight is exactly 1, so the result is

@@ -1,4 +1,4 @@
-//! `mmvae train`: train a model on a dataset folder into a run folder (`--resume` continues).
+//! `mmvae train`: train a model on dataset folders into a run folder (`--resume` continues).
 
 use std::path::PathBuf;
 
@@ -10,9 +10,10 @@ pub struct TrainArgs {
     /// TOML run config (`[model]` and `[train]`), e.g. trainer/configs/cpu-small.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Dataset folder (dataset.json + shards).
-    #[arg(long)]
-    pub data: PathBuf,
+    /// Dataset folder (dataset.json + shards); repeat it to train one model on several
+    /// presets' data (the same folders, in the same order, when resuming).
+    #[arg(long, required = true)]
+    pub data: Vec<PathBuf>,
     /// Run folder: checkpoint, metrics.csv, loss.png.
     #[arg(long)]
     pub out: PathBuf,

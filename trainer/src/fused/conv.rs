@@ -280,12 +280,13 @@ impl LayerOp {
         y
     }
 
-    /// (dx, dw, db) from the input, the weight, the output and its gradient.
+    /// (dx if `need_dx`, dw, db) from the input, the weight, the output and its gradient.
     fn backward<T: WithDType>(
         &self,
         (x, w, y, dy): (&[T], &[T], &[T], &[T]),
         (per_in, outs): (usize, usize),
-    ) -> [Vec<T>; 3] {
+        need_dx: bool,
+    ) -> (Option<Vec<T>>, Vec<T>, Vec<T>) {
         let g = self.g;
         let (cells, patch) = (g.cells(), g.patch());
         let per_out = y.len() / (x.len() / per_in);
@@ -295,13 +296,13 @@ impl LayerOp {
         let mut dpre = vec![T::zero(); per_out];
         let mut db = vec![0f64; outs];
         let mut dw = vec![T::zero(); w.len()];
-        let mut dx = vec![T::zero(); x.len()];
+        let mut dx = need_dx.then(|| vec![T::zero(); x.len()]);
         let samples = x
             .chunks_exact(per_in)
-            .zip(dx.chunks_exact_mut(per_in))
             .zip(y.chunks_exact(per_out).zip(dy.chunks_exact(per_out)));
-        for ((xs, dxs), (ys, dys)) in samples {
+        for (i, (xs, (ys, dys))) in samples.enumerate() {
             pre_activation_grad(self.act, ys, dys, &mut dpre, &mut db);
+            let dxs = dx.as_mut().map(|dx| &mut dx[i * per_in..(i + 1) * per_in]);
             if self.transposed {
                 let inp = per_in / cells;
                 g.im2col(&dpre, &mut dcols, &mut scratch);
@@ -316,9 +317,11 @@ impl LayerOp {
                     dims,
                     true,
                 );
-                // dx_s (in, cells) = W (in, patch) * dcols (patch, cells)
-                let dims = (inp, cells, patch);
-                matmul(dxs, w, Form::AsIs, &dcols, Form::AsIs, dims, false);
+                if let Some(dxs) = dxs {
+                    // dx_s (in, cells) = W (in, patch) * dcols (patch, cells)
+                    let dims = (inp, cells, patch);
+                    matmul(dxs, w, Form::AsIs, &dcols, Form::AsIs, dims, false);
+                }
             } else {
                 g.im2col(xs, &mut cols, &mut scratch);
                 // dW (out, patch) += dpre (out, cells) * cols^T (cells, patch)
@@ -332,21 +335,23 @@ impl LayerOp {
                     dims,
                     true,
                 );
-                // dcols (patch, cells) = W^T (patch, out) * dpre (out, cells)
-                let dims = (patch, cells, outs);
-                matmul(
-                    &mut dcols,
-                    w,
-                    Form::Transposed,
-                    &dpre,
-                    Form::AsIs,
-                    dims,
-                    false,
-                );
-                g.col2im_add(&dcols, dxs, &mut scratch);
+                if let Some(dxs) = dxs {
+                    // dcols (patch, cells) = W^T (patch, out) * dpre (out, cells)
+                    let dims = (patch, cells, outs);
+                    matmul(
+                        &mut dcols,
+                        w,
+                        Form::Transposed,
+                        &dpre,
+                        Form::AsIs,
+                        dims,
+                        false,
+                    );
+                    g.col2im_add(&dcols, dxs, &mut scratch);
+                }
             }
         }
-        [dx, dw, db.into_iter().map(T::from_f64).collect()]
+        (dx, dw, db.into_iter().map(T::from_f64).collect())
     }
 }
 
@@ -401,7 +406,7 @@ impl CustomOp3 for LayerOp {
             self.name(),
             [x, w, y, dy],
             outs,
-            |[xs, ws, ys, g]| self.backward((xs, ws, ys, g), (per_in, outs)),
+            |[xs, ws, ys, g], need_dx| self.backward((xs, ws, ys, g), (per_in, outs), need_dx),
         ))
     }
 }
@@ -409,7 +414,7 @@ impl CustomOp3 for LayerOp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fused::testing::{check_gradients, random_f64};
+    use crate::fused::testing::{check_gradients, check_untracked_input, random_f64};
 
     #[test]
     fn unfold_directions_are_adjoint() {
@@ -439,16 +444,19 @@ mod tests {
         );
     }
 
+    /// A strided 3x3 layer from a 5x5 map: padding taps on every side.
+    const SMALL: Unfold = Unfold {
+        channels: 2,
+        size: 5,
+        kernel: 3,
+        stride: 2,
+        padding: 1,
+        out: 3,
+    };
+
     #[test]
     fn gradients_match_finite_differences_for_every_activation() {
-        let g = Unfold {
-            channels: 2,
-            size: 5,
-            kernel: 3,
-            stride: 2,
-            padding: 1,
-            out: 3,
-        };
+        let g = SMALL;
         for act in [Activation::Identity, Activation::Relu, Activation::Sigmoid] {
             let conv = [
                 random_f64(&[2, 2, 5, 5], 1),
@@ -471,6 +479,19 @@ mod tests {
                 1e-6,
             );
         }
+    }
+
+    #[test]
+    fn an_input_nothing_trainable_feeds_gets_no_gradient() {
+        let g = SMALL;
+        let params = [random_f64(&[3, 2, 3, 3], 2), random_f64(&[3], 3)];
+        let conv = |x: &Tensor, p: &[Tensor]| conv2d(x, &p[0], &p[1], g, Activation::Relu).unwrap();
+        check_untracked_input(&random_f64(&[2, 2, 5, 5], 1), &params, &conv);
+        let params = [random_f64(&[3, 2, 3, 3], 5), random_f64(&[2], 6)];
+        let deconv = |x: &Tensor, p: &[Tensor]| {
+            conv_transpose2d(x, &p[0], &p[1], g, Activation::Sigmoid).unwrap()
+        };
+        check_untracked_input(&random_f64(&[2, 3, 3, 3], 4), &params, &deconv);
     }
 
     #[test]

@@ -2,7 +2,7 @@
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{dtype_dispatch, float_dispatch, input, output, with_data, Real};
+use super::{dtype_dispatch, float_dispatch, input, map2_wide, output, with_data, Real};
 
 struct GeluOp;
 
@@ -16,6 +16,7 @@ pub fn gelu_erf(x: &Tensor) -> Result<Tensor> {
 
 const FRAC_1_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
 
+#[inline(always)]
 fn cdf<T: Real>(x: T) -> T {
     let half = T::from_f64(0.5);
     half * (T::one() + (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf())
@@ -23,10 +24,9 @@ fn cdf<T: Real>(x: T) -> T {
 
 fn grad<T: Real>(x: &[T], dy: &[T]) -> Vec<T> {
     let (c, half) = (T::from_f64(FRAC_1_SQRT_2PI), T::from_f64(0.5));
-    x.iter()
-        .zip(dy)
-        .map(|(&x, &g)| g * (cdf(x) + x * c * (T::zero() - half * x * x).exp()))
-        .collect()
+    map2_wide(x, dy, |x, g| {
+        g * (cdf(x) + x * c * (T::zero() - half * x * x).exp())
+    })
 }
 
 impl CustomOp1 for GeluOp {
@@ -37,7 +37,7 @@ impl CustomOp1 for GeluOp {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         float_dispatch!("gelu_erf", s, T => {
             let x = input::<T>("gelu_erf", s, l)?;
-            let y: Vec<T> = x.iter().map(|&v| v * cdf(v)).collect();
+            let y = map2_wide(x, x, |v, _| v * cdf(v));
             Ok((T::to_cpu_storage_owned(y), l.shape().clone()))
         })
     }

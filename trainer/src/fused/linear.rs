@@ -40,12 +40,14 @@ impl LinearOp {
         y
     }
 
-    /// (dx, dw, db) from the input, the weight, the output and its gradient; `outs` outputs.
+    /// (dx if `need_dx`, dw, db) from the input, the weight, the output and its gradient;
+    /// `outs` outputs.
     fn backward<T: WithDType>(
         &self,
         (x, w, y, dy): (&[T], &[T], &[T], &[T]),
         outs: usize,
-    ) -> [Vec<T>; 3] {
+        need_dx: bool,
+    ) -> (Option<Vec<T>>, Vec<T>, Vec<T>) {
         let (rows, inp) = (y.len() / outs, w.len() / outs);
         let mut dpre = vec![T::zero(); y.len()];
         let mut db = vec![0f64; outs];
@@ -70,17 +72,20 @@ impl LinearOp {
             (outs, inp, rows),
             false,
         );
-        let mut dx = vec![T::zero(); x.len()];
-        matmul(
-            &mut dx,
-            &dpre,
-            Form::AsIs,
-            w,
-            Form::AsIs,
-            (rows, inp, outs),
-            false,
-        );
-        [dx, dw, db.into_iter().map(T::from_f64).collect()]
+        let dx = need_dx.then(|| {
+            let mut dx = vec![T::zero(); x.len()];
+            matmul(
+                &mut dx,
+                &dpre,
+                Form::AsIs,
+                w,
+                Form::AsIs,
+                (rows, inp, outs),
+                false,
+            );
+            dx
+        });
+        (dx, dw, db.into_iter().map(T::from_f64).collect())
     }
 }
 
@@ -133,7 +138,7 @@ impl CustomOp3 for LinearOp {
             "linear",
             [x, w, y, dy],
             outs,
-            |[xs, ws, ys, g]| self.backward((xs, ws, ys, g), outs),
+            |[xs, ws, ys, g], need_dx| self.backward((xs, ws, ys, g), outs, need_dx),
         ))
     }
 }
@@ -141,7 +146,9 @@ impl CustomOp3 for LinearOp {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::fused::testing::{check_against, check_gradients, random_f64, random_vars};
+    use crate::fused::testing::{
+        check_against, check_gradients, check_untracked_input, random_f64, random_vars,
+    };
     use candle_core::DType;
 
     #[test]
@@ -174,6 +181,14 @@ mod tests {
                 tol,
             );
         }
+    }
+
+    #[test]
+    fn an_input_nothing_trainable_feeds_gets_no_gradient() {
+        let params = [random_f64(&[5, 4], 2), random_f64(&[5], 3)];
+        check_untracked_input(&random_f64(&[2, 3, 4], 1), &params, &|x, p| {
+            linear(x, &p[0], &p[1], Activation::Relu).unwrap()
+        });
     }
 
     #[test]

@@ -6,6 +6,7 @@
 //! Every op runs in f32 (training) and f64 (the finite-difference tests). On other devices the
 //! callers use the elementary composition each op replaces, which the tests hold it to.
 
+pub mod attention;
 pub mod conv;
 pub mod gaussian_nll;
 pub mod gelu;
@@ -14,6 +15,35 @@ pub mod linear;
 pub mod softmax;
 
 use candle_core::{CpuStorage, Layout, Result, Storage, Tensor, WithDType};
+
+/// `f(a[i], b[i])` for every i, compiled for AVX2 + FMA where the CPU has them (detected at run
+/// time): the build targets baseline x86-64, whose SSE2 runs GELU's polynomial loops 4 wide.
+/// Each value takes the same operations in the same order either way (Rust never fuses a
+/// multiply and an add by itself), so the bits do not depend on the instruction set.
+pub(crate) fn map2_wide<T: WithDType>(a: &[T], b: &[T], f: impl Fn(T, T) -> T) -> Vec<T> {
+    let mut out = vec![T::zero(); a.len().min(b.len())];
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+        // SAFETY: this CPU has both features.
+        unsafe { map2_avx2(a, b, &mut out, f) };
+        return out;
+    }
+    map2_into(a, b, &mut out, f);
+    out
+}
+
+#[inline(always)]
+fn map2_into<T: Copy>(a: &[T], b: &[T], out: &mut [T], f: impl Fn(T, T) -> T) {
+    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+        *o = f(x, y);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn map2_avx2<T: Copy>(a: &[T], b: &[T], out: &mut [T], f: impl Fn(T, T) -> T) {
+    map2_into(a, b, out, f)
+}
 
 /// The contiguous data of a CPU op's input.
 fn input<'a, T: WithDType>(op: &str, s: &'a CpuStorage, l: &Layout) -> Result<&'a [T]> {
@@ -51,6 +81,7 @@ impl Real for f32 {
     /// vectorises in the callers' loops, where a call of libm's expf per value was 12 % of a
     /// `paper` training step. Within 3e-7 relative of f64 exp on [-87, 88] (tested); inputs
     /// outside are clamped to it (no infinity, no subnormals).
+    #[inline(always)]
     fn exp(self) -> Self {
         // 1.5 * 2^23: adding and subtracting it rounds to the nearest integer.
         const ROUND: f32 = 12_582_912.0;
@@ -68,6 +99,7 @@ impl Real for f32 {
     }
     /// Abramowitz & Stegun 7.1.26 (1.5e-7 in exact arithmetic, under 6e-7 in f32's, tested):
     /// libm's erff was 7.5 % of a `paper` training step (GELU over ff = 1024).
+    #[inline(always)]
     fn erf(self) -> Self {
         const P: f32 = 0.327_591_1;
         const A: [f32; 5] = [
@@ -80,7 +112,8 @@ impl Real for f32 {
         let x = self.abs();
         let t = 1.0 / (1.0 + P * x);
         let poly = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4]))));
-        let y = 1.0 - poly * (-x * x).exp();
+        // `Real::exp`: a plain `.exp()` here would be the inherent f32 method, libm's expf.
+        let y = 1.0 - poly * Real::exp(-x * x);
         y.copysign(self)
     }
 }
@@ -178,20 +211,25 @@ macro_rules! dtype_dispatch {
 pub(crate) use dtype_dispatch;
 
 /// The backward pass of a layer op (input x, weight w, output y, bias of `outs` values): `f`
-/// gets the four tensors' data and returns (dx, dw, db), made tensors of their shapes.
+/// gets the four tensors' data and whether x needs a gradient (it does not when nothing
+/// trainable feeds it: an image straight from the batch), and returns (dx if needed, dw, db),
+/// made tensors of their shapes.
 fn layer_grads<T: WithDType>(
     op: &str,
     [x, w, y, dy]: [&Tensor; 4],
     outs: usize,
-    f: impl FnOnce([&[T]; 4]) -> [Vec<T>; 3],
+    f: impl FnOnce([&[T]; 4], bool) -> (Option<Vec<T>>, Vec<T>, Vec<T>),
 ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-    let [dx, dw, db] = with_data::<T, _>(op, x, |xs| {
+    let need_dx = x.track_op();
+    let (dx, dw, db) = with_data::<T, _>(op, x, |xs| {
         with_data(op, w, |ws| {
-            with_data(op, y, |ys| with_data(op, dy, |g| Ok(f([xs, ws, ys, g]))))
+            with_data(op, y, |ys| {
+                with_data(op, dy, |g| Ok(f([xs, ws, ys, g], need_dx)))
+            })
         })
     })?;
     Ok((
-        Some(output(dx, x.dims())?),
+        dx.map(|dx| output(dx, x.dims())).transpose()?,
         Some(output(dw, w.dims())?),
         Some(output(db, &[outs])?),
     ))
@@ -283,6 +321,21 @@ mod tests {
     }
 
     #[test]
+    fn the_wide_map_gives_the_scalar_loops_bits() {
+        let a: Vec<f32> = (0..1000).map(|i| (i as f32 - 500.0) * 0.013).collect();
+        let b: Vec<f32> = a.iter().map(|x| x.sin()).collect();
+        let f = |x: f32, g: f32| g * Real::erf(x) + Real::exp(x) / (1.0 + x * x);
+        let wide = super::map2_wide(&a, &b, f);
+        let mut scalar = vec![0f32; a.len()];
+        super::map2_into(&a, &b, &mut scalar, f);
+        assert_eq!(wide.len(), a.len());
+        assert!(wide
+            .iter()
+            .zip(&scalar)
+            .all(|(x, y)| x.to_bits() == y.to_bits()));
+    }
+
+    #[test]
     fn f32_erf_is_within_6e_7_of_libms_f64_erf() {
         let worst = (-60_000..=60_000)
             .map(|i| i as f32 * 1e-4)
@@ -360,6 +413,34 @@ pub(crate) mod testing {
                     analytic[j]
                 );
             }
+        }
+    }
+
+    /// `f(x, params)` with `x` tracked (a variable) and untracked (a plain tensor of the same
+    /// values): the untracked input gets no gradient, and every parameter the same gradient.
+    pub fn check_untracked_input(
+        x: &Var,
+        params: &[Var],
+        f: &dyn Fn(&Tensor, &[Tensor]) -> Tensor,
+    ) {
+        let plain = Tensor::from_vec(
+            x.as_tensor()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f64>()
+                .unwrap(),
+            x.dims(),
+            &Device::Cpu,
+        )
+        .unwrap();
+        let ps: Vec<Tensor> = params.iter().map(|v| v.as_tensor().clone()).collect();
+        let tracked = functional(&f(x.as_tensor(), &ps), 11).backward().unwrap();
+        let untracked = functional(&f(&plain, &ps), 11).backward().unwrap();
+        assert!(tracked.get(x.as_tensor()).is_some());
+        assert!(untracked.get(&plain).is_none());
+        for p in &ps {
+            let (a, b) = (tracked.get(p).unwrap(), untracked.get(p).unwrap());
+            assert_eq!(max_diff(a, b), 0.0);
         }
     }
 
