@@ -10,10 +10,12 @@
 //! - [`experiment`]: grids of presets x mixings x losses, their cells and folders, the
 //!   paper-layout tables and the Slurm script; [`runner`]: runs a grid's cells under locks
 //!   and gathers the tables; [`paper`]: the paper's numbers.
+//! - [`catalog`]: `models/models.json`, the shipped models with their measured figures.
 //! - [`summary`]: a finished cell's summary file; [`report`]: docs/results.md from the
 //!   committed summaries; [`charts`]: reach curves (the paper's Fig. 4) and bars beside the
 //!   paper.
 
+pub mod catalog;
 pub mod charts;
 pub mod eval;
 pub mod experiment;

@@ -42,6 +42,8 @@ enum Command {
     Report(cli::report::ReportArgs),
     /// Run the candle model on dataset samples.
     Infer(cli::infer::InferArgs),
+    /// Evaluate a shipped model on the presets it serves and list it in models/models.json.
+    Catalog(cli::catalog::CatalogArgs),
     /// Write one unseen test scene as files for a C/C++ program: image, instruction, description.
     Scene(cli::scene::SceneArgs),
     /// Execute a trajectory CSV in a scene written by `mmvae scene`; print both verdicts.
@@ -59,6 +61,7 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Experiment(a)) => cli::experiment::run(&a)?,
         Some(Command::Report(a)) => cli::report::run(&a)?,
         Some(Command::Infer(a)) => cli::infer::run(&a)?,
+        Some(Command::Catalog(a)) => cli::catalog::run(&a)?,
         Some(Command::Scene(a)) => cli::scene::run(&a)?,
         Some(Command::Replay(a)) => cli::replay::run(&a)?,
         None => println!(

@@ -1,4 +1,5 @@
 //! The command groups of the `mmvae` binary, one module each.
+pub mod catalog;
 pub mod data;
 pub mod eval;
 pub mod experiment;
