@@ -12,6 +12,7 @@ use mmvae_runtime::Mixing;
 use mmvae_sim::settings::ArmDrive;
 use mmvae_trainer::loss::Recon;
 
+use crate::catalog::Catalog;
 use crate::experiment::{mixing_name, recon_name, tables, Budget, Cell, Grid, Outcome};
 use crate::summary::{read_dir, Evaluation, Summary, TrainBudget};
 
@@ -38,14 +39,15 @@ impl<'a> Recipe<'a> {
     }
 }
 
-/// Write the page that `results` makes to `out`.
-pub fn write_page(results: &Path, out: &Path) -> anyhow::Result<()> {
-    mmvae_sim::atomic::write_atomic(out, page(results)?.as_bytes())?;
+/// Write the page that `results` (and the shipped models' `catalog`) make to `out`.
+pub fn write_page(results: &Path, catalog: Option<&Path>, out: &Path) -> anyhow::Result<()> {
+    mmvae_sim::atomic::write_atomic(out, page(results, catalog)?.as_bytes())?;
     Ok(())
 }
 
-/// The results page, Markdown, from every summary in `results`.
-pub fn page(results: &Path) -> anyhow::Result<String> {
+/// The results page, Markdown, from every summary in `results`, opened by the catalog of
+/// shipped models (`models/models.json`) where one is given.
+pub fn page(results: &Path, catalog: Option<&Path>) -> anyhow::Result<String> {
     let cells = read_dir(results)?;
     if cells.is_empty() {
         bail!("{} holds no summary (*.json)", results.display());
@@ -61,6 +63,9 @@ pub fn page(results: &Path) -> anyhow::Result<String> {
         }
     }
     let mut md = String::from(INTRO);
+    if let Some(path) = catalog {
+        md += &catalog_section(&Catalog::read(path)?)?;
+    }
     md += &shipped(&cells, results)?;
     md += &grid_section(&cells, results)?;
     md += &curves(&cells);
@@ -70,8 +75,8 @@ pub fn page(results: &Path) -> anyhow::Result<String> {
 
 const INTRO: &str = "# Results
 
-<!-- Made by `mmvae report results -o docs/results.md` from the cell summaries in `results/`;
-edit those, not this page. -->
+<!-- Made by `mmvae report results --catalog models/models.json -o docs/results.md` from the
+cell summaries in `results/` and the catalog of shipped models; edit those, not this page. -->
 
 Every figure here was measured through the whole system: demonstrations from our simulator,
 our candle trainer, the exported model file, the runtime generating the trajectory from the
@@ -128,6 +133,55 @@ fn recipes(cells: &[(PathBuf, Summary)]) -> (Vec<Recipe<'_>>, Vec<usize>) {
     (distinct, index)
 }
 
+/// The columns after the first of a table of evaluations, and its separator line.
+const FIGURES_HEAD: &str = " | scenes (seed) | arm | paper's text | authors' code | captioning |
+|---|---|---|---|---|---|
+";
+
+/// One evaluation's row: preset, scenes (seed), arm, (paper's text, authors' code, captioning).
+fn figures_row(
+    preset: &str,
+    trials: usize,
+    seed: u64,
+    arm: ArmDrive,
+    (paper, code, captioned): (f64, f64, Option<f64>),
+) -> String {
+    format!(
+        "| `{preset}` | {trials} ({seed}) | {arm} | {} % | {} % | {} |\n",
+        percent(paper),
+        percent(code),
+        caption(captioned)
+    )
+}
+
+/// Every shipped model's figures per preset served, from `models/models.json`.
+fn catalog_section(catalog: &Catalog) -> anyhow::Result<String> {
+    let mut md = String::from(
+        "\n## The catalog of shipped models\n\n`models/models.json` (`mmvae catalog` writes it; \
+         `lab/tests/catalog.rs` re-checks every figure on scenes of another seed): each model \
+         file of `models/`, its run config, and per preset it serves the accuracy under the \
+         paper's text and the authors' code and the captioning accuracy, %.\n",
+    );
+    for m in &catalog.models {
+        writeln!(
+            md,
+            "\n### `models/{}` (run config `models/{}`)\n",
+            m.file, m.recipe
+        )?;
+        md += &format!("| preset{FIGURES_HEAD}");
+        for f in &m.presets {
+            let a = (f.accuracy_paper, f.accuracy_code, f.caption_accuracy);
+            md += &figures_row(&f.preset, f.trials, f.seed, f.arm, a);
+        }
+        md += "\n```sh\n";
+        for f in &m.presets {
+            writeln!(md, "{}", f.command)?;
+        }
+        md += "```\n";
+    }
+    Ok(md)
+}
+
 /// One sentence of a budget: demonstrations, epochs, batch, arm.
 fn budget_text(b: &TrainBudget) -> String {
     format!(
@@ -157,19 +211,10 @@ fn shipped(cells: &[(PathBuf, Summary)], results: &Path) -> anyhow::Result<Strin
         if let Some(note) = &s.note {
             writeln!(md, "\n{note}")?;
         }
-        md += "\n| evaluated on | scenes (seed) | arm | paper's text | authors' code | captioning |\n|---|---|---|---|---|---|\n";
+        md += &format!("\n| evaluated on{FIGURES_HEAD}");
         for e in &s.evaluations {
-            writeln!(
-                md,
-                "| `{}` | {} ({}) | {} | {} % | {} % | {} |",
-                e.preset,
-                e.trials,
-                e.seed,
-                e.arm,
-                percent(e.accuracy_paper),
-                percent(e.accuracy_code),
-                caption(e.caption_accuracy)
-            )?;
+            let a = (e.accuracy_paper, e.accuracy_code, e.caption_accuracy);
+            md += &figures_row(&e.preset, e.trials, e.seed, e.arm, a);
         }
         md += "\n```sh\n";
         for c in s
@@ -366,11 +411,13 @@ mod tests {
     #[test]
     fn the_committed_page_is_what_report_makes_of_results() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-        let made = page(&root.join("results")).unwrap_or_else(|e| panic!("{e:#}"));
+        let catalog = root.join("models/models.json");
+        let made = page(&root.join("results"), Some(&catalog)).unwrap_or_else(|e| panic!("{e:#}"));
         let committed = std::fs::read_to_string(root.join("docs/results.md")).unwrap();
         assert!(
             made == committed,
-            "docs/results.md is not what `mmvae report results -o docs/results.md` makes; rerun it"
+            "docs/results.md is not what `mmvae report results --catalog models/models.json -o \
+             docs/results.md` makes; rerun it"
         );
     }
 
@@ -387,7 +434,7 @@ mod tests {
         ] {
             s.write(&dir.path().join(name)).unwrap();
         }
-        let md = page(dir.path()).unwrap();
+        let md = page(dir.path(), None).unwrap();
         assert!(
             md.contains("| 1 random | mvae | **90** (45) / 97 | **50**ᵃ (25) / 67 |"),
             "{md}"
@@ -417,7 +464,7 @@ mod tests {
         example("reach-random", Mixing::Mvae, 0.1)
             .write(&dir.path().join("d.json"))
             .unwrap();
-        let e = format!("{:#}", page(dir.path()).unwrap_err());
+        let e = format!("{:#}", page(dir.path(), None).unwrap_err());
         assert!(
             e.contains("a.json") && e.contains("d.json") && e.contains("reach-random mvae sigma"),
             "{e}"

@@ -148,6 +148,7 @@ fn part_gradients(t: &Trainer, data: &mmvae_trainer::data::Tensors) -> anyhow::R
     for (name, part) in &e.parts {
         let w = match *name {
             "test_path" => obj.test_path_weight,
+            "caption_path" => obj.caption_path_weight,
             "target_position" => obj.target_position_weight,
             _ => 1.0,
         };

@@ -87,6 +87,10 @@ pub struct TrainConfig {
     /// of image (+ instruction), no draw, no KL (0: none; docs/training.md).
     #[serde(default)]
     pub test_path_weight: f64,
+    /// Weight of the captioning path's own term: the instruction decoded from the point
+    /// estimate of image + trajectory, no draw, no KL (0: none; docs/training.md).
+    #[serde(default)]
+    pub caption_path_weight: f64,
     /// Weight of the grounding head's squared error: the named object's x, y predicted from the
     /// image + instruction point estimate by a training-only head (0: none; docs/training.md).
     #[serde(default)]
@@ -139,6 +143,7 @@ impl TrainConfig {
             rescale_image: self.rescale_image,
             logvar_ceiling: self.logvar_ceiling,
             test_path_weight: self.test_path_weight,
+            caption_path_weight: self.caption_path_weight,
             target_position_weight: self.target_position_weight,
             object_positions_weight: self.object_positions_weight,
             mmvae_objective: self.mmvae_objective,
@@ -180,6 +185,10 @@ impl TrainConfig {
             (
                 self.test_path_weight >= 0.0 && self.test_path_weight.is_finite(),
                 "train.test_path_weight must be finite and not negative",
+            ),
+            (
+                self.caption_path_weight >= 0.0 && self.caption_path_weight.is_finite(),
+                "train.caption_path_weight must be finite and not negative",
             ),
             (
                 self.target_position_weight >= 0.0 && self.target_position_weight.is_finite(),

@@ -51,6 +51,8 @@ pub struct ObjectiveConfig {
     pub logvar_ceiling: Option<f64>,
     /// Weight of `test_path_nll` in the loss (0: not computed).
     pub test_path_weight: f64,
+    /// Weight of `caption_path_nll` in the loss (0: not computed).
+    pub caption_path_weight: f64,
     /// Weight of `target_position_nll`, the grounding head's squared error (0: not computed).
     pub target_position_weight: f64,
     /// Weight of `object_positions_nll`, the objects head's masked squared error (0: none).
@@ -163,6 +165,12 @@ pub fn evaluate(
         e.loss = (&e.loss + (&mean * cfg.test_path_weight)?)?;
         e.parts.push(("test_path", mean));
     }
+    if cfg.caption_path_weight > 0.0 {
+        let rows = caption_path_nll(model, batch, &experts)?;
+        let mean = rows.mean_all()?;
+        e.loss = (&e.loss + (&mean * cfg.caption_path_weight)?)?;
+        e.parts.push(("caption_path", mean));
+    }
     if cfg.target_position_weight > 0.0 {
         let err = target_position_nll(model, batch, &experts)?;
         e.loss = (&e.loss + (&err * cfg.target_position_weight)?)?;
@@ -201,22 +209,55 @@ pub fn object_positions_nll(
     Ok(crate::grounding::masked_position_loss(&pred, target, mask)?)
 }
 
-/// The point estimate that generation decodes: `MultimodalVae::joint` of every expert but the
-/// trajectory's.
-fn test_time_latent(
+/// The point estimate of every expert but `left_out`'s (`MultimodalVae::joint`): what
+/// generation decodes without the trajectory, and captioning without the words.
+fn point_estimate(
     model: &MultimodalVae,
     experts: &[(Modality, Gaussian)],
+    left_out: Modality,
 ) -> anyhow::Result<Tensor> {
     let given: Vec<Gaussian> = experts
         .iter()
-        .filter(|(m, _)| *m != Modality::Trajectory)
+        .filter(|(m, _)| *m != left_out)
         .map(|(_, q)| q.clone())
         .collect();
     anyhow::ensure!(
         !given.is_empty(),
-        "the test-time path needs a modality besides the trajectory"
+        "the {} path needs a modality besides the {}",
+        if left_out == Modality::Language {
+            "captioning"
+        } else {
+            "test-time"
+        },
+        part_name(left_out)
     );
     Ok(model.joint(&given)?.0)
+}
+
+/// The point estimate that generation decodes: every expert but the trajectory's.
+fn test_time_latent(
+    model: &MultimodalVae,
+    experts: &[(Modality, Gaussian)],
+) -> anyhow::Result<Tensor> {
+    point_estimate(model, experts, Modality::Trajectory)
+}
+
+/// Per-row cross-entropy (b,) of the instruction decoded from the point estimate that
+/// captioning decodes (image + trajectory, no draw): the captioning path's own term, as
+/// `test_path_nll` is generation's. Every subset ELBO decodes the words from draws, where the
+/// few image dimensions that tell the named object from a distractor drown in the noise.
+pub fn caption_path_nll(
+    model: &MultimodalVae,
+    batch: &Batch,
+    experts: &[(Modality, Gaussian)],
+) -> anyhow::Result<Tensor> {
+    let mean = point_estimate(model, experts, Modality::Language)?;
+    let tokens = batch.tokens.as_ref().context("batch has no tokens")?;
+    Ok(token_ce(
+        &model.decode_language(&mean)?,
+        tokens,
+        &batch.tok_len,
+    )?)
 }
 
 /// Batch mean of the squared distance (normalised units) between the named object's x, y and

@@ -324,17 +324,25 @@ fn mvae_cross_reconstructs_every_modality_from_every_subset() {
     }
 }
 
+/// A fresh tiny `mixing` model with the `recon` loss, and the whole batch of its 8 samples.
+fn eight_sample_batch(
+    mixing: &str,
+    recon: mmvae_trainer::loss::Recon,
+) -> (mmvae_trainer::train::Trainer, mmvae_trainer::data::Batch) {
+    let mut run = common::tiny_run(mixing);
+    run.train.recon = recon;
+    let meta = common::meta(8, common::SIZE, common::T);
+    let (t, data, _, _) = start(&run, &meta, &common::samples(8), &Device::Cpu).unwrap();
+    let batch = data.batch(&(0..8).collect::<Vec<_>>()).unwrap();
+    (t, batch)
+}
+
 #[test]
 fn the_test_path_term_is_the_error_of_the_trajectory_that_generation_decodes() {
     // The term, computed here from `encode` (image + instruction, the posterior mean) and the
     // normalised targets, and the loss raised by exactly weight x term, for both PoE mixings.
-    let samples = common::samples(8);
-    let meta = common::meta(8, common::SIZE, common::T);
     for mixing in ["mvae", "mopoe"] {
-        let mut run = common::tiny_run(mixing);
-        run.train.recon = mmvae_trainer::loss::Recon::Mse;
-        let (t, data, _, _) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
-        let batch = data.batch(&(0..8).collect::<Vec<_>>()).unwrap();
+        let (t, batch) = eight_sample_batch(mixing, mmvae_trainer::loss::Recon::Mse);
         let (mean, _) = t
             .model
             .encode(
@@ -358,6 +366,50 @@ fn the_test_path_term_is_the_error_of_the_trajectory_that_generation_decodes() {
             ("test_path", |o, w| o.test_path_weight = w),
             2.0,
             want,
+            mixing,
+        );
+    }
+}
+
+#[test]
+fn the_caption_path_term_is_the_cross_entropy_of_the_words_captioning_decodes() {
+    // The term, computed here from `encode` (image + trajectory in metres, the posterior mean), a
+    // log-softmax by hand and the counted positions (the words and the end token), and the
+    // loss raised by exactly weight x term, for both PoE mixings.
+    for mixing in ["mvae", "mopoe"] {
+        let (t, batch) = eight_sample_batch(mixing, mmvae_trainer::loss::Recon::Sigma);
+        let (mean, _) = t
+            .model
+            .encode(
+                batch.images.as_ref(),
+                batch
+                    .traj_raw
+                    .as_ref()
+                    .map(|x| (x, batch.traj_len.as_slice())),
+                None,
+            )
+            .unwrap();
+        let logits: Vec<Vec<Vec<f32>>> = t.model.decode_language(&mean).unwrap().to_vec3().unwrap();
+        let tokens: Vec<Vec<u32>> = batch.tokens.as_ref().unwrap().to_vec2().unwrap();
+        let mut total = 0f64;
+        for ((row, words), &n) in logits.iter().zip(&tokens).zip(&batch.tok_len) {
+            for (j, scores) in row.iter().enumerate().take(n + 1) {
+                let max = scores.iter().fold(f32::MIN, |m, &v| m.max(v)) as f64;
+                let log_z = max
+                    + scores
+                        .iter()
+                        .map(|&v| (v as f64 - max).exp())
+                        .sum::<f64>()
+                        .ln();
+                total += log_z - scores[words[j] as usize] as f64;
+            }
+        }
+        common::check_weighted_term(
+            &t,
+            &batch,
+            ("caption_path", |o, w| o.caption_path_weight = w),
+            2.0,
+            total / 8.0,
             mixing,
         );
     }

@@ -1,4 +1,5 @@
-//! `mmvae report RESULTS -o PAGE`: the results page from a folder of cell summaries.
+//! `mmvae report RESULTS [--catalog CATALOG] -o PAGE`: the results page from a folder of cell
+//! summaries and the catalog of shipped models.
 
 use std::path::PathBuf;
 
@@ -6,11 +7,14 @@ use std::path::PathBuf;
 pub struct ReportArgs {
     /// Folder of cell summaries (`*.json`), e.g. `results`.
     pub results: PathBuf,
+    /// The catalog of shipped models whose figures open the page, e.g. `models/models.json`.
+    #[arg(long)]
+    pub catalog: Option<PathBuf>,
     /// The page to write, e.g. `docs/results.md`.
     #[arg(short, long)]
     pub output: PathBuf,
 }
 
 pub fn run(a: &ReportArgs) -> anyhow::Result<()> {
-    mmvae_lab::report::write_page(&a.results, &a.output)
+    mmvae_lab::report::write_page(&a.results, a.catalog.as_deref(), &a.output)
 }
