@@ -28,8 +28,9 @@ resume=()
 "$mmvae" export "$out/run" -o "$out/model.safetensors"
 "$mmvae" eval "$out/model.safetensors" --preset "$preset" --trials "$trials" --seed 2 --out "$out/eval"
 
-# Language choosing the object: the shipped reach + 1 distractor model (docs/results.md) on
-# unseen scenes with two objects; one line per drawn scene says what the instruction named,
-# where the grasp point went and the verdicts (pictures in $out/distractor/episodes/).
-"$mmvae" eval "$root/models/reach-1distractor.safetensors" --preset reach-1distractor \
+# Language choosing the object: the shipped tabletop model (models/models.json) on unseen scenes
+# with three objects, the instruction naming the action and one of them; one line per drawn
+# scene says what the instruction named, where the grasp point went and the verdicts (pictures
+# in $out/distractor/episodes/).
+"$mmvae" eval "$root/models/tabletop.safetensors" --preset left-2distractors \
   --trials "$trials" --seed 2 --arm kinematic --render 3 --out "$out/distractor"

@@ -17,7 +17,7 @@ fn models_dir() -> PathBuf {
 }
 
 /// The fewest successes out of `n` that a model whose true rate is `p` scores with probability
-/// above 1e-3: fewer means the listed figure does not hold.
+/// above 1e-3: fewer means the listed figure does not hold (`p` its `lower_bound`).
 fn floor(n: usize, p: f64) -> usize {
     let mut below = 0.0; // P(X < k)
     for k in 0..=n {
@@ -31,12 +31,21 @@ fn floor(n: usize, p: f64) -> usize {
     n
 }
 
+/// A low bound of the true rate behind a figure `p` measured on `n` scenes: two standard
+/// errors below, and 3 / n more (the rule of three, for a figure of 100 %).
+fn lower_bound(p: f64, n: usize) -> f64 {
+    let n = n as f64;
+    (p - 2.0 * (p * (1.0 - p) / n).sqrt() - 3.0 / n).max(0.0)
+}
+
 #[test]
 fn the_binomial_floor_is_the_one_in_a_thousand_tail() {
     assert_eq!(floor(10, 1.0), 10);
     assert_eq!(floor(10, 0.0), 0);
     // p = 0.9, n = 10: P(X <= 4) = 1.5e-4, P(X <= 5) = 1.6e-3.
     assert_eq!(floor(10, 0.9), 5);
+    // 100 % on 500 scenes: a true rate of 99.4 %, so two misses in ten are allowed.
+    assert_eq!(floor(10, lower_bound(1.0, 500)), 8);
 }
 
 #[test]
@@ -66,7 +75,7 @@ fn every_shipped_model_is_listed_and_its_figures_hold_on_other_scenes() {
             let preset = Preset::from_name(&f.preset).unwrap();
             let report = evaluate(&model, &preset, &plan, || {}).unwrap();
             let solved = (report.accuracy_paper * SCENES as f64).round() as usize;
-            let need = floor(SCENES, f.accuracy_paper);
+            let need = floor(SCENES, lower_bound(f.accuracy_paper, f.trials));
             assert!(
                 solved >= need,
                 "{} on {}: {solved}/{SCENES} solved, the listed {:.3} needs {need}",
@@ -76,7 +85,7 @@ fn every_shipped_model_is_listed_and_its_figures_hold_on_other_scenes() {
             );
             if let (Some(c), Some(listed)) = (report.caption_accuracy, f.caption_accuracy) {
                 let named = (c * SCENES as f64).round() as usize;
-                let need = floor(SCENES, listed);
+                let need = floor(SCENES, lower_bound(listed, f.trials));
                 assert!(
                     named >= need,
                     "{} on {}: {named}/{SCENES} captioned, the listed {listed:.3} needs {need}",
