@@ -138,6 +138,9 @@ fn bad_train_options_are_named() {
     let text = common::tiny_toml("mvae", false, "flatten", "test_path_weight = -1.0");
     let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
     assert!(err.to_string().contains("test_path_weight"), "{err}");
+    let text = common::tiny_toml("mvae", false, "flatten", "caption_path_weight = -1.0");
+    let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
+    assert!(err.to_string().contains("caption_path_weight"), "{err}");
     let text = common::tiny_toml("mvae", false, "flatten", "workers = 0");
     let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
     assert!(err.to_string().contains("train.workers"), "{err}");
