@@ -164,6 +164,12 @@ pub fn record(
             .into())
     };
     let (file, recipe) = (beside(model)?, beside(recipe)?);
+    // Read the catalog before the minutes of evaluation, so a malformed one fails first.
+    let mut catalog = if path.exists() {
+        Catalog::read(path)?
+    } else {
+        Catalog { models: Vec::new() }
+    };
     let loaded =
         Model::from_path(model).map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?;
     let mut figures = Vec::with_capacity(presets.len());
@@ -186,11 +192,6 @@ pub fn record(
         file,
         recipe,
         presets: figures,
-    };
-    let mut catalog = if path.exists() {
-        Catalog::read(path)?
-    } else {
-        Catalog { models: Vec::new() }
     };
     match catalog.models.iter_mut().find(|m| m.file == entry.file) {
         Some(m) => *m = entry.clone(),

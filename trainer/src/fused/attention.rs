@@ -165,7 +165,7 @@ impl AttentionOp {
             vec![T::zero(); k.len()],
             vec![T::zero(); v.len()],
         );
-        let (mut p, mut ds) = (vec![0f64; g.tq * g.tk], vec![0f64; g.tq * g.tk]);
+        let (mut p, mut ds) = (vec![0f64; g.tq * g.tk], vec![0f64; g.tk]);
         let (d, dh, scale) = (g.d, g.dh, g.scale());
         let samples = q.len() / (g.tq * d);
         for i in 0..samples {
@@ -181,10 +181,12 @@ impl AttentionOp {
             );
             let n = self.valid(i, g.tk);
             for h in 0..self.heads {
-                let (p, ds) = (&mut p[..g.tq * n], &mut ds[..g.tq * n]);
+                let p = &mut p[..g.tq * n];
                 Self::weights(qs, ks, h, n, g, p);
                 let at = |t: usize| t * d + h * dh;
-                for (r, (prow, drow)) in p.chunks_exact(n).zip(ds.chunks_exact_mut(n)).enumerate() {
+                // dS of one query row at a time: nothing else needs it.
+                let drow = &mut ds[..n];
+                for (r, prow) in p.chunks_exact(n).enumerate() {
                     let dor = &dos[at(r)..][..dh];
                     for (j, (&w, dsj)) in prow.iter().zip(drow.iter_mut()).enumerate() {
                         axpy(&mut dv[kr.start + at(j)..][..dh], w, dor);
