@@ -72,7 +72,7 @@ fn main() -> anyhow::Result<()> {
             let vars = t.vars();
             let mut step = |t: &mut mmvae_trainer::train::Trainer| -> anyhow::Result<()> {
                 let s = parallel::step(&t.model, &vars, &data, &idx, &obj, &mut noises)?;
-                t.opt.step(&s.grads)?;
+                t.opt.step(&s.grads, workers)?;
                 Ok(())
             };
             step(&mut t)?;

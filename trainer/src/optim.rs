@@ -1,10 +1,24 @@
 //! Adam with optional AMSGrad and decoupled weight decay, with its state exposed so that a
 //! checkpoint can hold it (candle-nn's AdamW keeps its moments private and has no AMSGrad).
+//!
+//! On the CPU a step is one pass per parameter over plain buffers, updating the weights in
+//! place, split over the caller's threads (as llm.c's AdamW kernel): composed of candle's ops it
+//! was 16 passes, each a fresh buffer, and about a fifth of a `cpu-small` step, on one thread
+//! while the data-parallel workers waited. The pass takes each value through the same f32 /
+//! f64 operations in the same order as that composition, so both give the same bits (tested);
+//! other devices run the composition.
 
 use std::collections::HashMap;
+use std::sync::Mutex;
 
 use candle_core::backprop::GradStore;
-use candle_core::{Result, Tensor, Var};
+use candle_core::{CpuStorage, InplaceOp2, Layout, Result, Tensor, Var, WithDType};
+
+use crate::fused::Real;
+
+/// Parameters below this size are updated on the calling thread: a spawn costs more than the
+/// pass.
+const SPLIT_MIN: usize = 1 << 15;
 
 pub struct Adam {
     pub lr: f64,
@@ -17,7 +31,60 @@ pub struct Adam {
     pub t: u64,
     params: Vec<(String, Var)>,
     /// Per parameter name: first moment, second moment, running max of the second moment.
-    pub state: HashMap<String, [Tensor; 3]>,
+    state: HashMap<String, Moments>,
+}
+
+/// One parameter's first moment, second moment and running max of the second moment.
+enum Moments {
+    /// Plain buffers of the parameter's element type, updated in place (CPU parameters).
+    F32([Vec<f32>; 3]),
+    F64([Vec<f64>; 3]),
+    /// Tensors that candle's ops replace each step (other devices).
+    Tensors([Tensor; 3]),
+}
+
+impl Moments {
+    /// Moments holding `values` (three tensors of the parameter's shape) as `var` needs them.
+    fn of(var: &Var, values: [Tensor; 3]) -> Result<Self> {
+        if !var.device().is_cpu() {
+            return Ok(Moments::Tensors(values));
+        }
+        let flat = |t: &Tensor| t.flatten_all()?.to_dtype(var.dtype());
+        let [m, v, vmax] = values.each_ref().map(flat);
+        Ok(match var.dtype() {
+            candle_core::DType::F64 => {
+                Moments::F64([m?.to_vec1()?, v?.to_vec1()?, vmax?.to_vec1()?])
+            }
+            _ => Moments::F32([m?.to_vec1()?, v?.to_vec1()?, vmax?.to_vec1()?]),
+        })
+    }
+
+    /// The moments as tensors of `var`'s shape.
+    fn tensors(&self, var: &Var) -> Result<[Tensor; 3]> {
+        fn shaped<T: WithDType>(b: &[T], var: &Var) -> Result<Tensor> {
+            Tensor::from_slice(b, var.shape(), var.device())
+        }
+        Ok(match self {
+            Moments::F32([m, v, vmax]) => [shaped(m, var)?, shaped(v, var)?, shaped(vmax, var)?],
+            Moments::F64([m, v, vmax]) => [shaped(m, var)?, shaped(v, var)?, shaped(vmax, var)?],
+            Moments::Tensors(t) => t.clone(),
+        })
+    }
+}
+
+/// The scalars of one step, as candle's scalar ops would convert them to the element type.
+#[derive(Clone, Copy)]
+struct Coefficients {
+    beta1: f64,
+    beta2: f64,
+    /// 1 / the bias corrections 1 - beta^t.
+    inv_c1: f64,
+    inv_c2: f64,
+    eps: f64,
+    /// 1 - lr * weight_decay.
+    decay: f64,
+    lr: f64,
+    amsgrad: bool,
 }
 
 impl Adam {
@@ -31,7 +98,7 @@ impl Adam {
         let mut state = HashMap::with_capacity(params.len());
         for (name, v) in &params {
             let z = v.as_tensor().zeros_like()?;
-            state.insert(name.clone(), [z.clone(), z.clone(), z]);
+            state.insert(name.clone(), Moments::of(v, [z.clone(), z.clone(), z])?);
         }
         Ok(Self {
             lr,
@@ -46,28 +113,297 @@ impl Adam {
         })
     }
 
-    pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+    /// The moments of parameter `name` (first, second, running max of the second), as tensors
+    /// of its shape: what a checkpoint stores.
+    pub fn moments(&self, name: &str) -> anyhow::Result<[Tensor; 3]> {
+        let (_, var) = self.param(name)?;
+        Ok(self.state[name].tensors(var)?)
+    }
+
+    /// Replace the moments of parameter `name` (a checkpoint's); a shape other than the
+    /// parameter's is an error naming it.
+    pub fn set_moments(&mut self, name: &str, values: [Tensor; 3]) -> anyhow::Result<()> {
+        let (_, var) = self.param(name)?;
+        for (t, which) in values.iter().zip(["m", "v", "vmax"]) {
+            anyhow::ensure!(
+                t.shape() == var.shape(),
+                "adam.{which}.{name}: shape {:?}, the parameter's is {:?}",
+                t.dims(),
+                var.dims()
+            );
+        }
+        let moments = Moments::of(var, values)?;
+        self.state.insert(name.to_string(), moments);
+        Ok(())
+    }
+
+    fn param(&self, name: &str) -> anyhow::Result<&(String, Var)> {
+        self.params
+            .iter()
+            .find(|(n, _)| n == name)
+            .ok_or_else(|| anyhow::anyhow!("the optimiser has no parameter `{name}`"))
+    }
+
+    /// One step on every parameter that `grads` holds a gradient for; `threads` threads share
+    /// each large parameter's pass (any count gives the same bits).
+    pub fn step(&mut self, grads: &GradStore, threads: usize) -> Result<()> {
         self.t += 1;
-        let c1 = 1.0 - self.beta1.powi(self.t as i32);
-        let c2 = 1.0 - self.beta2.powi(self.t as i32);
+        let k = Coefficients {
+            beta1: self.beta1,
+            beta2: self.beta2,
+            inv_c1: 1.0 / (1.0 - self.beta1.powi(self.t as i32)),
+            inv_c2: 1.0 / (1.0 - self.beta2.powi(self.t as i32)),
+            eps: self.eps,
+            decay: 1.0 - self.lr * self.weight_decay,
+            lr: self.lr,
+            amsgrad: self.amsgrad,
+        };
         for (name, var) in &self.params {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let [m, v, vmax] = &self.state[name];
-            let m = ((m * self.beta1)? + (g * (1.0 - self.beta1))?)?;
-            let v = ((v * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
-            let vmax = if self.amsgrad {
-                vmax.maximum(&v)?
-            } else {
-                v.clone()
+            let moments = self
+                .state
+                .get_mut(name)
+                .expect("every parameter has moments");
+            if let Moments::Tensors(t) = moments {
+                *t = composed(var, g, t, &k)?;
+                continue;
+            }
+            let op = Update {
+                k,
+                moments: Mutex::new(moments),
+                threads: threads.max(1),
             };
-            let denom = ((&vmax / c2)?.sqrt()? + self.eps)?;
-            let update = ((&m / c1)? / denom)?;
-            let theta = (var.as_tensor() * (1.0 - self.lr * self.weight_decay))?;
-            var.set(&(theta - (update * self.lr)?)?)?;
-            self.state.insert(name.clone(), [m, v, vmax]);
+            var.as_tensor().inplace_op2(&g.contiguous()?, &op)?;
         }
         Ok(())
+    }
+}
+
+/// The step by candle's ops: the new moments, and the weights set to their update.
+fn composed(
+    var: &Var,
+    g: &Tensor,
+    [m, v, vmax]: &[Tensor; 3],
+    k: &Coefficients,
+) -> Result<[Tensor; 3]> {
+    let m = ((m * k.beta1)? + (g * (1.0 - k.beta1))?)?;
+    let v = ((v * k.beta2)? + (g.sqr()? * (1.0 - k.beta2))?)?;
+    let vmax = if k.amsgrad {
+        vmax.maximum(&v)?
+    } else {
+        v.clone()
+    };
+    let denom = ((&vmax * k.inv_c2)?.sqrt()? + k.eps)?;
+    let update = ((&m * k.inv_c1)? / denom)?;
+    let theta = (var.as_tensor() * k.decay)?;
+    var.set(&(theta - (update * k.lr)?)?)?;
+    Ok([m, v, vmax])
+}
+
+/// The in-place step of one CPU parameter (its weights are the op's mutable storage, the
+/// gradient the other input).
+struct Update<'a> {
+    k: Coefficients,
+    moments: Mutex<&'a mut Moments>,
+    threads: usize,
+}
+
+impl InplaceOp2 for Update<'_> {
+    fn name(&self) -> &'static str {
+        "adam"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &mut CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<()> {
+        let mut moments = self
+            .moments
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("adam: a step panicked".into()))?;
+        let (Some((a, b)), Some((c, d))) = (l1.contiguous_offsets(), l2.contiguous_offsets())
+        else {
+            candle_core::bail!("adam: the weights and the gradient must be contiguous");
+        };
+        match (s1, s2, &mut **moments) {
+            (CpuStorage::F32(w), CpuStorage::F32(g), Moments::F32(s)) => {
+                update(&mut w[a..b], &g[c..d], s, &self.k, self.threads)
+            }
+            (CpuStorage::F64(w), CpuStorage::F64(g), Moments::F64(s)) => {
+                update(&mut w[a..b], &g[c..d], s, &self.k, self.threads)
+            }
+            _ => candle_core::bail!("adam: the weights, gradient and moments differ in dtype"),
+        }
+    }
+}
+
+/// The step over one parameter's values, split into `threads` ranges for a large one.
+fn update<T: Real>(
+    w: &mut [T],
+    g: &[T],
+    [m, v, vmax]: &mut [Vec<T>; 3],
+    k: &Coefficients,
+    threads: usize,
+) -> Result<()> {
+    let n = w.len();
+    if g.len() != n || m.len() != n || v.len() != n || vmax.len() != n {
+        candle_core::bail!(
+            "adam: {n} weights, {} gradient values and moments of {}",
+            g.len(),
+            m.len()
+        );
+    }
+    let per = if n < SPLIT_MIN {
+        n.max(1)
+    } else {
+        n.div_ceil(threads)
+    };
+    let ranges = w.chunks_mut(per).zip(g.chunks(per)).zip(
+        m.chunks_mut(per)
+            .zip(v.chunks_mut(per))
+            .zip(vmax.chunks_mut(per)),
+    );
+    std::thread::scope(|s| {
+        let mut ranges =
+            ranges.map(|((w, g), ((m, v), vmax))| move || update_range(w, g, m, v, vmax, k));
+        let first = ranges.next();
+        for r in ranges {
+            s.spawn(r);
+        }
+        if let Some(mut first) = first {
+            first();
+        }
+    });
+    Ok(())
+}
+
+/// Each value through the composition's operations in its order: a scalar op of candle's is
+/// `x * mul + add` with both converted to the element type (`t * s`: add 0; `t / s`: mul 1 / s;
+/// `t + s`: mul 1), a tensor op is the plain operation, and `maximum(a, b)` is `b` where
+/// `a < b`.
+fn update_range<T: Real>(
+    w: &mut [T],
+    g: &[T],
+    m: &mut [T],
+    v: &mut [T],
+    vmax: &mut [T],
+    k: &Coefficients,
+) {
+    let c = T::from_f64;
+    let (zero, one) = (c(0.0), c(1.0));
+    let (b1, ob1, b2, ob2) = (c(k.beta1), c(1.0 - k.beta1), c(k.beta2), c(1.0 - k.beta2));
+    let (inv_c1, inv_c2, eps, decay, lr) =
+        (c(k.inv_c1), c(k.inv_c2), c(k.eps), c(k.decay), c(k.lr));
+    for i in 0..w.len() {
+        let gi = g[i];
+        let mi = (m[i] * b1 + zero) + (gi * ob1 + zero);
+        let vi = (v[i] * b2 + zero) + ((gi * gi) * ob2 + zero);
+        let top = if !k.amsgrad || vmax[i] < vi {
+            vi
+        } else {
+            vmax[i]
+        };
+        let denom = (top * inv_c2 + zero).sqrt() * one + eps;
+        let step = (mi * inv_c1 + zero) / denom;
+        w[i] = (w[i] * decay + zero) - (step * lr + zero);
+        (m[i], v[i], vmax[i]) = (mi, vi, top);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+
+    /// Parameters (one past `SPLIT_MIN`, so it is split over threads) and gradients of `dtype`
+    /// from a fixed formula: `salt` gives another set.
+    fn values(n: usize, salt: f64, dtype: DType) -> Tensor {
+        let v: Vec<f64> = (0..n)
+            .map(|i| ((i as f64 + salt) * 0.7).sin() * 0.1)
+            .collect();
+        Tensor::from_vec(v, n, &Device::Cpu)
+            .unwrap()
+            .to_dtype(dtype)
+            .unwrap()
+    }
+
+    fn adam(dtype: DType, amsgrad: bool) -> Adam {
+        let params = [("big", SPLIT_MIN + 7), ("small", 5)].map(|(name, n)| {
+            (
+                name.to_string(),
+                Var::from_tensor(&values(n, 0.0, dtype)).unwrap(),
+            )
+        });
+        Adam::new(params.to_vec(), 1e-3, 0.01, amsgrad).unwrap()
+    }
+
+    fn bits(t: &Tensor) -> Vec<u64> {
+        let t = t.to_dtype(DType::F64).unwrap();
+        t.to_vec1::<f64>()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect()
+    }
+
+    #[test]
+    fn the_fused_step_gives_the_composed_steps_bits_on_any_thread_count() {
+        for dtype in [DType::F32, DType::F64] {
+            for amsgrad in [true, false] {
+                let mut reference = adam(dtype, amsgrad);
+                for (name, var) in &reference.params {
+                    let t = reference.state[name].tensors(var).unwrap();
+                    reference.state.insert(name.clone(), Moments::Tensors(t));
+                }
+                let mut fused = [1, 2, 3].map(|_| adam(dtype, amsgrad));
+                for step in 0..3 {
+                    // The gradient of sum(w * g) is g exactly: the store holds the chosen g.
+                    let grads = |a: &Adam| {
+                        let mut loss = Tensor::zeros((), dtype, &Device::Cpu).unwrap();
+                        for (i, (_, var)) in a.params.iter().enumerate() {
+                            let salt = (step * 10 + i) as f64;
+                            let g = values(var.elem_count(), salt, dtype);
+                            loss =
+                                (loss + (var.as_tensor() * g).unwrap().sum_all().unwrap()).unwrap();
+                        }
+                        loss.backward().unwrap()
+                    };
+                    reference.step(&grads(&reference), 1).unwrap();
+                    for (threads, a) in (1..).zip(fused.iter_mut()) {
+                        a.step(&grads(a), threads).unwrap();
+                    }
+                }
+                for a in &fused {
+                    for ((name, want), (_, got)) in reference.params.iter().zip(&a.params) {
+                        let what = format!("{dtype:?} amsgrad {amsgrad} {name}");
+                        assert_eq!(bits(want.as_tensor()), bits(got.as_tensor()), "{what}");
+                        let (want, got) =
+                            (reference.moments(name).unwrap(), a.moments(name).unwrap());
+                        for (w, g) in want.iter().zip(&got) {
+                            assert_eq!(bits(w), bits(g), "{what} moments");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn moments_of_another_shape_are_named() {
+        let mut a = adam(DType::F32, true);
+        let z = Tensor::zeros(4, DType::F32, &Device::Cpu).unwrap();
+        let e = a
+            .set_moments("small", [z.clone(), z.clone(), z.clone()])
+            .unwrap_err();
+        assert!(e.to_string().contains("adam.m.small"), "{e}");
+        let e = a
+            .set_moments("absent", [z.clone(), z.clone(), z])
+            .unwrap_err();
+        assert!(e.to_string().contains("absent"), "{e}");
     }
 }

@@ -144,7 +144,7 @@ impl Trainer {
             obj.beta = self.train.beta_at(progress);
             self.opt.lr = self.train.lr_at(progress);
             let step = crate::parallel::step(&self.model, &vars, data, chunk, &obj, &mut noises)?;
-            self.opt.step(&step.grads)?;
+            self.opt.step(&step.grads, self.train.workers)?;
             let loss = step.loss;
             if !loss.is_finite() {
                 bail!("epoch {epoch}: the loss became {loss}");
@@ -206,11 +206,11 @@ impl Trainer {
     pub fn save_checkpoint(&self, path: &Path) -> anyhow::Result<()> {
         let mut tensors = Vec::new();
         for (name, var) in self.named_vars() {
-            let [m, v, vmax] = &self.opt.state[&name];
+            let [m, v, vmax] = self.opt.moments(&name)?;
             tensors.push((format!("model.{name}"), var.as_tensor().clone()));
-            tensors.push((format!("adam.m.{name}"), m.clone()));
-            tensors.push((format!("adam.v.{name}"), v.clone()));
-            tensors.push((format!("adam.vmax.{name}"), vmax.clone()));
+            tensors.push((format!("adam.m.{name}"), m));
+            tensors.push((format!("adam.v.{name}"), v));
+            tensors.push((format!("adam.vmax.{name}"), vmax));
         }
         let state = State {
             train: self.train.clone(),
@@ -242,7 +242,7 @@ impl Trainer {
                 take(format!("adam.v.{name}"))?,
                 take(format!("adam.vmax.{name}"))?,
             ];
-            t.opt.state.insert(name, s);
+            t.opt.set_moments(&name, s)?;
         }
         t.opt.t = state.adam_t;
         t.history = state.history;

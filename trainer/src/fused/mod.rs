@@ -73,6 +73,8 @@ fn with_data<T: WithDType, R>(
 pub(crate) trait Real: WithDType {
     fn exp(self) -> Self;
     fn erf(self) -> Self;
+    /// Correctly rounded, as the inherent method.
+    fn sqrt(self) -> Self;
 }
 
 impl Real for f32 {
@@ -116,6 +118,9 @@ impl Real for f32 {
         let y = 1.0 - poly * Real::exp(-x * x);
         y.copysign(self)
     }
+    fn sqrt(self) -> Self {
+        f32::sqrt(self)
+    }
 }
 
 impl Real for f64 {
@@ -124,6 +129,9 @@ impl Real for f64 {
     }
     fn erf(self) -> Self {
         libm::erf(self)
+    }
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
     }
 }
 
