@@ -69,9 +69,8 @@ fn main() -> anyhow::Result<()> {
             let mut noises: Vec<Noise> = (0..workers)
                 .map(|w| Noise::new(0, worker_stream(0, w)))
                 .collect();
-            let vars = t.vars();
             let mut step = |t: &mut mmvae_trainer::train::Trainer| -> anyhow::Result<()> {
-                let s = parallel::step(&t.model, &vars, &data, &idx, &obj, &mut noises)?;
+                let s = parallel::step(&t.model, &data, &idx, &obj, &mut noises)?;
                 t.opt.step(&s.grads, workers)?;
                 Ok(())
             };

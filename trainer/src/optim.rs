@@ -12,7 +12,7 @@ use std::collections::HashMap;
 use std::sync::Mutex;
 
 use candle_core::backprop::GradStore;
-use candle_core::{CpuStorage, InplaceOp2, Layout, Result, Tensor, Var, WithDType};
+use candle_core::{CpuStorage, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var, WithDType};
 
 use crate::fused::Real;
 
@@ -144,9 +144,10 @@ impl Adam {
             .ok_or_else(|| anyhow::anyhow!("the optimiser has no parameter `{name}`"))
     }
 
-    /// One step on every parameter that `grads` holds a gradient for; `threads` threads share
+    /// One step on every parameter that `grads` (one store per data-parallel worker) holds a
+    /// gradient for, the workers' gradients summed in worker order; `threads` threads share
     /// each large parameter's pass (any count gives the same bits).
-    pub fn step(&mut self, grads: &GradStore, threads: usize) -> Result<()> {
+    pub fn step(&mut self, grads: &[GradStore], threads: usize) -> Result<()> {
         self.t += 1;
         let k = Coefficients {
             beta1: self.beta1,
@@ -159,15 +160,28 @@ impl Adam {
             amsgrad: self.amsgrad,
         };
         for (name, var) in &self.params {
-            let Some(g) = grads.get(var.as_tensor()) else {
+            let gs: Vec<&Tensor> = grads
+                .iter()
+                .filter_map(|s| s.get(var.as_tensor()))
+                .collect();
+            let Some((last, head)) = gs.split_last() else {
                 continue;
+            };
+            // The sum but for the last worker's, as the composition adds them (left to right).
+            let head = match head.split_first() {
+                Some((first, rest)) => Some(rest.iter().try_fold((*first).clone(), |a, g| a + *g)?),
+                None => None,
             };
             let moments = self
                 .state
                 .get_mut(name)
                 .expect("every parameter has moments");
             if let Moments::Tensors(t) = moments {
-                *t = composed(var, g, t, &k)?;
+                let g = match &head {
+                    Some(h) => (h + *last)?,
+                    None => (*last).clone(),
+                };
+                *t = composed(var, &g, t, &k)?;
                 continue;
             }
             let op = Update {
@@ -175,7 +189,11 @@ impl Adam {
                 moments: Mutex::new(moments),
                 threads: threads.max(1),
             };
-            var.as_tensor().inplace_op2(&g.contiguous()?, &op)?;
+            let last = last.contiguous()?;
+            match head {
+                Some(h) => var.as_tensor().inplace_op3(&h.contiguous()?, &last, &op)?,
+                None => var.as_tensor().inplace_op2(&last, &op)?,
+            }
         }
         Ok(())
     }
@@ -210,48 +228,95 @@ struct Update<'a> {
     threads: usize,
 }
 
+impl Update<'_> {
+    /// The step of the weights `w` with the gradient `a` (+ `b`: the workers' sum).
+    fn run(
+        &self,
+        w: &mut CpuStorage,
+        lw: &Layout,
+        a: (&CpuStorage, &Layout),
+        b: Option<(&CpuStorage, &Layout)>,
+    ) -> Result<()> {
+        let mut moments = self
+            .moments
+            .lock()
+            .map_err(|_| candle_core::Error::Msg("adam: a step panicked".into()))?;
+        match (w, &mut **moments) {
+            (CpuStorage::F32(w), Moments::F32(s)) => {
+                update(slice_mut(w, lw)?, grads(a, b)?, s, &self.k, self.threads)
+            }
+            (CpuStorage::F64(w), Moments::F64(s)) => {
+                update(slice_mut(w, lw)?, grads(a, b)?, s, &self.k, self.threads)
+            }
+            _ => candle_core::bail!("adam: the weights and their moments differ in dtype"),
+        }
+    }
+}
+
 impl InplaceOp2 for Update<'_> {
+    fn name(&self) -> &'static str {
+        "adam"
+    }
+
+    fn cpu_fwd(&self, w: &mut CpuStorage, lw: &Layout, g: &CpuStorage, lg: &Layout) -> Result<()> {
+        self.run(w, lw, (g, lg), None)
+    }
+}
+
+impl InplaceOp3 for Update<'_> {
     fn name(&self) -> &'static str {
         "adam"
     }
 
     fn cpu_fwd(
         &self,
-        s1: &mut CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
+        w: &mut CpuStorage,
+        lw: &Layout,
+        a: &CpuStorage,
+        la: &Layout,
+        b: &CpuStorage,
+        lb: &Layout,
     ) -> Result<()> {
-        let mut moments = self
-            .moments
-            .lock()
-            .map_err(|_| candle_core::Error::Msg("adam: a step panicked".into()))?;
-        let (Some((a, b)), Some((c, d))) = (l1.contiguous_offsets(), l2.contiguous_offsets())
-        else {
-            candle_core::bail!("adam: the weights and the gradient must be contiguous");
-        };
-        match (s1, s2, &mut **moments) {
-            (CpuStorage::F32(w), CpuStorage::F32(g), Moments::F32(s)) => {
-                update(&mut w[a..b], &g[c..d], s, &self.k, self.threads)
-            }
-            (CpuStorage::F64(w), CpuStorage::F64(g), Moments::F64(s)) => {
-                update(&mut w[a..b], &g[c..d], s, &self.k, self.threads)
-            }
-            _ => candle_core::bail!("adam: the weights, gradient and moments differ in dtype"),
-        }
+        self.run(w, lw, (a, la), Some((b, lb)))
     }
+}
+
+fn slice_mut<'a, T>(data: &'a mut [T], l: &Layout) -> Result<&'a mut [T]> {
+    match l.contiguous_offsets() {
+        Some((start, end)) => Ok(&mut data[start..end]),
+        None => candle_core::bail!("adam: the weights must be contiguous"),
+    }
+}
+
+/// The gradient's values, and the second worker's to add to them.
+fn grads<'a, T: WithDType>(
+    a: (&'a CpuStorage, &Layout),
+    b: Option<(&'a CpuStorage, &Layout)>,
+) -> Result<(&'a [T], Option<&'a [T]>)> {
+    let values = |(s, l): (&'a CpuStorage, &Layout)| -> Result<&'a [T]> {
+        match l.contiguous_offsets() {
+            Some((start, end)) => Ok(&T::cpu_storage_as_slice(s)?[start..end]),
+            None => candle_core::bail!("adam: the gradient must be contiguous"),
+        }
+    };
+    Ok((values(a)?, b.map(values).transpose()?))
 }
 
 /// The step over one parameter's values, split into `threads` ranges for a large one.
 fn update<T: Real>(
     w: &mut [T],
-    g: &[T],
+    (g, g2): (&[T], Option<&[T]>),
     [m, v, vmax]: &mut [Vec<T>; 3],
     k: &Coefficients,
     threads: usize,
 ) -> Result<()> {
     let n = w.len();
-    if g.len() != n || m.len() != n || v.len() != n || vmax.len() != n {
+    if g.len() != n
+        || g2.is_some_and(|b| b.len() != n)
+        || m.len() != n
+        || v.len() != n
+        || vmax.len() != n
+    {
         candle_core::bail!(
             "adam: {n} weights, {} gradient values and moments of {}",
             g.len(),
@@ -263,14 +328,22 @@ fn update<T: Real>(
     } else {
         n.div_ceil(threads)
     };
+    let g2 = g2.map(|b| b.chunks(per));
+    let mut g2 = g2
+        .into_iter()
+        .flatten()
+        .map(Some)
+        .chain(std::iter::repeat(None));
     let ranges = w.chunks_mut(per).zip(g.chunks(per)).zip(
         m.chunks_mut(per)
             .zip(v.chunks_mut(per))
             .zip(vmax.chunks_mut(per)),
     );
     std::thread::scope(|s| {
-        let mut ranges =
-            ranges.map(|((w, g), ((m, v), vmax))| move || update_range(w, g, m, v, vmax, k));
+        let mut ranges = ranges.map(|((w, g), ((m, v), vmax))| {
+            let g2 = g2.next().flatten();
+            move || update_range(w, (g, g2), [m, v, vmax], k)
+        });
         let first = ranges.next();
         for r in ranges {
             s.spawn(r);
@@ -288,10 +361,8 @@ fn update<T: Real>(
 /// `a < b`.
 fn update_range<T: Real>(
     w: &mut [T],
-    g: &[T],
-    m: &mut [T],
-    v: &mut [T],
-    vmax: &mut [T],
+    (g, g2): (&[T], Option<&[T]>),
+    [m, v, vmax]: [&mut [T]; 3],
     k: &Coefficients,
 ) {
     let c = T::from_f64;
@@ -300,7 +371,10 @@ fn update_range<T: Real>(
     let (inv_c1, inv_c2, eps, decay, lr) =
         (c(k.inv_c1), c(k.inv_c2), c(k.eps), c(k.decay), c(k.lr));
     for i in 0..w.len() {
-        let gi = g[i];
+        let gi = match g2 {
+            Some(b) => g[i] + b[i],
+            None => g[i],
+        };
         let mi = (m[i] * b1 + zero) + (gi * ob1 + zero);
         let vi = (v[i] * b2 + zero) + ((gi * gi) * ob2 + zero);
         let top = if !k.amsgrad || vmax[i] < vi {
@@ -352,9 +426,9 @@ mod tests {
     }
 
     #[test]
-    fn the_fused_step_gives_the_composed_steps_bits_on_any_thread_count() {
+    fn the_fused_step_gives_the_composed_steps_bits_for_any_workers_and_threads() {
         for dtype in [DType::F32, DType::F64] {
-            for amsgrad in [true, false] {
+            for (amsgrad, workers) in [(true, 1), (true, 2), (false, 3)] {
                 let mut reference = adam(dtype, amsgrad);
                 for (name, var) in &reference.params {
                     let t = reference.state[name].tensors(var).unwrap();
@@ -362,16 +436,20 @@ mod tests {
                 }
                 let mut fused = [1, 2, 3].map(|_| adam(dtype, amsgrad));
                 for step in 0..3 {
-                    // The gradient of sum(w * g) is g exactly: the store holds the chosen g.
-                    let grads = |a: &Adam| {
-                        let mut loss = Tensor::zeros((), dtype, &Device::Cpu).unwrap();
-                        for (i, (_, var)) in a.params.iter().enumerate() {
-                            let salt = (step * 10 + i) as f64;
-                            let g = values(var.elem_count(), salt, dtype);
-                            loss =
-                                (loss + (var.as_tensor() * g).unwrap().sum_all().unwrap()).unwrap();
-                        }
-                        loss.backward().unwrap()
+                    // One store per worker; the gradient of sum(w * g) is g exactly.
+                    let grads = |a: &Adam| -> Vec<GradStore> {
+                        (0..workers)
+                            .map(|w| {
+                                let mut loss = Tensor::zeros((), dtype, &Device::Cpu).unwrap();
+                                for (i, (_, var)) in a.params.iter().enumerate() {
+                                    let salt = (step * 100 + w * 10 + i) as f64;
+                                    let g = values(var.elem_count(), salt, dtype);
+                                    let term = (var.as_tensor() * g).unwrap().sum_all().unwrap();
+                                    loss = (loss + term).unwrap();
+                                }
+                                loss.backward().unwrap()
+                            })
+                            .collect()
                     };
                     reference.step(&grads(&reference), 1).unwrap();
                     for (threads, a) in (1..).zip(fused.iter_mut()) {
@@ -380,7 +458,7 @@ mod tests {
                 }
                 for a in &fused {
                     for ((name, want), (_, got)) in reference.params.iter().zip(&a.params) {
-                        let what = format!("{dtype:?} amsgrad {amsgrad} {name}");
+                        let what = format!("{dtype:?} amsgrad {amsgrad} workers {workers} {name}");
                         assert_eq!(bits(want.as_tensor()), bits(got.as_tensor()), "{what}");
                         let (want, got) =
                             (reference.moments(name).unwrap(), a.moments(name).unwrap());

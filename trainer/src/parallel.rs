@@ -1,6 +1,7 @@
 //! Data-parallel training steps: the batch is split over `workers` threads, each builds its own
-//! graph on its rows and runs its own backward pass, and the gradients are summed in worker
-//! order, so a given worker count gives the same bits on every run.
+//! graph on its rows and runs its own backward pass, and the optimiser sums the gradients in
+//! worker order inside its pass (`optim::Adam::step`), so a given worker count gives the same
+//! bits on every run.
 //!
 //! The objective is the single batch's: every term is a mean over rows (each worker's loss is
 //! scaled by its share of the rows), and the one term that couples rows, the sigma-VAE's shared
@@ -9,7 +10,6 @@
 use std::sync::{Arc, Condvar, Mutex};
 
 use candle_core::backprop::GradStore;
-use candle_core::Var;
 
 use crate::data::Tensors;
 use crate::model::MultimodalVae;
@@ -110,11 +110,19 @@ pub fn worker_stream(stream: u64, w: usize) -> u64 {
     stream | (w as u64) << 48
 }
 
-/// What one step computed: the summed gradients, the loss and its named parts.
+/// What one step computed: each worker's gradients (in worker order), the loss and its named
+/// parts.
 pub struct Step {
-    pub grads: GradStore,
+    pub grads: Vec<GradStore>,
     pub loss: f64,
     pub parts: Vec<(&'static str, f32)>,
+}
+
+/// One worker's share of a step.
+struct Share {
+    grads: GradStore,
+    loss: f64,
+    parts: Vec<(&'static str, f32)>,
 }
 
 /// The objective's gradients on `rows` of `data`, split into `noises.len()` consecutive shards
@@ -122,7 +130,6 @@ pub struct Step {
 /// plain single-batch step.
 pub fn step(
     model: &MultimodalVae,
-    vars: &[Var],
     data: &Tensors,
     rows: &[usize],
     obj: &ObjectiveConfig,
@@ -133,7 +140,7 @@ pub fn step(
     let chunks: Vec<&[usize]> = rows.chunks(per).collect();
     let shards = Shard::group(chunks.len());
     let total = rows.len() as f64;
-    let run = |shard: &Shard, chunk: &[usize], noise: &mut Noise| -> anyhow::Result<Step> {
+    let run = |shard: &Shard, chunk: &[usize], noise: &mut Noise| -> anyhow::Result<Share> {
         let result = (|| {
             let mut batch = data.batch(chunk)?;
             if chunks.len() > 1 {
@@ -148,7 +155,7 @@ pub fn step(
                 .into_iter()
                 .map(|(n, v)| (n, v * share as f32))
                 .collect();
-            Ok(Step { grads, loss, parts })
+            Ok(Share { grads, loss, parts })
         })();
         if result.is_err() {
             shard.fail();
@@ -156,7 +163,7 @@ pub fn step(
         result
     };
     let (first, rest) = noises.split_at_mut(1);
-    let mut steps = std::thread::scope(|s| {
+    let shares = std::thread::scope(|s| {
         let handles: Vec<_> = (1..chunks.len())
             .zip(rest.iter_mut())
             .map(|(w, noise)| {
@@ -173,20 +180,15 @@ pub fn step(
         }
         out.into_iter().collect::<anyhow::Result<Vec<_>>>()
     })?;
-    let mut sum = steps.remove(0);
-    for other in steps {
-        for v in vars {
-            let t = v.as_tensor();
-            if let Some(g) = other.grads.get(t) {
-                let g = match sum.grads.get(t) {
-                    Some(mine) => (mine + g)?,
-                    None => g.clone(),
-                };
-                sum.grads.insert(t, g);
-            }
-        }
-        sum.loss += other.loss;
-        for ((_, a), (_, b)) in sum.parts.iter_mut().zip(&other.parts) {
+    let mut sum = Step {
+        grads: Vec::with_capacity(shares.len()),
+        loss: 0.0,
+        parts: shares[0].parts.iter().map(|&(n, _)| (n, 0.0)).collect(),
+    };
+    for share in shares {
+        sum.grads.push(share.grads);
+        sum.loss += share.loss;
+        for ((_, a), (_, b)) in sum.parts.iter_mut().zip(&share.parts) {
             *a += b;
         }
     }

@@ -135,7 +135,6 @@ impl Trainer {
                     Noise::new(self.train.seed, crate::parallel::worker_stream(stream, w))
                 }))
                 .collect();
-        let vars = self.vars();
         let (mut loss_sum, mut parts_sum, mut batches) =
             (0f64, Vec::<(String, f64)>::new(), 0usize);
         let per_epoch = order.len().div_ceil(self.train.batch_size).max(1);
@@ -143,7 +142,7 @@ impl Trainer {
             let progress = epoch as f64 + i as f64 / per_epoch as f64;
             obj.beta = self.train.beta_at(progress);
             self.opt.lr = self.train.lr_at(progress);
-            let step = crate::parallel::step(&self.model, &vars, data, chunk, &obj, &mut noises)?;
+            let step = crate::parallel::step(&self.model, data, chunk, &obj, &mut noises)?;
             self.opt.step(&step.grads, self.train.workers)?;
             let loss = step.loss;
             if !loss.is_finite() {
