@@ -60,44 +60,60 @@ impl Unfold {
         ((((y % s) * s + x % s) * self.channels + c) * m + y / s) * m + x / s
     }
 
-    /// Calls `f(column run, source start, length)` for every run of one row of the columns
-    /// (one channel and tap, one output row) over pixels inside the image, which are
-    /// contiguous in the polyphase layout (in the image itself at stride 1), and `gap(column
-    /// run, length)` for the taps that land in the padding: the one map both directions share.
+    /// The output cells o with 0 <= o * stride + tap - padding < size: one axis of the cells
+    /// whose tap `tap` reads the image, not the padding.
+    fn inside(&self, tap: usize) -> (usize, usize) {
+        let (s, p, n, o) = (self.stride, self.padding, self.size, self.out);
+        let first = p.saturating_sub(tap).div_ceil(s).min(o);
+        let end = if n + p > tap {
+            ((n + p - tap - 1) / s + 1).min(o)
+        } else {
+            0
+        };
+        (first, end.max(first))
+    }
+
+    /// Calls `f(column run, source start, length)` for every run of the columns (one channel
+    /// and tap, one output row, or several where their sources are contiguous too) over pixels
+    /// inside the image, which are contiguous in the polyphase layout (in the image itself at
+    /// stride 1), and `gap(column run, length)` for the taps that land in the padding: the one
+    /// map both directions share. Each channel and tap takes one index computation; its rows
+    /// follow by a fixed stride.
     fn for_each_run(
         &self,
         mut f: impl FnMut(usize, usize, usize),
         mut gap: impl FnMut(usize, usize),
     ) {
         let (k, s, p, n, o) = (self.kernel, self.stride, self.padding, self.size, self.out);
-        let at = |c: usize, y: usize, x: usize| match s {
-            1 => (c * n + y) * n + x,
-            _ => self.phase_index(c, y, x),
-        };
+        // Consecutive output rows read source rows this far apart.
+        let row_stride = if s == 1 { n } else { self.phase_side() };
         for c in 0..self.channels {
             for ky in 0..k {
+                let (oy0, oy1) = self.inside(ky);
                 for kx in 0..k {
                     let row = ((c * k + ky) * k + kx) * self.cells();
-                    // Output columns ox with 0 <= ox * s + kx - p < n.
-                    let ox0 = p.saturating_sub(kx).div_ceil(s).min(o);
-                    let ox1 = if n + p > kx {
-                        ((n + p - kx - 1) / s + 1).min(o)
-                    } else {
-                        0
+                    let (ox0, ox1) = self.inside(kx);
+                    gap(row, oy0 * o);
+                    gap(row + oy1 * o, (o - oy1) * o);
+                    if oy1 == oy0 {
+                        continue;
                     }
-                    .max(ox0);
-                    for oy in 0..o {
+                    let (y, x) = (oy0 * s + ky - p, ox0 * s + kx - p);
+                    let start = match s {
+                        1 => (c * n + y) * n + x,
+                        _ => self.phase_index(c, y, x),
+                    };
+                    if ox0 == 0 && ox1 == o && row_stride == o {
+                        f(row + oy0 * o, start, (oy1 - oy0) * o);
+                        continue;
+                    }
+                    for (i, oy) in (oy0..oy1).enumerate() {
                         let col = row + oy * o;
-                        match (oy * s + ky).checked_sub(p).filter(|&y| y < n) {
-                            Some(y) => {
-                                gap(col, ox0);
-                                if ox1 > ox0 {
-                                    f(col + ox0, at(c, y, ox0 * s + kx - p), ox1 - ox0);
-                                }
-                                gap(col + ox1, o - ox1);
-                            }
-                            None => gap(col, o),
+                        gap(col, ox0);
+                        if ox1 > ox0 {
+                            f(col + ox0, start + i * row_stride, ox1 - ox0);
                         }
+                        gap(col + ox1, o - ox1);
                     }
                 }
             }
