@@ -97,7 +97,10 @@ impl Real for f32 {
             + g * (1.0
                 + g * (0.5
                     + g * (1.0 / 6.0 + g * (1.0 / 24.0 + g * (1.0 / 120.0 + g * (1.0 / 720.0))))));
-        p * f32::from_bits(((n as i32 + 127) as u32) << 23)
+        // 2^n from n + 127 in the low bits of an f32 in [2^23, 2^24): a float-to-int `as`
+        // cast saturates, which kept these loops scalar.
+        let biased = (n + (ROUND + 127.0)).to_bits();
+        p * f32::from_bits(biased << 23)
     }
     /// Abramowitz & Stegun 7.1.26 (1.5e-7 in exact arithmetic, under 6e-7 in f32's, tested):
     /// libm's erff was 7.5 % of a `paper` training step (GELU over ff = 1024).
