@@ -8,8 +8,9 @@ use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::bail;
-use mmvae_runtime::Mixing;
+use mmvae_runtime::{Mixing, Model};
 use mmvae_sim::settings::ArmDrive;
+use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::loss::Recon;
 
 use crate::catalog::Catalog;
@@ -64,7 +65,9 @@ pub fn page(results: &Path, catalog: Option<&Path>) -> anyhow::Result<String> {
     }
     let mut md = String::from(INTRO);
     if let Some(path) = catalog {
-        md += &catalog_section(&Catalog::read(path)?)?;
+        let read = Catalog::read(path)?;
+        md += &catalog_section(&read)?;
+        md += &tabletop_section(&read, path.parent().unwrap_or(Path::new(".")))?;
     }
     md += &shipped(&cells, results)?;
     md += &grid_section(&cells, results)?;
@@ -179,6 +182,76 @@ fn catalog_section(catalog: &Catalog) -> anyhow::Result<String> {
         }
         md += "```\n";
     }
+    Ok(md)
+}
+
+/// The catalog's models that serve several presets (one model per mixing for the whole
+/// tabletop) in the paper's Table I layout: a cell is the figure of its row's mixing's model on
+/// its column's preset. The mixing is the model file's, the loss its run config's.
+fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
+    let mut served: Vec<(Cell, Outcome, &str)> = Vec::new();
+    let mut legend = String::new();
+    for m in catalog.models.iter().filter(|m| m.presets.len() > 1) {
+        let mixing = Model::from_path(dir.join(&m.file))
+            .map_err(|e| anyhow::anyhow!("models/{}: {e}", m.file))?
+            .config()
+            .mixing;
+        let recon = RunConfig::from_file(&dir.join(&m.recipe))?.train.recon;
+        for f in &m.presets {
+            let cell = Cell {
+                preset: f.preset.clone(),
+                mixing,
+                recon,
+            };
+            if let Some((_, _, other)) = served.iter().find(|(c, _, _)| *c == cell) {
+                bail!(
+                    "models/{other} and models/{} both serve {} with {} mixing",
+                    m.file,
+                    f.preset,
+                    mixing_name(mixing)
+                );
+            }
+            let outcome = Outcome {
+                paper: f.accuracy_paper,
+                code: f.accuracy_code,
+                mark: "",
+            };
+            served.push((cell, outcome, &m.file));
+        }
+        writeln!(
+            legend,
+            "- {}: `models/{}`, run config `models/{}`.",
+            mixing_name(mixing),
+            m.file,
+            m.recipe
+        )?;
+    }
+    if served.is_empty() {
+        return Ok(String::new());
+    }
+    let mut md = String::from(
+        "\n## One model per mixing for the whole tabletop, beside the paper\n\nEach row's \
+         figures are one model's, as the catalog above lists them: a model trained once on the \
+         demonstrations of every preset it serves. A 2- or \
+         3-action preset's scenes take its tasks in turn, so a model of the single actions \
+         serves it. `-`: the model does not serve the preset, or the paper has no figure.\n",
+    );
+    let outcome = |c: &Cell| {
+        let (_, o, _) = served.iter().find(|(s, _, _)| s == c)?;
+        Some(*o)
+    };
+    for r in [Recon::Sigma, Recon::Mse] {
+        let presets: BTreeSet<String> = served
+            .iter()
+            .filter(|(c, _, _)| c.recon == r)
+            .map(|(c, _, _)| c.preset.clone())
+            .collect();
+        if !presets.is_empty() {
+            md += &tables(&table_grid(presets.into_iter().collect(), r), &outcome);
+        }
+    }
+    md += "\nThe models:\n\n";
+    md += &legend;
     Ok(md)
 }
 
@@ -467,6 +540,86 @@ mod tests {
         let e = format!("{:#}", page(dir.path(), None).unwrap_err());
         assert!(
             e.contains("a.json") && e.contains("d.json") && e.contains("reach-random mvae sigma"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn models_serving_several_presets_fill_a_table_of_their_own() {
+        use crate::catalog::{Figures, ShippedModel};
+        use crate::eval::Plan;
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+        let dir = tempfile::tempdir().unwrap();
+        for f in ["a.safetensors", "b.safetensors"] {
+            std::fs::copy(root.join("tabletop.safetensors"), dir.path().join(f)).unwrap();
+        }
+        std::fs::copy(root.join("tabletop.train.toml"), dir.path().join("r.toml")).unwrap();
+        let figures = |file: &str, preset: &str, paper: f64| {
+            let plan = Plan {
+                trials: 500,
+                seed: 2026,
+                steps: crate::eval::DEFAULT_STEPS,
+                arm: ArmDrive::Kinematic,
+            };
+            let name = dir.path().file_name().unwrap().to_string_lossy();
+            Figures {
+                preset: preset.into(),
+                trials: 500,
+                seed: 2026,
+                arm: ArmDrive::Kinematic,
+                accuracy_paper: paper,
+                accuracy_code: paper / 2.0,
+                caption_accuracy: Some(1.0),
+                command: Figures::command_for(&format!("{name}/{file}"), preset, &plan),
+            }
+        };
+        let model = |file: &str, presets: &[(&str, f64)]| ShippedModel {
+            file: file.into(),
+            recipe: "r.toml".into(),
+            presets: presets.iter().map(|&(p, a)| figures(file, p, a)).collect(),
+        };
+        let path = dir.path().join("models.json");
+        let write = |models: Vec<ShippedModel>| {
+            Catalog { models }.write(&path).unwrap();
+            Catalog::read(&path).unwrap()
+        };
+        let one = write(vec![
+            model(
+                "a.safetensors",
+                &[("reach-random", 0.9), ("left-random", 0.8)],
+            ),
+            model("b.safetensors", &[("lift-random", 0.5)]),
+        ]);
+        let md = tabletop_section(&one, dir.path()).unwrap();
+        // b serves one preset: not a tabletop model, so lift is `-`.
+        assert!(
+            md.contains(
+                "| 1 random | mvae | **90** (45) / 97 | **80** (40) / 67 | - / 63 | - / 54 |"
+            ),
+            "{md}"
+        );
+        assert!(
+            md.contains("- mvae: `models/a.safetensors`, run config `models/r.toml`."),
+            "{md}"
+        );
+        assert!(
+            !md.contains("b.safetensors") && !md.contains("+1 distractor"),
+            "{md}"
+        );
+
+        let two = write(vec![
+            model(
+                "a.safetensors",
+                &[("reach-random", 0.9), ("left-random", 0.8)],
+            ),
+            model(
+                "b.safetensors",
+                &[("lift-random", 0.5), ("left-random", 0.7)],
+            ),
+        ]);
+        let e = format!("{:#}", tabletop_section(&two, dir.path()).unwrap_err());
+        assert!(
+            e.contains("a.safetensors") && e.contains("b.safetensors") && e.contains("left-random"),
             "{e}"
         );
     }
