@@ -44,18 +44,20 @@ enum Moments {
 }
 
 impl Moments {
-    /// Moments holding `values` (three tensors of the parameter's shape) as `var` needs them.
+    /// Moments holding `values` (three tensors of the parameter's shape) as `var` needs them:
+    /// buffers for an f32 or f64 parameter on the CPU, tensors for any other.
     fn of(var: &Var, values: [Tensor; 3]) -> Result<Self> {
-        if !var.device().is_cpu() {
+        use candle_core::DType;
+        let dtype = var.dtype();
+        if !var.device().is_cpu() || !matches!(dtype, DType::F32 | DType::F64) {
             return Ok(Moments::Tensors(values));
         }
-        let flat = |t: &Tensor| t.flatten_all()?.to_dtype(var.dtype());
+        let flat = |t: &Tensor| t.flatten_all()?.to_dtype(dtype);
         let [m, v, vmax] = values.each_ref().map(flat);
-        Ok(match var.dtype() {
-            candle_core::DType::F64 => {
-                Moments::F64([m?.to_vec1()?, v?.to_vec1()?, vmax?.to_vec1()?])
-            }
-            _ => Moments::F32([m?.to_vec1()?, v?.to_vec1()?, vmax?.to_vec1()?]),
+        Ok(if dtype == DType::F64 {
+            Moments::F64([m?.to_vec1()?, v?.to_vec1()?, vmax?.to_vec1()?])
+        } else {
+            Moments::F32([m?.to_vec1()?, v?.to_vec1()?, vmax?.to_vec1()?])
         })
     }
 
@@ -172,10 +174,9 @@ impl Adam {
                 Some((first, rest)) => Some(rest.iter().try_fold((*first).clone(), |a, g| a + *g)?),
                 None => None,
             };
-            let moments = self
-                .state
-                .get_mut(name)
-                .expect("every parameter has moments");
+            let Some(moments) = self.state.get_mut(name) else {
+                candle_core::bail!("adam: `{name}` has no moments");
+            };
             if let Moments::Tensors(t) = moments {
                 let g = match &head {
                     Some(h) => (h + *last)?,
