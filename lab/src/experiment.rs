@@ -2,7 +2,7 @@
 //! file, the folder of every run, and our accuracies laid out as the paper's Tables I and II
 //! with the paper's numbers beside them. `mmvae experiment` (cli/experiment.rs) runs it.
 
-use std::path::{Path, PathBuf};
+use std::path::{Component, Path, PathBuf};
 
 use anyhow::{bail, Context};
 use mmvae_runtime::Mixing;
@@ -65,6 +65,26 @@ pub struct Cell {
     pub recon: Recon,
 }
 
+/// `dir/rel` with each `name/..` pair dropped, so that the commands a grid's summaries hold read
+/// `runs/grid-x/...`, not `lab/grids/../../runs/grid-x/...` (lexically: no link is resolved).
+fn joined(dir: &Path, rel: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for c in dir.join(rel).components() {
+        match c {
+            Component::ParentDir
+                if matches!(out.components().next_back(), Some(Component::Normal(_))) =>
+            {
+                out.pop();
+            }
+            c => out.push(c),
+        }
+    }
+    if out.as_os_str().is_empty() {
+        out.push(".");
+    }
+    out
+}
+
 impl Grid {
     /// Read and check a grid file; relative paths are resolved against its folder.
     pub fn from_file(path: &Path) -> anyhow::Result<Self> {
@@ -73,8 +93,8 @@ impl Grid {
         let mut g: Grid =
             toml::from_str(&text).with_context(|| format!("grid {}", path.display()))?;
         let dir = path.parent().unwrap_or(Path::new("."));
-        g.base = dir.join(&g.base);
-        g.out = dir.join(&g.out);
+        g.base = joined(dir, &g.base);
+        g.out = joined(dir, &g.out);
         g.check()
             .with_context(|| format!("grid {}", path.display()))?;
         // The base config and the grid's [train] keys are checked now, not at the first cell.
@@ -415,6 +435,20 @@ pub fn bar_chart(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> Bar
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_grid_s_relative_paths_drop_their_parent_steps() {
+        let j = |d: &str, r: &str| joined(Path::new(d), Path::new(r));
+        assert_eq!(
+            j("lab/grids", "../../runs/grid-x"),
+            Path::new("runs/grid-x")
+        );
+        assert_eq!(j("/a/b", "../c"), Path::new("/a/c"));
+        assert_eq!(j("lab", "../.."), Path::new(".."));
+        assert_eq!(j("", "x.toml"), Path::new("x.toml"));
+        assert_eq!(j("lab", ".."), Path::new("."));
+        assert_eq!(j("a", "/abs/out"), Path::new("/abs/out"));
+    }
 
     fn grid(presets: &[&str]) -> Grid {
         Grid {
