@@ -5,19 +5,19 @@
 # entry in models/models.json: 500 unseen scenes of seed 2026 for each of those presets and of
 # the 2- and 3-action presets, whose scenes take the same tasks in turn.
 #   mvae  -> models/tabletop.safetensors        from models/tabletop.train.toml (about 30 min)
-#   mmvae -> models/tabletop-mmvae.safetensors  from models/tabletop-mmvae.train.toml
-#   mopoe -> models/tabletop-mopoe.safetensors  from models/tabletop-mopoe.train.toml
-# on 2 cores. The three share the demonstrations.
+#   mopoe -> models/tabletop-mopoe.safetensors  from models/tabletop-mopoe.train.toml (about 15 min)
+# on 2 cores. Both share the demonstrations. (MMVAE on the same recipe does not learn the moves:
+# docs/training.md.)
 #
-# Usage: scripts/train_tabletop.sh [MIXING] [OUT_DIR]   (re-running resumes the data and the training)
+# Usage: scripts/train_tabletop.sh [mvae|mopoe] [OUT_DIR]   (re-running resumes the data and the training)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 mixing=${1:-mvae}
 out=${2:-$root/runs/tabletop}
 case $mixing in
   mvae) name=tabletop ;;
-  mmvae | mopoe) name=tabletop-$mixing ;;
-  *) echo "unknown mixing '$mixing': mvae, mmvae or mopoe" >&2; exit 2 ;;
+  mopoe) name=tabletop-mopoe ;;
+  *) echo "unknown mixing '$mixing': mvae or mopoe" >&2; exit 2 ;;
 esac
 cargo build --release -p mmvae-lab --bin mmvae
 mmvae=${CARGO_TARGET_DIR:-$root/target}/release/mmvae
