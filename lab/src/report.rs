@@ -232,9 +232,9 @@ fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
     let mut md = String::from(
         "\n## One model per mixing for the whole tabletop, beside the paper\n\nEach row's \
          figures are one model's, as the catalog above lists them: a model trained once on the \
-         demonstrations of every preset it serves. A 2- or \
-         3-action preset's scenes take its tasks in turn, so a model of the single actions \
-         serves it. `-`: the model does not serve the preset, or the paper has no figure.\n",
+         demonstrations of every preset it serves. A 2- or 3-action preset's scenes take its \
+         tasks in turn, so a model of the single actions serves it. `-`: the model does not \
+         serve the preset, or the paper has no figure.\n",
     );
     let outcome = |c: &Cell| {
         let (_, o, _) = served.iter().find(|(s, _, _)| s == c)?;
