@@ -564,9 +564,9 @@ mod tests {
             let name = dir.path().file_name().unwrap().to_string_lossy();
             Figures {
                 preset: preset.into(),
-                trials: 500,
-                seed: 2026,
-                arm: ArmDrive::Kinematic,
+                trials: plan.trials,
+                seed: plan.seed,
+                arm: plan.arm,
                 accuracy_paper: paper,
                 accuracy_code: paper / 2.0,
                 caption_accuracy: Some(1.0),

@@ -14,7 +14,7 @@ use std::sync::Mutex;
 use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var, WithDType};
 
-use crate::fused::Real;
+use crate::fused::{input, Real};
 
 /// Parameters below this size are updated on the calling thread: a spawn costs more than the
 /// pass.
@@ -291,16 +291,11 @@ fn slice_mut<'a, T>(data: &'a mut [T], l: &Layout) -> Result<&'a mut [T]> {
 
 /// The gradient's values, and the second worker's to add to them.
 fn grads<'a, T: WithDType>(
-    a: (&'a CpuStorage, &Layout),
+    (a, la): (&'a CpuStorage, &Layout),
     b: Option<(&'a CpuStorage, &Layout)>,
 ) -> Result<(&'a [T], Option<&'a [T]>)> {
-    let values = |(s, l): (&'a CpuStorage, &Layout)| -> Result<&'a [T]> {
-        match l.contiguous_offsets() {
-            Some((start, end)) => Ok(&T::cpu_storage_as_slice(s)?[start..end]),
-            None => candle_core::bail!("adam: the gradient must be contiguous"),
-        }
-    };
-    Ok((values(a)?, b.map(values).transpose()?))
+    let b = b.map(|(s, l)| input("adam", s, l)).transpose()?;
+    Ok((input("adam", a, la)?, b))
 }
 
 /// The step over one parameter's values, split into `threads` ranges for a large one.
@@ -329,12 +324,7 @@ fn update<T: Real>(
     } else {
         n.div_ceil(threads)
     };
-    let g2 = g2.map(|b| b.chunks(per));
-    let mut g2 = g2
-        .into_iter()
-        .flatten()
-        .map(Some)
-        .chain(std::iter::repeat(None));
+    let mut g2 = g2.map(|b| b.chunks(per));
     let ranges = w.chunks_mut(per).zip(g.chunks(per)).zip(
         m.chunks_mut(per)
             .zip(v.chunks_mut(per))
@@ -342,7 +332,7 @@ fn update<T: Real>(
     );
     std::thread::scope(|s| {
         let mut ranges = ranges.map(|((w, g), ((m, v), vmax))| {
-            let g2 = g2.next().flatten();
+            let g2 = g2.as_mut().and_then(Iterator::next);
             move || update_range(w, (g, g2), [m, v, vmax], k)
         });
         let first = ranges.next();
