@@ -19,7 +19,7 @@
  * signature or meaning changes. A program compiled against one header checks it at run time:
  * `mmvae_abi_version() == MMVAE_ABI_VERSION`.
  */
-#define MMVAE_ABI_VERSION 2
+#define MMVAE_ABI_VERSION 3
 
 /**
  * Result of every libmmvae call. `MMVAE_RESULT_OK` is 0; anything else is an error whose text
@@ -153,9 +153,16 @@ typedef struct mmvae_generate_options {
    */
   uint8_t sample;
   /**
-   * Seed of the sampled latent; the same seed gives the same trajectory.
+   * Seed of the sampled latent or of the scored draws; the same seed gives the same
+   * trajectory.
    */
   uint64_t seed;
+  /**
+   * Non-zero: decode the best of this many latents drawn from the image's components of the
+   * joint, each scored by the instruction's likelihood (for MMVAE models, whose image expert
+   * knows no task); takes precedence over `sample`. Needs an instruction.
+   */
+  uint32_t scored_draws;
 } mmvae_generate_options;
 
 #ifdef __cplusplus

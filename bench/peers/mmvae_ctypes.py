@@ -6,7 +6,7 @@ import numpy as np
 
 OK = 0
 # MMVAE_ABI_VERSION of the header these declarations follow; the library must report the same.
-ABI_VERSION = 2
+ABI_VERSION = 3
 
 
 class ModelInfo(C.Structure):

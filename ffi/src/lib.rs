@@ -20,7 +20,7 @@ use std::ffi::c_char;
 /// The ABI this header and library implement: raised whenever a struct's layout or a function's
 /// signature or meaning changes. A program compiled against one header checks it at run time:
 /// `mmvae_abi_version() == MMVAE_ABI_VERSION`.
-pub const MMVAE_ABI_VERSION: u32 = 2;
+pub const MMVAE_ABI_VERSION: u32 = 3;
 
 /// Library version as "MAJOR.MINOR.PATCH", NUL-terminated.
 const VERSION: &[u8] = concat!(env!("CARGO_PKG_VERSION"), "\0").as_bytes();

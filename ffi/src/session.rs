@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use mmvae_runtime::{GenerateOptions, Inputs, Model, Session};
+use mmvae_runtime::{GenerateOptions, Inputs, Model, ScoredDraws, Session};
 
 use crate::error::{mmvae_result, runtime_error};
 use crate::model::mmvae_model;
@@ -25,8 +25,13 @@ pub struct mmvae_session {
 pub struct mmvae_generate_options {
     /// Non-zero: sample the latent with `seed` instead of using the point estimate.
     pub sample: u8,
-    /// Seed of the sampled latent; the same seed gives the same trajectory.
+    /// Seed of the sampled latent or of the scored draws; the same seed gives the same
+    /// trajectory.
     pub seed: u64,
+    /// Non-zero: decode the best of this many latents drawn from the image's components of the
+    /// joint, each scored by the instruction's likelihood (for MMVAE models, whose image expert
+    /// knows no task); takes precedence over `sample`. Needs an instruction.
+    pub scored_draws: u32,
 }
 
 /// Create a session for `model`, reserving all its memory. On success `*session_out`
@@ -111,6 +116,10 @@ pub unsafe extern "C" fn mmvae_session_generate(
         let steps = unsafe { arg_mut(steps_out, "steps_out")? };
         let options = GenerateOptions {
             sample_seed: (opts.sample != 0).then_some(opts.seed),
+            scored_draws: (opts.scored_draws != 0).then_some(ScoredDraws {
+                count: opts.scored_draws,
+                seed: opts.seed,
+            }),
         };
         *steps = s
             .session

@@ -65,6 +65,7 @@ impl Figures {
             seed: self.seed,
             steps: DEFAULT_STEPS,
             arm: self.arm,
+            scored_draws: 0,
         }
     }
 }

@@ -3,7 +3,7 @@
 //! under both protocols of spec §6; captioning judged on the expert's trajectory of each scene.
 
 use anyhow::Context;
-use mmvae_runtime::{GenerateOptions, Model, Session, TrajectoryConfig};
+use mmvae_runtime::{GenerateOptions, Model, ScoredDraws, Session, TrajectoryConfig};
 use mmvae_sim::dataset::STEP_DIM;
 use mmvae_sim::expert::demonstrate;
 use mmvae_sim::presets::Preset;
@@ -15,6 +15,10 @@ use serde::{Deserialize, Serialize};
 
 /// Steps executed per generated trajectory: the authors decode 100 and execute the first 70.
 pub const DEFAULT_STEPS: usize = 70;
+
+/// Seed of the instruction-scored draws: the same for every scene, so a scene's trajectory
+/// depends on the scene alone.
+const DRAW_SEED: u64 = 1;
 
 /// Reach-distance thresholds of the accuracy curve (paper Fig. 4), metres.
 pub const CURVE_THRESHOLDS: [f32; 11] = [
@@ -29,6 +33,8 @@ pub struct Plan {
     pub seed: u64,
     pub steps: usize,
     pub arm: ArmDrive,
+    /// 0: decode the joint's point estimate; N: the best of N instruction-scored draws.
+    pub scored_draws: u32,
 }
 
 impl Plan {
@@ -60,6 +66,9 @@ pub struct Report {
     pub steps_executed: usize,
     pub arm: ArmDrive,
     pub grasp_assist: bool,
+    /// The plan's `scored_draws` (0: the point estimate).
+    #[serde(default)]
+    pub scored_draws: u32,
     /// Fraction of trials that succeed under the paper's text / the authors' code.
     pub accuracy_paper: f64,
     pub accuracy_code: f64,
@@ -106,11 +115,13 @@ fn trajectory_config(model: &Model) -> anyhow::Result<&TrajectoryConfig> {
 }
 
 /// The trajectory `model` generates from `inputs`: absolute grasp-point targets and gripper
-/// commands, one per step.
+/// commands, one per step. `draws > 0`: from the best of that many instruction-scored draws
+/// (`mmvae_runtime::ScoredDraws`), else from the joint's point estimate.
 pub fn generate_trajectory(
     model: &Model,
     session: &mut Session,
     inputs: &SceneInputs,
+    draws: u32,
 ) -> anyhow::Result<Vec<[f32; 4]>> {
     let cfg = trajectory_config(model)?;
     let mut out = vec![0f32; cfg.max_len * cfg.dim];
@@ -119,7 +130,13 @@ pub fn generate_trajectory(
         &inputs.image,
         &inputs.tokens,
         &mut out,
-        &GenerateOptions::default(),
+        &GenerateOptions {
+            scored_draws: (draws > 0).then_some(ScoredDraws {
+                count: draws,
+                seed: DRAW_SEED,
+            }),
+            ..GenerateOptions::default()
+        },
     )?;
     Ok(out[..n * STEP_DIM]
         .chunks_exact(STEP_DIM)
@@ -136,7 +153,7 @@ fn run_trial(
 ) -> anyhow::Result<Trial> {
     let scene = mmvae_sim::test_scene(preset, plan.seed, index);
     let inputs = SceneInputs::of(model, &scene);
-    let traj = generate_trajectory(model, session, &inputs)?;
+    let traj = generate_trajectory(model, session, &inputs, plan.scored_draws)?;
     let verdict = mmvae_sim::replay::replay_with(&scene, &traj, plan.steps, &plan.settings());
     let caption_correct = match &model.config().language {
         Some(language) if preset.has_language() => {
@@ -216,6 +233,7 @@ pub fn evaluate(
         steps_executed: plan.steps,
         arm: plan.arm,
         grasp_assist: per_trial.iter().any(|t| t.verdict.grasp_assist),
+        scored_draws: plan.scored_draws,
         accuracy_paper: frac(&|t| t.verdict.paper),
         accuracy_code: frac(&|t| t.verdict.code),
         caption_accuracy: (!captions.is_empty())
@@ -247,6 +265,12 @@ impl Report {
             pct(self.accuracy_paper),
             pct(self.accuracy_code),
         );
+        if self.scored_draws > 0 {
+            s += &format!(
+                "\nEach trajectory decoded from the best of {} instruction-scored draws.\n",
+                self.scored_draws
+            );
+        }
         if let Some(c) = self.caption_accuracy {
             s += &format!("| captioning (expert trajectory + image) | {} |\n", pct(c));
         }

@@ -226,7 +226,7 @@ pub fn render_episode(
 ) -> anyhow::Result<Rendered> {
     let scene = mmvae_sim::test_scene(preset, plan.seed, index);
     let inputs = SceneInputs::of(model, &scene);
-    let traj = generate_trajectory(model, session, &inputs)?;
+    let traj = generate_trajectory(model, session, &inputs, plan.scored_draws)?;
     let filming = Filming::default();
     let episode = film(&scene, &traj, plan.steps, &plan.settings(), &filming);
     let o = scene.objects[scene.target].pose;

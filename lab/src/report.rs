@@ -560,6 +560,7 @@ mod tests {
                 seed: 2026,
                 steps: crate::eval::DEFAULT_STEPS,
                 arm: ArmDrive::Kinematic,
+                scored_draws: 0,
             };
             let name = dir.path().file_name().unwrap().to_string_lossy();
             Figures {

@@ -72,6 +72,7 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
         seed: grid.budget.eval_seed,
         steps: DEFAULT_STEPS,
         arm: grid.budget.arm,
+        scored_draws: 0,
     };
     pipeline::evaluate_model(&model, &preset, &plan, 0, &dir.join("eval"))?;
     Ok(())

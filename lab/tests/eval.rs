@@ -28,6 +28,7 @@ fn plan(trials: usize, seed: u64, steps: usize) -> Plan {
         seed,
         steps,
         arm: ArmDrive::Kinematic,
+        scored_draws: 0,
     }
 }
 

@@ -93,6 +93,7 @@ fn rendered_episodes_are_valid_files_with_the_evaluations_verdicts() {
         seed: 4,
         steps: 12,
         arm: ArmDrive::Kinematic,
+        scored_draws: 0,
     };
     let dir = tempfile::tempdir().unwrap();
     let rendered = render_episodes(&model, &preset, &plan, 2, dir.path(), || {}).unwrap();

@@ -51,4 +51,4 @@ pub use config::{
 pub use error::{Error, WordBuf};
 pub use format::{tensor_specs, TensorSpec, CONFIG_KEY};
 pub use model::Model;
-pub use session::{GenerateOptions, Inputs, Session};
+pub use session::{GenerateOptions, Inputs, ScoredDraws, Session};

@@ -34,12 +34,15 @@ fn product_of_experts(
     }
 }
 
-/// `comp_mu`, `comp_var (k, z)` = the joint's components; returns k.
+/// `comp_mu`, `comp_var (k, z)` = the joint's components, `subsets[..k]` the experts each is the
+/// product of (bit i = expert i); returns k.
 ///
 /// `given` has bit i set for each expert i present in `expert_mu`, `expert_logvar (3, z)`.
+#[allow(clippy::too_many_arguments)]
 pub fn components(
     comp_mu: &mut [f32],
     comp_var: &mut [f32],
+    subsets: &mut [usize; MAX_COMPONENTS],
     expert_mu: &[f32],
     expert_logvar: &[f32],
     mixing: Mixing,
@@ -50,6 +53,7 @@ pub fn components(
     let mut push = |subset: usize, prior: bool| {
         let (m, v) = (&mut comp_mu[k * z..][..z], &mut comp_var[k * z..][..z]);
         product_of_experts(m, v, expert_mu, expert_logvar, subset, prior, z);
+        subsets[k] = subset;
         k += 1;
     };
     match mixing {
@@ -121,8 +125,14 @@ mod tests {
     const LV: [f32; 6] = [0.0, 1.0, 0.0, 0.0, -1.0, 0.3];
 
     fn joint(mixing: Mixing) -> ([f32; 14], [f32; 14], usize) {
-        let (mut m, mut v) = ([0.0; 14], [0.0; 14]);
-        let k = components(&mut m, &mut v, &MU, &LV, mixing, 0b101, Z);
+        let (mut m, mut v, mut s) = ([0.0; 14], [0.0; 14], [0; MAX_COMPONENTS]);
+        let k = components(&mut m, &mut v, &mut s, &MU, &LV, mixing, 0b101, Z);
+        let expected: &[usize] = match mixing {
+            Mixing::Mvae => &[0b101],
+            Mixing::Mmvae => &[0b001, 0b100],
+            Mixing::Mopoe => &[0b001, 0b100, 0b101],
+        };
+        assert_eq!(&s[..k], expected);
         (m, v, k)
     }
 

@@ -23,6 +23,21 @@ pub struct GenerateOptions {
     /// `None` (default): decode the joint's point estimate (its most probable component mean;
     /// the posterior mean for mvae). `Some(seed)`: decode one seeded sample.
     pub sample_seed: Option<u64>,
+    /// `Some`: decode the candidate latent under which the given instruction is most probable
+    /// (see [`ScoredDraws`]); takes precedence over `sample_seed`. Needs an instruction.
+    pub scored_draws: Option<ScoredDraws>,
+}
+
+/// Candidates for [`GenerateOptions::scored_draws`]: the mean of every component of the joint
+/// that holds the image's expert (every component when no image is given), then `count` seeded
+/// draws from those components, each scored by `log p(instruction | z)` under the language
+/// decoder. This approximates decoding from `q(z | image) p(instruction | z)`: the image's
+/// expert proposes where the objects are, the instruction chooses among its proposals. A
+/// mixture's image expert (mmvae) knows no task; the point estimate then ignores the instruction.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ScoredDraws {
+    pub count: u32,
+    pub seed: u64,
 }
 
 /// The modalities given to [`Session::encode`]; `None` = not given.
@@ -43,16 +58,18 @@ pub struct Session {
     latent: usize,
     seq: TransformerBuffers, // shared by the four transformer stacks
     image: Option<ImageBuffers>,
-    pe_traj: Vec<f32>,       // (T, d): trajectory positions
-    pe_lang: Vec<f32>,       // (L, dl): language positions
-    traj_norm: Vec<f32>,     // (T, n): the normalised input trajectory
-    logits: Vec<f32>,        // (L, V)
-    expert_mu: Vec<f32>,     // (3, Z): one slot per modality, in their fixed order
-    expert_logvar: Vec<f32>, // (3, Z)
-    comp_mu: Vec<f32>,       // (7, Z): the joint's components
-    comp_var: Vec<f32>,      // (7, Z)
-    z: Vec<f32>,             // (Z,): the latent decoded
-    z_var: Vec<f32>,         // (Z,): the variance of the component decoded
+    pe_traj: Vec<f32>,                    // (T, d): trajectory positions
+    pe_lang: Vec<f32>,                    // (L, dl): language positions
+    traj_norm: Vec<f32>,                  // (T, n): the normalised input trajectory
+    logits: Vec<f32>,                     // (L, V)
+    expert_mu: Vec<f32>,                  // (3, Z): one slot per modality, in their fixed order
+    expert_logvar: Vec<f32>,              // (3, Z)
+    comp_mu: Vec<f32>,                    // (7, Z): the joint's components
+    comp_var: Vec<f32>,                   // (7, Z)
+    comp_subset: [usize; MAX_COMPONENTS], // the experts of each component
+    candidate: Vec<f32>,                  // (Z,): a scored draw
+    z: Vec<f32>,                          // (Z,): the latent decoded
+    z_var: Vec<f32>,                      // (Z,): the variance of the component decoded
 }
 
 /// Inputs checked against the model: lengths, ranges, finiteness.
@@ -197,6 +214,8 @@ impl Session {
             expert_logvar: vec![0.0; MAX_EXPERTS * z],
             comp_mu: vec![0.0; MAX_COMPONENTS * z],
             comp_var: vec![0.0; MAX_COMPONENTS * z],
+            comp_subset: [0; MAX_COMPONENTS],
+            candidate: vec![0.0; z],
             z: vec![0.0; z],
             z_var: vec![0.0; z],
         };
@@ -257,9 +276,13 @@ impl Session {
             + self.expert_logvar.len()
             + self.comp_mu.len()
             + self.comp_var.len()
+            + self.candidate.len()
             + self.z.len()
             + self.z_var.len();
-        4 * floats + self.seq.bytes() + self.image.as_ref().map_or(0, ImageBuffers::bytes)
+        4 * floats
+            + core::mem::size_of_val(&self.comp_subset)
+            + self.seq.bytes()
+            + self.image.as_ref().map_or(0, ImageBuffers::bytes)
     }
 
     fn check_model(&self, model: &Model) -> Result<(), Error> {
@@ -315,6 +338,7 @@ impl Session {
         mixing::components(
             &mut self.comp_mu,
             &mut self.comp_var,
+            &mut self.comp_subset,
             &self.expert_mu,
             &self.expert_logvar,
             cfg.mixing,
@@ -341,6 +365,65 @@ impl Session {
                 &mut Rng::new(s),
                 z,
             ),
+        }
+    }
+
+    /// `self.z`, `self.z_var` = the candidate under which instruction `ids` (its first `words`)
+    /// is most probable (see [`ScoredDraws`]); the first candidate on a tie.
+    fn scored_latent(
+        &mut self,
+        model: &Model,
+        k: usize,
+        (ids, words): (&[u32], usize),
+        image_given: bool,
+        draws: &ScoredDraws,
+    ) {
+        let (Some(c), Some(w)) = (&model.config().language, &model.language) else {
+            return;
+        };
+        let z = self.latent;
+        let mut holders = [0usize; MAX_COMPONENTS];
+        let mut n = 0;
+        for (i, &subset) in self.comp_subset[..k].iter().enumerate() {
+            if !image_given || subset & 1 != 0 {
+                holders[n] = i;
+                n += 1;
+            }
+        }
+        let mut rng = Rng::new(draws.seed);
+        let mut best = f32::NEG_INFINITY;
+        for draw in 0..n + draws.count as usize {
+            let comp = if draw < n {
+                holders[draw]
+            } else {
+                holders[rng.below(n)]
+            };
+            let (mu, var) = (
+                &self.comp_mu[comp * z..][..z],
+                &self.comp_var[comp * z..][..z],
+            );
+            for ((x, &m), &v) in self.candidate.iter_mut().zip(mu).zip(var) {
+                *x = if draw < n {
+                    m
+                } else {
+                    m + libm::sqrtf(v) * rng.normal()
+                };
+            }
+            let score = language::log_likelihood(
+                &mut self.seq,
+                w,
+                c,
+                &self.pe_lang,
+                &self.candidate,
+                &mut self.logits,
+                ids,
+                words,
+            );
+            if score > best {
+                best = score;
+                self.z.copy_from_slice(&self.candidate);
+                self.z_var.copy_from_slice(var);
+            }
         }
     }
 
@@ -372,7 +455,18 @@ impl Session {
             },
         )?;
         let k = self.posterior(model, &inputs);
-        self.latent(k, opts.sample_seed);
+        match (&opts.scored_draws, inputs.tokens) {
+            (Some(draws), Some(tokens)) => {
+                self.scored_latent(model, k, tokens, inputs.image.is_some(), draws)
+            }
+            (Some(_), None) => {
+                return Err(Error::InvalidInput {
+                    arg: "opts",
+                    reason: "scored draws need an instruction",
+                })
+            }
+            (None, _) => self.latent(k, opts.sample_seed),
+        }
         trajectory::decode(&mut self.seq, w, c, &self.pe_traj, &self.z, out);
         Ok(c.max_len)
     }

@@ -4,7 +4,7 @@
 
 mod common;
 
-use mmvae_runtime::{GenerateOptions, Inputs, Mixing, Session};
+use mmvae_runtime::{GenerateOptions, Inputs, Mixing, ScoredDraws, Session};
 
 #[global_allocator]
 static ALLOCATOR: mmvae_testkit::Counting<std::alloc::System> =
@@ -34,9 +34,15 @@ fn generate_caption_and_encode_allocate_nothing() {
             let mean = GenerateOptions::default();
             let sample = GenerateOptions {
                 sample_seed: Some(3),
+                ..GenerateOptions::default()
+            };
+            let scored = GenerateOptions {
+                scored_draws: Some(ScoredDraws { count: 8, seed: 3 }),
+                ..GenerateOptions::default()
             };
             assert_eq!(s.generate(&model, &img, &words, &mut out, &mean), Ok(12));
             assert_eq!(s.generate(&model, &img, &words, &mut out, &sample), Ok(12));
+            assert_eq!(s.generate(&model, &img, &words, &mut out, &scored), Ok(12));
             assert!(s.caption(&model, &traj, 7, &img, &mut ids).is_ok());
             assert!(s.encode(&model, &all, &mut mu, &mut var).is_ok());
             // Error paths build their errors without allocating too.

@@ -3,7 +3,9 @@
 
 mod common;
 
-use mmvae_runtime::{Error, GenerateOptions, Inputs, Mixing, Modality, Model, Session};
+use mmvae_runtime::{
+    Error, GenerateOptions, Inputs, Mixing, Modality, Model, ScoredDraws, Session,
+};
 
 const MIXINGS: [Mixing; 3] = [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe];
 const T: usize = 12;
@@ -12,7 +14,10 @@ const WORDS: [u32; 4] = [1, 2, 6, 9]; // move left the soap
 
 fn generate(s: &mut Session, m: &Model, seed: Option<u64>) -> Vec<f32> {
     let mut out = vec![0.0; T * 4];
-    let opts = GenerateOptions { sample_seed: seed };
+    let opts = GenerateOptions {
+        sample_seed: seed,
+        ..GenerateOptions::default()
+    };
     assert_eq!(
         s.generate(m, &common::image(), &WORDS, &mut out, &opts),
         Ok(T)
@@ -304,4 +309,71 @@ fn absent_modalities_and_other_models_are_refused() {
         s.generate(&other, &img, &WORDS, &mut out, &opts),
         Err(Error::ModelMismatch)
     );
+}
+
+fn scored(s: &mut Session, m: &Model, words: &[u32], count: u32, seed: u64) -> Vec<f32> {
+    let mut out = vec![0.0; T * 4];
+    let opts = GenerateOptions {
+        scored_draws: Some(ScoredDraws { count, seed }),
+        ..GenerateOptions::default()
+    };
+    assert_eq!(
+        s.generate(m, &common::image(), words, &mut out, &opts),
+        Ok(T)
+    );
+    out
+}
+
+#[test]
+fn scored_draws_let_the_instruction_choose_among_the_image_s_proposals() {
+    let m = common::model(Mixing::Mmvae, 21);
+    let mut s = Session::new(&m).unwrap();
+    let other = [1, 3, 6, 8]; // move right the apple
+                              // No draws: the one candidate is the image expert's mean, whatever the instruction says.
+    assert_eq!(
+        bits(&scored(&mut s, &m, &WORDS, 0, 1)),
+        bits(&scored(&mut s, &m, &other, 0, 1))
+    );
+    // With draws the instruction picks the candidate; the same seed gives the same bits.
+    let a = scored(&mut s, &m, &WORDS, 64, 1);
+    assert_ne!(bits(&a), bits(&scored(&mut s, &m, &other, 64, 1)));
+    assert_eq!(bits(&a), bits(&scored(&mut s, &m, &WORDS, 64, 1)));
+    assert_ne!(bits(&a), bits(&scored(&mut s, &m, &WORDS, 64, 2)));
+    // Scored draws take precedence over sample_seed.
+    let mut out = vec![0.0; T * 4];
+    let both = GenerateOptions {
+        sample_seed: Some(5),
+        scored_draws: Some(ScoredDraws { count: 64, seed: 1 }),
+    };
+    s.generate(&m, &common::image(), &WORDS, &mut out, &both)
+        .unwrap();
+    assert_eq!(bits(&out), bits(&a));
+}
+
+#[test]
+fn no_draws_on_a_product_of_experts_is_its_point_estimate() {
+    let m = common::model(Mixing::Mvae, 22);
+    let mut s = Session::new(&m).unwrap();
+    assert_eq!(
+        bits(&scored(&mut s, &m, &WORDS, 0, 9)),
+        bits(&generate(&mut s, &m, None))
+    );
+}
+
+#[test]
+fn scored_draws_without_an_instruction_are_refused() {
+    let mut cfg = common::config_with(Mixing::Mmvae);
+    cfg.language = None;
+    let bytes = mmvae_runtime::synth::random_model_bytes(&cfg, 23);
+    let m = Model::from_safetensors(&bytes).unwrap();
+    let mut s = Session::new(&m).unwrap();
+    let mut out = vec![0.0; T * 4];
+    let opts = GenerateOptions {
+        scored_draws: Some(ScoredDraws { count: 4, seed: 1 }),
+        ..GenerateOptions::default()
+    };
+    assert!(matches!(
+        s.generate(&m, &common::image(), &[], &mut out, &opts),
+        Err(Error::InvalidInput { arg: "opts", .. })
+    ));
 }

@@ -148,6 +148,18 @@ int main(int argc, char **argv) {
     CHECK(steps == info.max_steps);
     for (size_t i = 0; i < steps * info.step_dim; i++) CHECK(isfinite(traj[i]));
 
+    /* Instruction-scored draws: the same seed gives the same trajectory. */
+    mmvae_generate_options scored = {0};
+    scored.scored_draws = 16;
+    scored.seed = 7;
+    float *again = calloc(cap, sizeof(float));
+    CHECK(mmvae_session_generate(session, image, image_len, tokens, n_tokens, &scored, traj, cap,
+                                 &steps) == MMVAE_RESULT_OK);
+    CHECK(mmvae_session_generate(session, image, image_len, tokens, n_tokens, &scored, again,
+                                 cap, &steps) == MMVAE_RESULT_OK);
+    CHECK(memcmp(traj, again, cap * sizeof(float)) == 0);
+    free(again);
+
     /* Captioning and encoding. */
     uint32_t caption[8];
     size_t n_caption = 0;

@@ -42,6 +42,7 @@ pub fn run(a: &CatalogArgs) -> anyhow::Result<()> {
         seed: a.seed,
         steps: DEFAULT_STEPS,
         arm: a.arm,
+        scored_draws: 0,
     };
     record(&a.catalog, &a.model, &a.recipe, &presets, &plan, |f| {
         let caption = f

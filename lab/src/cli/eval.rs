@@ -27,6 +27,11 @@ pub struct EvalArgs {
     /// motors) or `kinematic` (an ideal joint servo).
     #[arg(long, default_value_t = SimSettings::default().arm)]
     pub arm: ArmDrive,
+    /// Decode each trajectory from the best of N latents drawn from the image's components,
+    /// scored by the instruction's likelihood (docs/model-format.md); 0: the point estimate.
+    /// For mmvae models, whose image expert knows no task.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub scored_draws: u32,
     /// Also draw test scenes 0..K into OUT/episodes: scene-NNN.png (the camera image with the
     /// generated and the executed path, the named object, the instruction and the verdict) and
     /// scene-NNN.gif (the episode seen from the camera).
@@ -44,6 +49,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         seed: a.seed,
         steps: a.steps,
         arm: a.arm,
+        scored_draws: a.scored_draws,
     };
     let out = a
         .out
