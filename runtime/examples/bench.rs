@@ -2,7 +2,7 @@
 //! thread, with workspace bytes, allocations during the timed calls, an output checksum, the
 //! FLOP count and the achieved GFLOP/s.
 //!
-//! `cargo run --release -p mmvae-runtime --example bench -- [paper|reach-fixed] [calls] [peak GFLOP/s]`
+//! `cargo run --release -p mmvae-runtime --example bench -- [paper|reach-fixed] [calls] [peak GFLOP/s] [scored draws]`
 //! The two configs are those of bench/peers/configs/: the paper recipe and the shipped
 //! reach-fixed model. A quick runtime-only loop for profiling (`perf record` on it); the figures
 //! beside candle come from `trainer/benches/forward_speed.rs`.
@@ -10,7 +10,7 @@
 use std::time::Instant;
 
 use mmvae_runtime::cost::generate_flops;
-use mmvae_runtime::{synth, GenerateOptions, Model, ModelConfig, Session};
+use mmvae_runtime::{synth, GenerateOptions, Model, ModelConfig, ScoredDraws, Session};
 
 #[global_allocator]
 static ALLOCATOR: mmvae_testkit::Counting<std::alloc::System> =
@@ -39,6 +39,7 @@ fn main() {
     let peak: f64 = args
         .get(3)
         .map_or(0.0, |s| s.parse().expect("peak GFLOP/s"));
+    let draws: u32 = args.get(4).map_or(0, |s| s.parse().expect("scored draws"));
     let cfg = config(name);
     let model = Model::from_safetensors(&synth::random_model_bytes(&cfg, 1)).expect("model");
     let mut session = Session::new(&model).expect("session");
@@ -50,7 +51,13 @@ fn main() {
         .expect("tokens");
     let t = cfg.trajectory.as_ref().expect("trajectory");
     let mut out = vec![0.0f32; t.max_len * t.dim];
-    let opts = GenerateOptions::default();
+    let opts = GenerateOptions {
+        scored_draws: (draws > 0).then_some(ScoredDraws {
+            count: draws,
+            seed: 1,
+        }),
+        ..GenerateOptions::default()
+    };
 
     let mut lat = Vec::with_capacity(calls);
     let before = mmvae_testkit::totals().0;
@@ -74,7 +81,7 @@ fn main() {
     let sum: f64 = out.iter().map(|&v| f64::from(v)).sum();
     let flops = generate_flops(&cfg, words);
     let gflops = flops as f64 / p50 / 1e9;
-    println!("config {name}: {calls} generate calls, single thread");
+    println!("config {name}: {calls} generate calls, single thread, {draws} scored draws");
     println!(
         "latency p50 {:.1} us  p99 {:.1} us  max {:.1} us  (max/p50 {:.2})",
         p50 * 1e6,
