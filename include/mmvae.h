@@ -160,7 +160,8 @@ typedef struct mmvae_generate_options {
   /**
    * Non-zero: decode the best of this many latents drawn from the image's components of the
    * joint, each scored by the instruction's likelihood (for MMVAE models, whose image expert
-   * knows no task); takes precedence over `sample`. Needs an instruction.
+   * knows no task); takes precedence over `sample`. Needs an instruction; at most 65536
+   * (`MMVAE_RESULT_INVALID_INPUT` above).
    */
   uint32_t scored_draws;
 } mmvae_generate_options;

@@ -36,8 +36,15 @@ pub struct GenerateOptions {
 /// mixture's image expert (mmvae) knows no task; the point estimate then ignores the instruction.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ScoredDraws {
+    /// At most [`ScoredDraws::MAX_COUNT`].
     pub count: u32,
     pub seed: u64,
+}
+
+impl ScoredDraws {
+    /// The most draws a call takes (about 0.5 s of the paper's config on one core): a larger
+    /// count is refused rather than left to run for hours.
+    pub const MAX_COUNT: u32 = 1 << 16;
 }
 
 /// The modalities given to [`Session::encode`]; `None` = not given.
@@ -441,6 +448,15 @@ impl Session {
         opts: &GenerateOptions,
     ) -> Result<usize, Error> {
         self.check_model(model)?;
+        if opts
+            .scored_draws
+            .is_some_and(|d| d.count > ScoredDraws::MAX_COUNT)
+        {
+            return Err(Error::InvalidInput {
+                arg: "opts",
+                reason: "more scored draws than ScoredDraws::MAX_COUNT (65536)",
+            });
+        }
         let cfg = model.config();
         let (Some(c), Some(w)) = (&cfg.trajectory, &model.trajectory) else {
             return Err(absent(Modality::Trajectory));

@@ -377,3 +377,25 @@ fn scored_draws_without_an_instruction_are_refused() {
         Err(Error::InvalidInput { arg: "opts", .. })
     ));
 }
+
+#[test]
+fn more_scored_draws_than_the_maximum_are_refused_before_any_work() {
+    let m = common::model(Mixing::Mmvae, 24);
+    let mut s = Session::new(&m).unwrap();
+    let mut out = vec![f32::NAN; T * 4];
+    let opts = |count| GenerateOptions {
+        scored_draws: Some(ScoredDraws { count, seed: 1 }),
+        ..GenerateOptions::default()
+    };
+    let too_many = opts(ScoredDraws::MAX_COUNT + 1);
+    assert!(matches!(
+        s.generate(&m, &common::image(), &WORDS, &mut out, &too_many),
+        Err(Error::InvalidInput { arg: "opts", .. })
+    ));
+    assert!(out.iter().all(|v| v.is_nan()), "the output is left alone");
+    let most = opts(ScoredDraws::MAX_COUNT);
+    assert_eq!(
+        s.generate(&m, &common::image(), &WORDS, &mut out, &most),
+        Ok(T)
+    );
+}
