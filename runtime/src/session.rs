@@ -376,7 +376,8 @@ impl Session {
     }
 
     /// `self.z`, `self.z_var` = the candidate under which instruction `ids` (its first `words`)
-    /// is most probable (see [`ScoredDraws`]); the first candidate on a tie.
+    /// is most probable (see [`ScoredDraws`]); the first candidate on a tie or when no score is
+    /// a number.
     fn scored_latent(
         &mut self,
         model: &Model,
@@ -392,6 +393,7 @@ impl Session {
         let mut holders = [0usize; MAX_COMPONENTS];
         let mut n = 0;
         for (i, &subset) in self.comp_subset[..k].iter().enumerate() {
+            // bit 0: the image's expert (slot 0 of `posterior`)
             if !image_given || subset & 1 != 0 {
                 holders[n] = i;
                 n += 1;
@@ -426,7 +428,9 @@ impl Session {
                 ids,
                 words,
             );
-            if score > best {
+            // The first candidate is taken whatever its score, so a NaN score never leaves the
+            // previous call's latent in place.
+            if draw == 0 || score > best {
                 best = score;
                 self.z.copy_from_slice(&self.candidate);
                 self.z_var.copy_from_slice(var);

@@ -399,3 +399,28 @@ fn more_scored_draws_than_the_maximum_are_refused_before_any_work() {
         Ok(T)
     );
 }
+
+#[test]
+fn scores_that_are_not_numbers_still_give_a_latent_of_this_call() {
+    // Language logits that overflow to infinity make every score NaN: the first candidate (the
+    // image expert's mean) is decoded, never the latent a previous call left behind.
+    let cfg = common::config_with(Mixing::Mmvae);
+    let mut tensors = mmvae_runtime::synth::random_tensors(&cfg, 25);
+    for (name, _, data) in &mut tensors {
+        if name.starts_with("lang_dec.output") {
+            data.iter_mut()
+                .for_each(|v| *v = if *v < 0.0 { -3e38 } else { 3e38 });
+        }
+    }
+    let bytes = mmvae_runtime::synth::safetensors_bytes(Some(&cfg.to_json()), &tensors);
+    let m = Model::from_safetensors(&bytes).unwrap();
+    let (mut used, mut fresh) = (Session::new(&m).unwrap(), Session::new(&m).unwrap());
+    let mut out = vec![0.0; T * 4];
+    let dark = vec![0u8; common::image().len()];
+    used.generate(&m, &dark, &[2, 5], &mut out, &GenerateOptions::default())
+        .unwrap();
+    assert_eq!(
+        bits(&scored(&mut used, &m, &WORDS, 8, 1)),
+        bits(&scored(&mut fresh, &m, &WORDS, 8, 1))
+    );
+}
