@@ -117,10 +117,7 @@ pub unsafe extern "C" fn mmvae_session_generate(
         let steps = unsafe { arg_mut(steps_out, "steps_out")? };
         let options = GenerateOptions {
             sample_seed: (opts.sample != 0).then_some(opts.seed),
-            scored_draws: (opts.scored_draws != 0).then_some(ScoredDraws {
-                count: opts.scored_draws,
-                seed: opts.seed,
-            }),
+            scored_draws: ScoredDraws::of(opts.scored_draws, opts.seed),
         };
         *steps = s
             .session

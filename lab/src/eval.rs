@@ -131,10 +131,7 @@ pub fn generate_trajectory(
         &inputs.tokens,
         &mut out,
         &GenerateOptions {
-            scored_draws: (draws > 0).then_some(ScoredDraws {
-                count: draws,
-                seed: DRAW_SEED,
-            }),
+            scored_draws: ScoredDraws::of(draws, DRAW_SEED),
             ..GenerateOptions::default()
         },
     )?;

@@ -52,10 +52,7 @@ fn main() {
     let t = cfg.trajectory.as_ref().expect("trajectory");
     let mut out = vec![0.0f32; t.max_len * t.dim];
     let opts = GenerateOptions {
-        scored_draws: (draws > 0).then_some(ScoredDraws {
-            count: draws,
-            seed: 1,
-        }),
+        scored_draws: ScoredDraws::of(draws, 1),
         ..GenerateOptions::default()
     };
 

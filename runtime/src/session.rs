@@ -42,6 +42,11 @@ pub struct ScoredDraws {
 }
 
 impl ScoredDraws {
+    /// `count` draws with `seed`, or none for a count of 0 (the C ABI's and the CLI's "off").
+    pub fn of(count: u32, seed: u64) -> Option<Self> {
+        (count > 0).then_some(ScoredDraws { count, seed })
+    }
+
     /// The most draws a call takes (about 0.5 s of the paper's config on one core): a larger
     /// count is refused rather than left to run for hours.
     pub const MAX_COUNT: u32 = 1 << 16;
@@ -260,15 +265,13 @@ impl Session {
             trajectory::decode(&mut self.seq, w, c, &self.pe_traj, &self.z, &mut out);
         }
         if let (Some(c), Some(w)) = (&cfg.language, &model.language) {
-            let mut out = vec![0u32; c.max_len];
-            language::decode(
+            language::logits(
                 &mut self.seq,
                 w,
                 c,
                 &self.pe_lang,
                 &self.z,
                 &mut self.logits,
-                &mut out,
             );
         }
     }
@@ -418,16 +421,9 @@ impl Session {
                     m + libm::sqrtf(v) * rng.normal()
                 };
             }
-            let score = language::log_likelihood(
-                &mut self.seq,
-                w,
-                c,
-                &self.pe_lang,
-                &self.candidate,
-                &mut self.logits,
-                ids,
-                words,
-            );
+            let (pe, z_c) = (&self.pe_lang, &self.candidate);
+            language::logits(&mut self.seq, w, c, pe, z_c, &mut self.logits);
+            let score = language::log_likelihood(c, &self.logits, ids, words);
             // The first candidate is taken whatever its score, so a NaN score never leaves the
             // previous call's latent in place.
             if draw == 0 || score > best {
@@ -452,15 +448,6 @@ impl Session {
         opts: &GenerateOptions,
     ) -> Result<usize, Error> {
         self.check_model(model)?;
-        if opts
-            .scored_draws
-            .is_some_and(|d| d.count > ScoredDraws::MAX_COUNT)
-        {
-            return Err(Error::InvalidInput {
-                arg: "opts",
-                reason: "more scored draws than ScoredDraws::MAX_COUNT (65536)",
-            });
-        }
         let cfg = model.config();
         let (Some(c), Some(w)) = (&cfg.trajectory, &model.trajectory) else {
             return Err(absent(Modality::Trajectory));
@@ -474,10 +461,12 @@ impl Session {
                 tokens: given(cfg.language.is_some(), tokens),
             },
         )?;
-        let k = self.posterior(model, &inputs);
-        match (&opts.scored_draws, inputs.tokens) {
-            (Some(draws), Some(tokens)) => {
-                self.scored_latent(model, k, tokens, inputs.image.is_some(), draws)
+        let scored = match (&opts.scored_draws, inputs.tokens) {
+            (Some(d), _) if d.count > ScoredDraws::MAX_COUNT => {
+                return Err(Error::InvalidInput {
+                    arg: "opts",
+                    reason: "more scored draws than ScoredDraws::MAX_COUNT (65536)",
+                })
             }
             (Some(_), None) => {
                 return Err(Error::InvalidInput {
@@ -485,7 +474,15 @@ impl Session {
                     reason: "scored draws need an instruction",
                 })
             }
-            (None, _) => self.latent(k, opts.sample_seed),
+            (Some(d), Some(tokens)) => Some((d, tokens)),
+            (None, _) => None,
+        };
+        let k = self.posterior(model, &inputs);
+        match scored {
+            Some((draws, tokens)) => {
+                self.scored_latent(model, k, tokens, inputs.image.is_some(), draws)
+            }
+            None => self.latent(k, opts.sample_seed),
         }
         trajectory::decode(&mut self.seq, w, c, &self.pe_traj, &self.z, out);
         Ok(c.max_len)
@@ -520,15 +517,15 @@ impl Session {
         let k = self.posterior(model, &inputs);
         self.latent(k, None);
         out_tokens.fill(0);
-        Ok(language::decode(
+        language::logits(
             &mut self.seq,
             w,
             c,
             &self.pe_lang,
             &self.z,
             &mut self.logits,
-            out_tokens,
-        ))
+        );
+        Ok(language::caption(c, &self.logits, out_tokens))
     }
 
     /// Any non-empty subset of modalities -> the joint's point estimate and its component's

@@ -12,17 +12,22 @@ const T: usize = 12;
 const Z: usize = 8;
 const WORDS: [u32; 4] = [1, 2, 6, 9]; // move left the soap
 
-fn generate(s: &mut Session, m: &Model, seed: Option<u64>) -> Vec<f32> {
+/// The trajectory generated from the fixture image and `words` under `opts`.
+fn generate_with(s: &mut Session, m: &Model, words: &[u32], opts: &GenerateOptions) -> Vec<f32> {
     let mut out = vec![0.0; T * 4];
+    assert_eq!(
+        s.generate(m, &common::image(), words, &mut out, opts),
+        Ok(T)
+    );
+    out
+}
+
+fn generate(s: &mut Session, m: &Model, seed: Option<u64>) -> Vec<f32> {
     let opts = GenerateOptions {
         sample_seed: seed,
         ..GenerateOptions::default()
     };
-    assert_eq!(
-        s.generate(m, &common::image(), &WORDS, &mut out, &opts),
-        Ok(T)
-    );
-    out
+    generate_with(s, m, &WORDS, &opts)
 }
 
 fn encode(s: &mut Session, m: &Model, inputs: &Inputs<'_>) -> (Vec<f32>, Vec<f32>) {
@@ -312,24 +317,20 @@ fn absent_modalities_and_other_models_are_refused() {
 }
 
 fn scored(s: &mut Session, m: &Model, words: &[u32], count: u32, seed: u64) -> Vec<f32> {
-    let mut out = vec![0.0; T * 4];
     let opts = GenerateOptions {
         scored_draws: Some(ScoredDraws { count, seed }),
         ..GenerateOptions::default()
     };
-    assert_eq!(
-        s.generate(m, &common::image(), words, &mut out, &opts),
-        Ok(T)
-    );
-    out
+    generate_with(s, m, words, &opts)
 }
 
 #[test]
 fn scored_draws_let_the_instruction_choose_among_the_image_s_proposals() {
     let m = common::model(Mixing::Mmvae, 21);
     let mut s = Session::new(&m).unwrap();
-    let other = [1, 3, 6, 8]; // move right the apple
-                              // No draws: the one candidate is the image expert's mean, whatever the instruction says.
+    // move right the apple
+    let other = [1, 3, 6, 8];
+    // No draws: the one candidate is the image expert's mean, whatever the instruction says.
     assert_eq!(
         bits(&scored(&mut s, &m, &WORDS, 0, 1)),
         bits(&scored(&mut s, &m, &other, 0, 1))

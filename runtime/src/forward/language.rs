@@ -30,19 +30,22 @@ pub fn encode(
     encode_stack(b, &w.encoder, words, mu, logvar);
 }
 
-/// Writes the caption of latent `z` into `out[..n]` and returns `n`: the argmax id of each
-/// position up to the first `<pad>`. `logits (max_len, V)` is workspace.
-pub fn decode(
+/// `logits (max_len, V)` = the decoder's score of every word at every position, from latent `z`.
+pub fn logits(
     b: &mut TransformerBuffers,
     w: &LanguageWeights,
     cfg: &LanguageConfig,
     pe: &[f32],
     z: &[f32],
     logits: &mut [f32],
-    out: &mut [u32],
-) -> usize {
-    let v = cfg.vocab.len();
+) {
     decode_stack(b, &w.decoder, z, pe, cfg.max_len, logits);
+}
+
+/// Writes the caption that `logits` spell into `out[..n]` and returns `n`: the argmax id of
+/// each position up to the first `<pad>`.
+pub fn caption(cfg: &LanguageConfig, logits: &[f32], out: &mut [u32]) -> usize {
+    let v = cfg.vocab.len();
     let mut n = 0;
     for row in logits[..cfg.max_len * v].chunks_exact(v) {
         // first maximum, as torch's argmax
@@ -66,21 +69,11 @@ pub fn decode(
     n
 }
 
-/// `log p(words | z)`: the sum over the words and the first `<pad>` after them (the positions
-/// the training loss scores) of each id's log-softmax. `logits (max_len, V)` is workspace.
-#[allow(clippy::too_many_arguments)]
-pub fn log_likelihood(
-    b: &mut TransformerBuffers,
-    w: &LanguageWeights,
-    cfg: &LanguageConfig,
-    pe: &[f32],
-    z: &[f32],
-    logits: &mut [f32],
-    tokens: &[u32],
-    words: usize,
-) -> f32 {
+/// `log p(words | z)` from the latent's `logits`: the sum over the first `words` of `tokens`
+/// and the `<pad>` after them (the positions the training loss scores) of each id's
+/// log-softmax.
+pub fn log_likelihood(cfg: &LanguageConfig, logits: &[f32], tokens: &[u32], words: usize) -> f32 {
     let v = cfg.vocab.len();
-    decode_stack(b, &w.decoder, z, pe, cfg.max_len, logits);
     let scored = (words + 1).min(cfg.max_len);
     let target = |t: usize| if t < words { tokens[t] as usize } else { 0 };
     logits[..scored * v]
@@ -128,9 +121,9 @@ mod tests {
         let mut pe = vec![0.0; l * d];
         positional_encoding(&mut pe, l, d);
         let z = [0.3, -1.2, 0.7, 2.0];
-        let mut logits = vec![0.0; l * v];
-        let tokens = [1, 2, 3, 4];
-        let got = log_likelihood(&mut b, w, c, &pe, &z, &mut logits, &tokens, 2);
+        let mut scores = vec![0.0; l * v];
+        logits(&mut b, w, c, &pe, &z, &mut scores);
+        let got = log_likelihood(c, &scores, &[1, 2, 3, 4], 2);
         // In f64 from the logits: positions 0 and 1 (ids 1, 2), position 2 (<pad>); the ids
         // after the words are ignored.
         let log_softmax = |logits: &[f32], t: usize, id: usize| {
@@ -139,14 +132,14 @@ mod tests {
             f64::from(row[id]) - sum.ln()
         };
         let want =
-            log_softmax(&logits, 0, 1) + log_softmax(&logits, 1, 2) + log_softmax(&logits, 2, 0);
+            log_softmax(&scores, 0, 1) + log_softmax(&scores, 1, 2) + log_softmax(&scores, 2, 0);
         assert!((f64::from(got) - want).abs() < 1e-5, "{got} vs {want}");
         // All max_len words: no end position is scored.
-        let all = log_likelihood(&mut b, w, c, &pe, &z, &mut logits, &[1, 2, 3, 4, 3], 5);
+        let all = log_likelihood(c, &scores, &[1, 2, 3, 4, 3], 5);
         let want: f64 = [1, 2, 3, 4, 3]
             .iter()
             .enumerate()
-            .map(|(t, &id)| log_softmax(&logits, t, id))
+            .map(|(t, &id)| log_softmax(&scores, t, id))
             .sum();
         assert!((f64::from(all) - want).abs() < 1e-5, "{all} vs {want}");
     }
