@@ -21,7 +21,7 @@ cargo build --quiet -p mmvae-runtime --example synth_model
 target=${CARGO_TARGET_DIR:-$root/target}/debug
 
 models=("$root/models/reach-fixed.safetensors")
-# name config mixing [dropped modality]
+# name config mixing [variant: dropped modality, memory=N or film]
 while read -r name config mixing drop; do
   python3 "$here/config_variant.py" "$here/configs/$config.json" "$mixing" $drop "$work/$name.json"
   "$target/examples/synth_model" "$work/$name.json" 11 "$work/$name.safetensors"
@@ -33,6 +33,8 @@ small-mopoe reach-fixed mopoe
 small-mopoe-no-language reach-fixed mopoe language
 small-mmvae-no-image reach-fixed mmvae image
 small-mvae-memory4 reach-fixed mvae memory=4
+small-mmvae-film reach-fixed mmvae film
+small-mvae-film reach-fixed mvae film
 paper-mvae paper mvae
 LIST
 

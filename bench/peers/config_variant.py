@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""Write a variant of a model config: another mixing, optionally without one modality or with
-decoder memories of N tokens (`memory=N`, both sequence decoders).
+"""Write a variant of a model config: another mixing, optionally without one modality, with
+decoder memories of N tokens (`memory=N`, both sequence decoders) or with the image encoder
+FiLMed by the instruction (`film`).
 
-Usage: config_variant.py CONFIG.json MIXING [image|language|memory=N] OUT.json
+Usage: config_variant.py CONFIG.json MIXING [image|language|memory=N|film] OUT.json
 """
 
 import json
@@ -21,10 +22,12 @@ def main(argv):
             tokens = int(argv[3].removeprefix("memory="))
             for modality in ("trajectory", "language"):
                 cfg[modality]["memory_tokens"] = tokens
+        elif argv[3] == "film":
+            cfg["image"]["film"] = True
         elif argv[3] in ("image", "language"):
             del cfg[argv[3]]
         else:
-            sys.exit(f"cannot drop {argv[3]!r}: only image or language")
+            sys.exit(f"unknown variant {argv[3]!r}: image, language, memory=N or film")
     with open(argv[-1], "w") as f:
         json.dump(cfg, f, indent=1)
 

@@ -193,8 +193,9 @@ def decoder_stack(g, z, prefix, c):
 # --- modalities ---------------------------------------------------------------------------
 
 
-def image_encoder(g, pixels, c):
-    """(mu, logvar) of pixels (size, size, channels) u8 HWC."""
+def image_encoder(g, pixels, c, words_mu=None):
+    """(mu, logvar) of pixels (size, size, channels) u8 HWC; with `film`, the words' expert mean
+    `words_mu` (1, Z) scales and shifts the hidden layer: h · (1 + s) + t, [s, t] = film(mu)."""
     x = g.op("Div", g.op("Cast", pixels, to=TensorProto.FLOAT), g.const(np.array(255, np.float32)))
     x = g.op("Transpose", x, perm=[2, 0, 1])
     side = c["size"]
@@ -219,7 +220,16 @@ def image_encoder(g, pixels, c):
         xy = g.const(np.stack([gx, gy], axis=1).astype(np.float32), "grid")  # (H·W, 2)
         keypoints = g.op("MatMul", g.op("Softmax", maps, axis=-1), xy)  # (C, 2): x_c, y_c
         feats = g.op("Reshape", keypoints, g.const(np.array([1, -1], np.int64)))
-    hidden = g.op("Relu", linear(g, feats, "img_enc.fc"))
+    hidden = linear(g, feats, "img_enc.fc")
+    if c.get("film") and words_mu is not None:
+        h = c["enc_hidden"]
+        st = linear(g, words_mu, "img_enc.film")  # (1, 2H): scale, then shift
+        ends = [g.const(np.array([a], np.int64)) for a in (0, h, 2 * h)]
+        axis = g.const(np.array([1], np.int64))
+        scale, shift = (g.op("Slice", st, ends[i], ends[i + 1], axis) for i in (0, 1))
+        one = g.const(np.array(1, np.float32))
+        hidden = g.op("Add", g.op("Mul", hidden, g.op("Add", scale, one)), shift)
+    hidden = g.op("Relu", hidden)
     return linear(g, hidden, "img_enc.mu"), linear(g, hidden, "img_enc.logvar")
 
 
@@ -307,10 +317,12 @@ def posterior_outputs(g, cfg, experts):
 
 
 def image_input(g, cfg, experts, inputs):
+    """The image input and its expert, which reads the words' expert when it is there (film)."""
     c = cfg.get("image")
     if c:
         inputs.append(value("image", TensorProto.UINT8, [c["size"], c["size"], c["channels"]]))
-        experts["image"] = image_encoder(g, "image", c)
+        words = experts.get("language")
+        experts["image"] = image_encoder(g, "image", c, words[0] if words else None)
 
 
 def build_generate(cfg, tensors):
@@ -319,10 +331,11 @@ def build_generate(cfg, tensors):
     if not t:
         raise ValueError("generate needs a trajectory modality")
     g, inputs, experts = Graph(tensors), [], {}
+    if cfg.get("language"):  # first: a film image expert reads this expert's mean
+        experts["language"] = language_encoder(g, "tokens", cfg["language"])
     image_input(g, cfg, experts, inputs)
     if cfg.get("language"):
         inputs.append(value("tokens", TensorProto.INT64, ["words"]))
-        experts["language"] = language_encoder(g, "tokens", cfg["language"])
     z, outputs = posterior_outputs(g, cfg, experts)
     rename(g, trajectory_decoder(g, z, t), "trajectory")
     outputs.insert(0, value("trajectory", TensorProto.FLOAT, [t["max_len"], t["dim"]]))

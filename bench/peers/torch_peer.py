@@ -122,17 +122,23 @@ class ImageEncoder(nn.Module):
             ch = s["out"]
         self.convs = nn.ModuleList(convs)
         self.fc, self.mu, self.logvar = (make_linear(f"img_enc.{p}") for p in ("fc", "mu", "logvar"))
+        self.film = make_linear("img_enc.film") if c.get("film") else None
         g = torch.from_numpy(onnx_export.grid(c["size"]))
         self.register_buffer("coords", torch.stack(torch.meshgrid(g, g, indexing="xy"))[None])
 
-    def forward(self, images):
+    def forward(self, images, words_mu=None):
+        """`words_mu` (b, Z), the words' expert mean, FiLMs the hidden layer of a film encoder."""
         x = unit_chw(images)
         if self.c["coord_conv"]:
             x = torch.cat([x, self.coords.expand(x.shape[0], -1, -1, -1)], 1)
         for layer in self.convs:
             x = torch.relu(layer(x))
         feats = x.flatten(1) if self.c["enc_head"] == "flatten" else spatial_softmax(x)
-        h = torch.relu(self.fc(feats))
+        h = self.fc(feats)
+        if self.film is not None and words_mu is not None:
+            scale, shift = self.film(words_mu).chunk(2, -1)
+            h = h * (1 + scale) + shift
+        h = torch.relu(h)
         return self.mu(h), self.logvar(h)
 
 
@@ -183,13 +189,15 @@ class TorchModel(nn.Module):
         self.eval()
 
     def posterior(self, image=None, traj=None, tokens=None):
-        experts = []
+        experts, words = [], None
+        if tokens is not None and self.cfg.get("language"):
+            words = self.lang_enc(self.embed[tokens], tokens.shape[0])
         if image is not None and self.cfg.get("image"):
-            experts.append(self.img(image[None]))
+            experts.append(self.img(image[None], None if words is None else words[0]))
         if traj is not None:
             experts.append(self.traj_enc(self.traj_in((traj - self.mean) / self.std), traj.shape[0]))
-        if tokens is not None and self.cfg.get("language"):
-            experts.append(self.lang_enc(self.embed[tokens], tokens.shape[0]))
+        if words is not None:
+            experts.append(words)
         return joint(self.cfg["mixing"], experts)
 
     def generate(self, image, tokens):

@@ -142,6 +142,8 @@ class TrainModel(nn.Module):
 
     def __init__(self, cfg, tensors):
         super().__init__()
+        if cfg.get("image", {}).get("film"):
+            raise ValueError("torch_train.py mirrors no film model (the trainer's film_dropout draws)")
         self.cfg, ld = cfg, Loader(tensors)
         with torch.no_grad():
             self.modalities = [m for m in ("image", "trajectory", "language") if cfg.get(m)]

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 
 /// Format version this runtime writes and reads: "MAJOR.MINOR". A file whose major differs is refused.
-pub const FORMAT_VERSION: &str = "1.1";
+pub const FORMAT_VERSION: &str = "1.2";
 
 /// How the unimodal posteriors are combined into the joint one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -66,6 +66,10 @@ pub struct ImageConfig {
     pub enc_head: ImageHead,
     /// Width of the hidden linear layer (ReLU) between the head and the mu / logvar layers.
     pub enc_hidden: usize,
+    /// FiLM by the instruction: when the words are given, the language expert's mean scales and
+    /// shifts the hidden layer before its ReLU, so the image expert is `q(z | image, words)`.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub film: bool,
     /// Decoder linear widths from the latent (each followed by ReLU); the last one is reshaped
     /// to `[dec_convs[0] input channels = dec_channels, dec_size, dec_size]`.
     pub dec_hidden: Vec<usize>,
@@ -112,6 +116,11 @@ pub struct LanguageConfig {
     pub max_len: usize,
     #[serde(flatten)]
     pub size: TransformerSize,
+}
+
+/// Keeps `film` out of the JSON of the models without it.
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 /// The decoders' memory in files written before `memory_tokens` existed.
@@ -394,6 +403,12 @@ impl ModelConfig {
         }
         if let Some(i) = &self.image {
             i.validate()?;
+            if i.film && self.language.is_none() {
+                return Err(invalid(
+                    "image.film",
+                    "FiLM by the instruction needs the language modality",
+                ));
+            }
         }
         if let Some(t) = &self.trajectory {
             t.validate()?;

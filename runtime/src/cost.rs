@@ -38,6 +38,9 @@ fn image_flops(cfg: &ModelConfig) -> usize {
 pub fn generate_flops(cfg: &ModelConfig, words: usize) -> u64 {
     let z = cfg.latent_dim;
     let mut f = image_flops(cfg);
+    if let Some(c) = cfg.image.as_ref().filter(|c| c.film && words > 0) {
+        f += 4 * z * c.enc_hidden; // the FiLM linear
+    }
     if let Some(l) = &cfg.language {
         f += l.size.enc_layers * layer_flops(words, l.size.d_model, l.size.ff)
             + 4 * l.size.d_model * z;

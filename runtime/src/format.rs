@@ -75,6 +75,9 @@ impl Specs {
             inp = conv.out;
         }
         self.linear("img_enc.fc", c.head_features(), c.enc_hidden);
+        if c.film {
+            self.linear("img_enc.film", latent, 2 * c.enc_hidden);
+        }
         self.posterior_heads("img_enc", c.enc_hidden, latent);
         let mut inp = latent;
         for (i, &h) in c.dec_hidden.iter().enumerate() {

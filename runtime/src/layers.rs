@@ -217,6 +217,8 @@ pub struct ImageEncoder {
     pub convs: Vec<Conv>,
     pub head: ImageHead,
     pub fc: Linear,
+    /// `img_enc.film`, (2 H, Z): the instruction's scale (first H rows) and shift, when `film`.
+    pub film: Option<Linear>,
     pub mu: Linear,
     pub logvar: Linear,
 }
@@ -245,6 +247,10 @@ impl ImageEncoder {
             convs,
             head: c.enc_head,
             fc: Linear::load(t, "img_enc.fc", c.head_features(), c.enc_hidden)?,
+            film: c
+                .film
+                .then(|| Linear::load(t, "img_enc.film", latent, 2 * c.enc_hidden))
+                .transpose()?,
             mu: Linear::load(t, "img_enc.mu", c.enc_hidden, latent)?,
             logvar: Linear::load(t, "img_enc.logvar", c.enc_hidden, latent)?,
         })

@@ -317,12 +317,6 @@ impl Session {
             (Some(a), Some(b), Some(c)) => (a, b, c),
             _ => return 0,
         };
-        if let (Some(px), Some(c), Some(w), Some(b)) =
-            (inputs.image, &cfg.image, &model.image, &mut self.image)
-        {
-            image::encode(b, w, c, px, img.0, img.1);
-            given |= 1;
-        }
         if let (Some((t, steps)), Some(c), Some(w)) =
             (inputs.trajectory, &cfg.trajectory, &model.trajectory)
         {
@@ -344,6 +338,14 @@ impl Session {
                 lang.1,
             );
             given |= 4;
+        }
+        // after the words: a FiLM image encoder reads the language expert's mean
+        if let (Some(px), Some(c), Some(w), Some(b)) =
+            (inputs.image, &cfg.image, &model.image, &mut self.image)
+        {
+            let words_mu = (given & 4 != 0).then_some(&*lang.0);
+            image::encode(b, w, c, px, words_mu, img.0, img.1);
+            given |= 1;
         }
         mixing::components(
             &mut self.comp_mu,

@@ -162,3 +162,18 @@ fn every_shipped_config_loads_and_keeps_its_keys() {
         assert!(t.size.d_model > 0 && t.size.heads > 0, "{name}");
     }
 }
+
+#[test]
+fn film_without_language_names_the_field() {
+    let mut cfg = common::small_config();
+    cfg.image.as_mut().unwrap().film = true;
+    assert!(cfg.validate().is_ok());
+    cfg.language = None;
+    assert!(matches!(
+        cfg.validate(),
+        Err(Error::ConfigInvalid {
+            field: "image.film",
+            ..
+        })
+    ));
+}

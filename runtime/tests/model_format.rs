@@ -69,6 +69,7 @@ fn symbol(cfg: &ModelConfig, sym: &str, idx: usize) -> usize {
             }
         }
         "H" => img.unwrap().enc_hidden,
+        "2H" => 2 * img.unwrap().enc_hidden,
         "Hj" => img.unwrap().dec_hidden[idx],
         "Hp" => {
             if idx == 0 {
@@ -119,6 +120,9 @@ fn layer_count(cfg: &ModelConfig, name: &str) -> usize {
 }
 
 fn present(cfg: &ModelConfig, name: &str) -> bool {
+    if name.starts_with("img_enc.film.") {
+        return cfg.image.as_ref().is_some_and(|i| i.film);
+    }
     match &name[..4] {
         "img_" => cfg.image.is_some(),
         "traj" => cfg.trajectory.is_some(),
@@ -180,6 +184,11 @@ fn model_format_doc_matches_tensor_specs() {
     cfg.language.as_mut().unwrap().size.memory_tokens = 2;
     cfg.validate().unwrap();
     assert_doc_matches(&cfg);
+    // FiLM by the instruction.
+    cfg.image.as_mut().unwrap().film = true;
+    cfg.validate().unwrap();
+    assert_doc_matches(&cfg);
+    cfg.image.as_mut().unwrap().film = false;
     // The other head, no coordinate channels, and no language modality.
     let img = cfg.image.as_mut().unwrap();
     img.enc_head = ImageHead::Flatten;

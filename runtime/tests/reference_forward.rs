@@ -164,7 +164,9 @@ fn conv(
     (out, os)
 }
 
-fn image_encoder(w: &W, img: &[u8]) -> (Vec<f64>, Vec<f64>) {
+/// The image expert; `words_mu`, the language expert's mean, FiLMs the hidden layer of a model
+/// that has `img_enc.film`.
+fn image_encoder(w: &W, img: &[u8], words_mu: &[f64]) -> (Vec<f64>, Vec<f64>) {
     let s = 16;
     let g = |i: usize| -1.0 + 2.0 * i as f64 / (s - 1) as f64;
     let mut x: Vec<Vec<f64>> = (0..3)
@@ -188,6 +190,13 @@ fn image_encoder(w: &W, img: &[u8]) -> (Vec<f64>, Vec<f64>) {
         keypoints.push((0..side * side).map(|i| p[i] * gs(i / side)).sum());
     }
     let mut h = lin(w, "img_enc.fc", &vec![keypoints]);
+    if w.contains_key("img_enc.film.weight") {
+        let st = lin(w, "img_enc.film", &vec![words_mu.to_vec()]).remove(0);
+        let (scale, shift) = st.split_at(h[0].len());
+        for (j, v) in h[0].iter_mut().enumerate() {
+            *v = *v * (1.0 + scale[j]) + shift[j];
+        }
+    }
     h.iter_mut().flatten().for_each(|v| *v = v.max(0.0));
     (
         lin(w, "img_enc.mu", &h).remove(0),
@@ -196,7 +205,6 @@ fn image_encoder(w: &W, img: &[u8]) -> (Vec<f64>, Vec<f64>) {
 }
 
 fn generate_reference(w: &W, img: &[u8], words: &[u32]) -> Vec<f32> {
-    let (mi, li) = image_encoder(w, img);
     let embed = &w["lang_enc.embed.weight"];
     let p = pe(words.len(), 6);
     let x: M = words
@@ -209,6 +217,7 @@ fn generate_reference(w: &W, img: &[u8], words: &[u32]) -> Vec<f32> {
         })
         .collect();
     let (ml, ll) = encoder(w, "lang_enc", x, 1, 2);
+    let (mi, li) = image_encoder(w, img, &ml);
     // PoE with the N(0, I) prior
     let z: Vec<f64> = (0..8)
         .map(|j| {
@@ -241,7 +250,17 @@ fn generate_reference(w: &W, img: &[u8], words: &[u32]) -> Vec<f32> {
 
 #[test]
 fn generate_matches_a_naive_f64_reading_of_the_format() {
-    let cfg = common::small_config();
+    generate_matches_the_reference(common::small_config());
+}
+
+#[test]
+fn film_by_the_instruction_matches_a_naive_f64_reading_of_the_format() {
+    let mut cfg = common::small_config();
+    cfg.image.as_mut().unwrap().film = true;
+    generate_matches_the_reference(cfg);
+}
+
+fn generate_matches_the_reference(cfg: mmvae_runtime::ModelConfig) {
     let tensors = random_tensors(&cfg, 31);
     let model =
         Model::from_safetensors(&safetensors_bytes(Some(&cfg.to_json()), &tensors)).unwrap();

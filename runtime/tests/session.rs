@@ -425,3 +425,60 @@ fn scores_that_are_not_numbers_still_give_a_latent_of_this_call() {
         bits(&scored(&mut fresh, &m, &WORDS, 8, 1))
     );
 }
+
+/// The fixture's `mixing` model with seeded weights and, when `film` is given, a FiLM layer of
+/// those weight and bias values added to the same other weights.
+fn with_film(mixing: Mixing, film: Option<(f32, f32)>) -> Model {
+    let mut cfg = common::config_with(mixing);
+    let mut tensors = mmvae_runtime::synth::random_tensors(&cfg, 33);
+    if let Some((w, b)) = film {
+        let (h, z) = (cfg.image.as_ref().unwrap().enc_hidden, cfg.latent_dim);
+        cfg.image.as_mut().unwrap().film = true;
+        let weight = (0..2 * h * z).map(|i| w * (i as f32).sin()).collect();
+        let bias = (0..2 * h).map(|i| b * (i as f32).cos()).collect();
+        tensors.push(("img_enc.film.weight".into(), vec![2 * h, z], weight));
+        tensors.push(("img_enc.film.bias".into(), vec![2 * h], bias));
+    }
+    let bytes = mmvae_runtime::synth::safetensors_bytes(Some(&cfg.to_json()), &tensors);
+    Model::from_safetensors(&bytes).unwrap()
+}
+
+#[test]
+fn a_film_image_expert_reads_the_words_and_without_them_is_the_plain_encoder() {
+    let img = common::image();
+    let alone = Inputs {
+        image: Some(&img),
+        ..Inputs::default()
+    };
+    let with_words = Inputs {
+        tokens: Some(&WORDS),
+        ..alone
+    };
+    for mixing in MIXINGS {
+        let (plain, zero, film) = (
+            with_film(mixing, None),
+            with_film(mixing, Some((0.0, 0.0))),
+            with_film(mixing, Some((0.5, 0.3))),
+        );
+        let mut s = [&plain, &zero, &film].map(|m| Session::new(m).unwrap());
+        let image_alone = [0, 1, 2].map(|i| encode(&mut s[i], [&plain, &zero, &film][i], &alone));
+        assert_eq!(image_alone[0], image_alone[2], "{mixing:?}: image alone");
+        // a FiLM layer of zeros is the identity: scale 1 + 0, shift 0
+        assert_eq!(
+            encode(&mut s[0], &plain, &with_words),
+            encode(&mut s[1], &zero, &with_words),
+            "{mixing:?}: zero FiLM"
+        );
+        assert_eq!(image_alone[0], image_alone[1]);
+    }
+    // the product of experts holds the image's expert, which now depends on the words
+    let (plain, film) = (
+        with_film(Mixing::Mvae, None),
+        with_film(Mixing::Mvae, Some((0.5, 0.3))),
+    );
+    let (mut a, mut b) = (Session::new(&plain).unwrap(), Session::new(&film).unwrap());
+    assert_ne!(
+        encode(&mut a, &plain, &with_words),
+        encode(&mut b, &film, &with_words)
+    );
+}

@@ -74,8 +74,7 @@ fn errors(t: &Trainer, data: &Tensors, targets: &Targets, idx: &[usize]) -> anyh
     let b = data.batch(idx)?;
     let experts = t.model.experts(&Inputs {
         images: b.images.as_ref(),
-        traj: None,
-        tokens: None,
+        ..Inputs::default()
     })?;
     let (_, q) = experts
         .first()

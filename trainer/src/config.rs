@@ -23,6 +23,9 @@ fn default_beta() -> f64 {
 fn default_k() -> usize {
     1
 }
+fn default_film_dropout() -> f64 {
+    0.5
+}
 fn default_workers() -> usize {
     1
 }
@@ -99,6 +102,10 @@ pub struct TrainConfig {
     /// kind, read linearly from the image expert's mean (0: none; docs/training.md).
     #[serde(default)]
     pub object_positions_weight: f64,
+    /// Share of rows whose FiLM image expert (`[model.image] film`) is trained without the
+    /// words, so the image-only path (captioning, image alone) stays a trained one.
+    #[serde(default = "default_film_dropout")]
+    pub film_dropout: f64,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert for MMVAE.
     #[serde(default = "default_k")]
@@ -146,6 +153,7 @@ impl TrainConfig {
             caption_path_weight: self.caption_path_weight,
             target_position_weight: self.target_position_weight,
             object_positions_weight: self.object_positions_weight,
+            film_dropout: self.film_dropout,
             mmvae_objective: self.mmvae_objective,
             k: self.k,
         }
@@ -177,6 +185,10 @@ impl TrainConfig {
                 "train.lr_warmup_epochs must not be negative",
             ),
             (self.k > 0, "train.k must be positive"),
+            (
+                (0.0..=1.0).contains(&self.film_dropout),
+                "train.film_dropout must be in [0, 1]",
+            ),
             (self.workers > 0, "train.workers must be positive"),
             (
                 self.logvar_ceiling.is_none_or(f64::is_finite),

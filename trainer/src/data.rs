@@ -56,6 +56,7 @@ impl Batch {
             images: self.images.as_ref(),
             traj: self.traj.as_ref().map(|t| (t, self.traj_len.as_slice())),
             tokens: self.tokens.as_ref().map(|t| (t, self.tok_len.as_slice())),
+            film_rows: None,
         }
     }
 }

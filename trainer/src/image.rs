@@ -27,6 +27,7 @@ pub fn to_chw_unit(images: &Tensor) -> Result<Tensor> {
 pub struct ImageEncoder {
     convs: Vec<Conv>,
     fc: Linear,
+    film: Option<Linear>, // latent -> 2 * hidden: the instruction's scale, then shift
     mu: Linear,
     logvar: Linear,
     head: ImageHead,
@@ -51,6 +52,10 @@ impl ImageEncoder {
         Ok(Self {
             convs,
             fc: linear(c.head_features(), c.enc_hidden, vb.pp("fc"))?,
+            film: c
+                .film
+                .then(|| linear(latent, 2 * c.enc_hidden, vb.pp("film")))
+                .transpose()?,
             mu: linear(c.enc_hidden, latent, vb.pp("mu"))?,
             logvar: linear(c.enc_hidden, latent, vb.pp("logvar"))?,
             head: c.enc_head,
@@ -59,8 +64,14 @@ impl ImageEncoder {
         })
     }
 
-    /// `images` u8 (b, s, s, 3) -> the posterior (b, latent).
-    pub fn forward(&self, images: &Tensor) -> Result<Gaussian> {
+    /// `images` u8 (b, s, s, 3) -> the posterior (b, latent). `film`: the language expert's
+    /// mean (b, latent) for a FiLM encoder, and the rows (b, 1) of 1 or 0 that it modulates
+    /// (None: every row), so one batch trains the image expert with and without the words.
+    pub fn forward(
+        &self,
+        images: &Tensor,
+        film: Option<(&Tensor, Option<&Tensor>)>,
+    ) -> Result<Gaussian> {
         let mut x = to_chw_unit(images)?;
         if let Some(c) = &self.coord {
             let b = x.dim(0)?;
@@ -73,7 +84,20 @@ impl ImageEncoder {
             ImageHead::Flatten => x.flatten_from(1)?,
             ImageHead::SpatialSoftmax => self.spatial_softmax(&x)?,
         };
-        let h = self.fc.forward_act(&feats, Activation::Relu)?;
+        let h = match (&self.film, film) {
+            (Some(layer), Some((words_mu, rows))) => {
+                let mut p = layer.forward(words_mu)?;
+                if let Some(rows) = rows {
+                    p = p.broadcast_mul(rows)?;
+                }
+                let hidden = self.fc.forward(&feats)?;
+                let (scale, shift) = p
+                    .chunk(2, D::Minus1)
+                    .map(|v| (v[0].clone(), v[1].clone()))?;
+                ((&hidden * (scale + 1.0)?)? + shift)?.relu()?
+            }
+            _ => self.fc.forward_act(&feats, Activation::Relu)?,
+        };
         Ok(Gaussian {
             mu: self.mu.forward(&h)?,
             logvar: self.logvar.forward(&h)?,

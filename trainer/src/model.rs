@@ -23,6 +23,9 @@ pub struct Inputs<'a> {
     pub traj: Option<(&'a Tensor, &'a [usize])>,
     /// Token ids u32 (b, L) and the words per sentence.
     pub tokens: Option<(&'a Tensor, &'a [usize])>,
+    /// A FiLM image encoder's rows (b, 1) of 1 or 0 that the words modulate (None: every row
+    /// when the words are given); training drops the words from some rows' image expert.
+    pub film_rows: Option<&'a Tensor>,
 }
 
 pub struct MultimodalVae {
@@ -128,20 +131,28 @@ impl MultimodalVae {
     /// The unimodal posteriors of the given modalities, in the fixed modality order.
     pub fn experts(&self, x: &Inputs) -> anyhow::Result<Vec<(Modality, Gaussian)>> {
         let mut out = Vec::with_capacity(3);
+        // the words first: a FiLM image encoder reads their expert's mean
+        let lang = x
+            .tokens
+            .map(|(t, len)| {
+                let (enc, _) = self.lang.as_ref().context("this model has no language")?;
+                anyhow::Ok(enc.forward(t, len)?)
+            })
+            .transpose()?;
         if let Some(images) = x.images {
             let (enc, _) = self
                 .img
                 .as_ref()
                 .context("this model has no image modality")?;
-            out.push((Modality::Image, enc.forward(images)?));
+            let film = lang.as_ref().map(|q| (&q.mu, x.film_rows));
+            out.push((Modality::Image, enc.forward(images, film)?));
         }
         if let Some((t, len)) = x.traj {
             let (enc, _) = self.traj.as_ref().context("this model has no trajectory")?;
             out.push((Modality::Trajectory, enc.forward(t, len)?));
         }
-        if let Some((t, len)) = x.tokens {
-            let (enc, _) = self.lang.as_ref().context("this model has no language")?;
-            out.push((Modality::Language, enc.forward(t, len)?));
+        if let Some(q) = lang {
+            out.push((Modality::Language, q));
         }
         if out.is_empty() {
             bail!("no modality given to encode");
@@ -186,6 +197,7 @@ impl MultimodalVae {
             images,
             traj: norm.as_ref().zip(traj.map(|(_, l)| l)),
             tokens,
+            film_rows: None,
         };
         let experts: Vec<Gaussian> = self.experts(&inputs)?.into_iter().map(|(_, g)| g).collect();
         Ok(self.joint(&experts)?)

@@ -13,7 +13,7 @@ use crate::fused::gaussian_nll::gaussian_nll;
 use crate::image::to_chw_unit;
 use crate::loss::{token_ce, Recon};
 use crate::mixing::{log_standard_normal, nonempty_subsets, product_of_experts, Gaussian};
-use crate::model::MultimodalVae;
+use crate::model::{Inputs, MultimodalVae};
 use crate::noise::Noise;
 
 /// Which subset ELBOs MVAE trains.
@@ -57,6 +57,8 @@ pub struct ObjectiveConfig {
     pub target_position_weight: f64,
     /// Weight of `object_positions_nll`, the objects head's masked squared error (0: none).
     pub object_positions_weight: f64,
+    /// Share of rows whose FiLM image expert does not see the words (`film_rows`).
+    pub film_dropout: f64,
     pub mmvae_objective: MmvaeObjective,
     /// Importance samples per expert (MMVAE).
     pub k: usize,
@@ -148,7 +150,11 @@ pub fn evaluate(
     cfg: &ObjectiveConfig,
     noise: &mut Noise,
 ) -> anyhow::Result<Evaluated> {
-    let experts = model.experts(&batch.inputs())?;
+    let rows = film_rows(model, batch, cfg, noise)?;
+    let experts = model.experts(&Inputs {
+        film_rows: rows.as_ref(),
+        ..batch.inputs()
+    })?;
     let mut e = match model.cfg.mixing {
         Mixing::Mvae => mvae(model, batch, cfg, &experts, noise),
         Mixing::Mopoe => mopoe(model, batch, cfg, &experts, noise),
@@ -182,6 +188,26 @@ pub fn evaluate(
         e.parts.push(("object_positions", err));
     }
     Ok(e)
+}
+
+/// For a FiLM image encoder given the words: 1 for the rows whose image expert sees them, 0 for
+/// a seeded `film_dropout` share (b, 1). None (every row) without FiLM, so no draw is taken and
+/// other models' noise streams are as before.
+fn film_rows(
+    model: &MultimodalVae,
+    batch: &Batch,
+    cfg: &ObjectiveConfig,
+    noise: &mut Noise,
+) -> anyhow::Result<Option<Tensor>> {
+    let film = model.cfg.image.as_ref().is_some_and(|c| c.film);
+    let (Some(images), true, true) = (&batch.images, film, batch.tokens.is_some()) else {
+        return Ok(None);
+    };
+    let b = images.dim(0)?;
+    let keep: Vec<f32> = (0..b)
+        .map(|_| f32::from(noise.uniform(0.0, 1.0) >= cfg.film_dropout as f32))
+        .collect();
+    Ok(Some(Tensor::from_vec(keep, (b, 1), model.device())?))
 }
 
 /// Batch mean of the masked squared error (normalised units) between every present object's

@@ -65,16 +65,17 @@ fn batch(seed: u64) -> Batch {
 }
 
 fn check(mixing: &str, head: &str, memory: usize) {
-    let cfg = config(mixing, head, memory);
-    let bytes = synth::random_model_bytes(&cfg, 42);
+    let label = format!("{mixing}/{head}/{memory} tokens");
+    check_config(&config(mixing, head, memory), &label);
+}
+
+/// Candle and the runtime on seeded random weights of `cfg`.
+fn check_config(cfg: &ModelConfig, label: &str) {
+    let bytes = synth::random_model_bytes(cfg, 42);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model.safetensors");
     std::fs::write(&path, &bytes).unwrap();
-    compare(
-        &path,
-        &batch(7),
-        &format!("{mixing}/{head}/{memory} tokens"),
-    );
+    compare(&path, &batch(7), label);
 }
 
 /// Candle and the runtime on the model file at `path`, for every sample of `x`.
@@ -224,6 +225,16 @@ fn runtime_matches_candle_with_memories_of_several_tokens() {
 #[test]
 fn runtime_matches_candle_mmvae() {
     check("mmvae", "spatial_softmax", 1);
+}
+
+/// The image expert modulated by the words' expert mean (generate), and plain (caption).
+#[test]
+fn runtime_matches_candle_with_film_by_the_instruction() {
+    for mixing in ["mvae", "mmvae", "mopoe"] {
+        let mut cfg = config(mixing, "spatial_softmax", 1);
+        cfg.image.as_mut().unwrap().film = true;
+        check_config(&cfg, &format!("{mixing}/film"));
+    }
 }
 
 #[test]

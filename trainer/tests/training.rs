@@ -4,6 +4,7 @@
 mod common;
 
 use candle_core::Device;
+use mmvae_trainer::model::Inputs;
 use mmvae_trainer::progress::Progress;
 use mmvae_trainer::train::{fit, start, Trainer, BEST, CHECKPOINT, LOSS_PNG, METRICS};
 
@@ -141,6 +142,9 @@ fn bad_train_options_are_named() {
     let text = common::tiny_toml("mvae", false, "flatten", "caption_path_weight = -1.0");
     let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
     assert!(err.to_string().contains("caption_path_weight"), "{err}");
+    let text = common::tiny_toml("mvae", false, "flatten", "film_dropout = 1.5");
+    let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
+    assert!(err.to_string().contains("train.film_dropout"), "{err}");
     let text = common::tiny_toml("mvae", false, "flatten", "workers = 0");
     let err = mmvae_trainer::config::RunConfig::parse(&text).unwrap_err();
     assert!(err.to_string().contains("train.workers"), "{err}");
@@ -371,6 +375,69 @@ fn the_test_path_term_is_the_error_of_the_trajectory_that_generation_decodes() {
             want,
             mixing,
         );
+    }
+}
+
+#[test]
+fn film_dropout_decides_whether_the_image_expert_reads_the_words() {
+    // The test-path term at film_dropout 0 is the error of what generation decodes (the image
+    // expert FiLMed by the words); at 1, that of the plain image expert beside the words'.
+    let mut run = common::tiny_run("mvae");
+    run.train.recon = mmvae_trainer::loss::Recon::Mse;
+    let Some(toml::Value::Table(image)) = run.model.get_mut("image") else {
+        panic!("the tiny config has an image table")
+    };
+    image.insert("film".into(), true.into());
+    let meta = common::meta(8, common::SIZE, common::T);
+    let (t, data, _, _) = start(&run, &meta, &common::samples(8), &Device::Cpu).unwrap();
+    let batch = data.batch(&(0..8).collect::<Vec<_>>()).unwrap();
+    let tokens = batch
+        .tokens
+        .as_ref()
+        .map(|tk| (tk, batch.tok_len.as_slice()));
+    let error = |mean: &candle_core::Tensor| {
+        let pred = t.model.decode_trajectory(mean).unwrap();
+        let sq = (pred - batch.traj.as_ref().unwrap())
+            .unwrap()
+            .sqr()
+            .unwrap();
+        sq.sum_all().unwrap().to_scalar::<f32>().unwrap() as f64 / 8.0
+    };
+    let (filmed, _) = t.model.encode(batch.images.as_ref(), None, tokens).unwrap();
+    let expert = |inputs: Inputs| t.model.experts(&inputs).unwrap().remove(0).1;
+    let image = expert(Inputs {
+        images: batch.images.as_ref(),
+        ..Inputs::default()
+    });
+    let words = expert(Inputs {
+        tokens,
+        ..Inputs::default()
+    });
+    let (plain, _) = t.model.joint(&[image, words]).unwrap();
+    let (filmed, plain) = (error(&filmed), error(&plain));
+    // apart by more than twice check_weighted_term's tolerance (1e-4 relative)
+    assert!((filmed - plain).abs() > 2e-4 * plain, "{filmed} vs {plain}");
+    type Set = fn(&mut mmvae_trainer::objective::ObjectiveConfig, f64);
+    let cases: [(Set, f64, &str); 2] = [
+        (
+            |o, w| {
+                o.test_path_weight = w;
+                o.film_dropout = 0.0;
+            },
+            filmed,
+            "film_dropout 0",
+        ),
+        (
+            |o, w| {
+                o.test_path_weight = w;
+                o.film_dropout = 1.0;
+            },
+            plain,
+            "film_dropout 1",
+        ),
+    ];
+    for (set, want, label) in cases {
+        common::check_weighted_term(&t, &batch, ("test_path", set), 2.0, want, label);
     }
 }
 

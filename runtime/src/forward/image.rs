@@ -1,5 +1,5 @@
-//! The CNN image encoder: pixels -> (coordinate channels) -> conv + ReLU ... -> head -> fc + ReLU
-//! -> mu, logvar.
+//! The CNN image encoder: pixels -> (coordinate channels) -> conv + ReLU ... -> head -> fc
+//! (-> FiLM by the instruction) + ReLU -> mu, logvar.
 
 use alloc::vec;
 use alloc::vec::Vec;
@@ -19,6 +19,7 @@ pub struct ImageBuffers {
     maps: Vec<f32>,    // (2, largest O·side²): ping-pong feature maps
     head: Vec<f32>,    // (F,): spatial-softmax keypoints
     hidden: Vec<f32>,  // (H,)
+    film: Vec<f32>,    // (2 H,): scale, shift; empty without FiLM
     scratch: Vec<f32>, // largest conv2d_scratch
 }
 
@@ -41,6 +42,7 @@ impl ImageBuffers {
             maps: vec![0.0; 2 * map],
             head: vec![0.0; cfg.head_features()],
             hidden: vec![0.0; cfg.enc_hidden],
+            film: vec![0.0; if cfg.film { 2 * cfg.enc_hidden } else { 0 }],
             scratch: vec![0.0; scratch],
         }
     }
@@ -50,16 +52,19 @@ impl ImageBuffers {
             + self.maps.len()
             + self.head.len()
             + self.hidden.len()
+            + self.film.len()
             + self.scratch.len())
     }
 }
 
-/// `mu`, `logvar (z,)` of `pixels (S, S, channels)` u8 HWC.
+/// `mu`, `logvar (z,)` of `pixels (S, S, channels)` u8 HWC; `words_mu (z,)`, the language
+/// expert's mean when the instruction is given, modulates the hidden layer of a FiLM encoder.
 pub fn encode(
     b: &mut ImageBuffers,
     enc: &ImageEncoder,
     cfg: &ImageConfig,
     pixels: &[u8],
+    words_mu: Option<&[f32]>,
     mu: &mut [f32],
     logvar: &mut [f32],
 ) {
@@ -99,7 +104,7 @@ pub fn encode(
         }
         _ => last,
     };
-    // fc + ReLU, then the posterior heads
+    // fc, FiLM h * (1 + scale) + shift, ReLU, then the posterior heads
     linear(
         &mut b.hidden,
         features,
@@ -110,6 +115,13 @@ pub fn encode(
         enc.fc.inp,
         enc.fc.out,
     );
+    if let (Some(f), Some(e)) = (&enc.film, words_mu) {
+        linear(&mut b.film, e, &f.weight, &f.bias, PAR, 1, f.inp, f.out);
+        let (scale, shift) = b.film.split_at(b.hidden.len());
+        for ((h, s), t) in b.hidden.iter_mut().zip(scale).zip(shift) {
+            *h = *h * (1.0 + s) + t;
+        }
+    }
     relu_in_place(&mut b.hidden);
     let (mu_l, lv_l) = (&enc.mu, &enc.logvar);
     linear(
