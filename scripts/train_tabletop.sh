@@ -6,10 +6,11 @@
 # the 2- and 3-action presets, whose scenes take the same tasks in turn.
 #   mvae  -> models/tabletop.safetensors        from models/tabletop.train.toml (about 30 min)
 #   mopoe -> models/tabletop-mopoe.safetensors  from models/tabletop-mopoe.train.toml (about 15 min)
-# on 2 cores. Both share the demonstrations. (MMVAE on the same recipe does not learn the moves:
-# docs/training.md.)
+#   mmvae -> models/tabletop-mmvae.safetensors  from models/tabletop-mmvae.train.toml (about 25 min)
+# on 2 cores. All share the demonstrations. (MMVAE needs the image encoder FiLMed by the
+# instruction: docs/training.md.)
 #
-# Usage: scripts/train_tabletop.sh [mvae|mopoe] [OUT_DIR]   (re-running resumes the data and the training)
+# Usage: scripts/train_tabletop.sh [mvae|mopoe|mmvae] [OUT_DIR]   (re-running resumes the data and the training)
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 mixing=${1:-mvae}
@@ -17,7 +18,8 @@ out=${2:-$root/runs/tabletop}
 case $mixing in
   mvae) name=tabletop ;;
   mopoe) name=tabletop-mopoe ;;
-  *) echo "unknown mixing '$mixing': mvae or mopoe" >&2; exit 2 ;;
+  mmvae) name=tabletop-mmvae ;;
+  *) echo "unknown mixing '$mixing': mvae, mopoe or mmvae" >&2; exit 2 ;;
 esac
 cargo build --release -p mmvae-lab --bin mmvae
 mmvae=${CARGO_TARGET_DIR:-$root/target}/release/mmvae
