@@ -455,30 +455,22 @@ fn a_film_image_expert_reads_the_words_and_without_them_is_the_plain_encoder() {
         ..alone
     };
     for mixing in MIXINGS {
-        let (plain, zero, film) = (
-            with_film(mixing, None),
-            with_film(mixing, Some((0.0, 0.0))),
-            with_film(mixing, Some((0.5, 0.3))),
+        let models = [None, Some((0.0, 0.0)), Some((0.5, 0.3))].map(|f| with_film(mixing, f));
+        let mut sessions = models.each_ref().map(|m| Session::new(m).unwrap());
+        let mut encode_with =
+            |i: usize, inputs: &Inputs<'_>| encode(&mut sessions[i], &models[i], inputs);
+        let image_alone = [0, 1, 2].map(|i| encode_with(i, &alone));
+        assert_eq!(
+            image_alone[0], image_alone[1],
+            "{mixing:?}: image alone, zero FiLM"
         );
-        let mut s = [&plain, &zero, &film].map(|m| Session::new(m).unwrap());
-        let image_alone = [0, 1, 2].map(|i| encode(&mut s[i], [&plain, &zero, &film][i], &alone));
         assert_eq!(image_alone[0], image_alone[2], "{mixing:?}: image alone");
         // a FiLM layer of zeros is the identity: scale 1 + 0, shift 0
-        assert_eq!(
-            encode(&mut s[0], &plain, &with_words),
-            encode(&mut s[1], &zero, &with_words),
-            "{mixing:?}: zero FiLM"
-        );
-        assert_eq!(image_alone[0], image_alone[1]);
+        let plain = encode_with(0, &with_words);
+        assert_eq!(plain, encode_with(1, &with_words), "{mixing:?}: zero FiLM");
+        // the product of experts holds the image's expert, which now depends on the words
+        if mixing == Mixing::Mvae {
+            assert_ne!(plain, encode_with(2, &with_words));
+        }
     }
-    // the product of experts holds the image's expert, which now depends on the words
-    let (plain, film) = (
-        with_film(Mixing::Mvae, None),
-        with_film(Mixing::Mvae, Some((0.5, 0.3))),
-    );
-    let (mut a, mut b) = (Session::new(&plain).unwrap(), Session::new(&film).unwrap());
-    assert_ne!(
-        encode(&mut a, &plain, &with_words),
-        encode(&mut b, &film, &with_words)
-    );
 }
