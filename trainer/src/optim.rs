@@ -14,7 +14,7 @@ use std::sync::Mutex;
 use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var, WithDType};
 
-use crate::fused::{input, Real};
+use crate::fused::{input, widest, Kernel, Real};
 
 /// Parameters below this size are updated on the calling thread: a spawn costs more than the
 /// pass.
@@ -352,31 +352,61 @@ fn update<T: Real>(
 /// `a < b`.
 fn update_range<T: Real>(
     w: &mut [T],
-    (g, g2): (&[T], Option<&[T]>),
+    g: (&[T], Option<&[T]>),
     [m, v, vmax]: [&mut [T]; 3],
     k: &Coefficients,
 ) {
-    let c = T::from_f64;
-    let (zero, one) = (c(0.0), c(1.0));
-    let (b1, ob1, b2, ob2) = (c(k.beta1), c(1.0 - k.beta1), c(k.beta2), c(1.0 - k.beta2));
-    let (inv_c1, inv_c2, eps, decay, lr) =
-        (c(k.inv_c1), c(k.inv_c2), c(k.eps), c(k.decay), c(k.lr));
-    for i in 0..w.len() {
-        let gi = match g2 {
-            Some(b) => g[i] + b[i],
-            None => g[i],
+    widest(Range {
+        w,
+        g,
+        moments: [m, v, vmax],
+        k,
+    })
+}
+
+/// `update_range`'s loop: zipped slices and selects, which vectorise (`widest`).
+struct Range<'a, T> {
+    w: &'a mut [T],
+    g: (&'a [T], Option<&'a [T]>),
+    moments: [&'a mut [T]; 3],
+    k: &'a Coefficients,
+}
+
+impl<T: Real> Kernel for Range<'_, T> {
+    type Out = ();
+
+    #[inline(always)]
+    fn run(self) {
+        let (k, (g, g2), [m, v, vmax]) = (self.k, self.g, self.moments);
+        let c = T::from_f64;
+        let (zero, one) = (c(0.0), c(1.0));
+        let (b1, ob1, b2, ob2) = (c(k.beta1), c(1.0 - k.beta1), c(k.beta2), c(1.0 - k.beta2));
+        let (inv_c1, inv_c2, eps, decay, lr) =
+            (c(k.inv_c1), c(k.inv_c2), c(k.eps), c(k.decay), c(k.lr));
+        let amsgrad = k.amsgrad;
+        let value = |w: &mut T, gi: T, ((m, v), vmax): ((&mut T, &mut T), &mut T)| {
+            let mi = (*m * b1 + zero) + (gi * ob1 + zero);
+            let vi = (*v * b2 + zero) + ((gi * gi) * ob2 + zero);
+            let top = if !amsgrad || *vmax < vi { vi } else { *vmax };
+            let denom = (top * inv_c2 + zero).sqrt() * one + eps;
+            let step = (mi * inv_c1 + zero) / denom;
+            *w = (*w * decay + zero) - (step * lr + zero);
+            (*m, *v, *vmax) = (mi, vi, top);
         };
-        let mi = (m[i] * b1 + zero) + (gi * ob1 + zero);
-        let vi = (v[i] * b2 + zero) + ((gi * gi) * ob2 + zero);
-        let top = if !k.amsgrad || vmax[i] < vi {
-            vi
-        } else {
-            vmax[i]
-        };
-        let denom = (top * inv_c2 + zero).sqrt() * one + eps;
-        let step = (mi * inv_c1 + zero) / denom;
-        w[i] = (w[i] * decay + zero) - (step * lr + zero);
-        (m[i], v[i], vmax[i]) = (mi, vi, top);
+        let moments = m.iter_mut().zip(v.iter_mut()).zip(vmax.iter_mut());
+        match g2 {
+            Some(g2) => {
+                let sums = g.iter().zip(g2).map(|(a, b)| *a + *b);
+                for ((w, gi), mo) in self.w.iter_mut().zip(sums).zip(moments) {
+                    value(w, gi, mo);
+                }
+            }
+            None => {
+                for ((w, &gi), mo) in self.w.iter_mut().zip(g).zip(moments) {
+                    value(w, gi, mo);
+                }
+            }
+        }
     }
 }
 

@@ -11,7 +11,9 @@
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{dtype_dispatch, float_dispatch, input, layer_grads, matmul, Activation, Form, Real};
+use super::{
+    dtype_dispatch, float_dispatch, input, layer_grads, matmul, Activation, Bias, Form, Real,
+};
 
 /// The geometry shared by a convolution from a `size` x `size` map with `channels` channels
 /// down to `out` x `out` cells, and by its adjoint.
@@ -179,14 +181,6 @@ impl Unfold {
     }
 }
 
-/// Adds `bias[c]` to every value of channel c of one sample's (channels, cells) map.
-fn add_bias<T: WithDType>(map: &mut [T], bias: &[T]) {
-    let cells = map.len() / bias.len();
-    for (plane, &b) in map.chunks_exact_mut(cells).zip(bias) {
-        plane.iter_mut().for_each(|v| *v += b);
-    }
-}
-
 /// Scales `dy` by the activation's derivative into `dpre` and adds its channel sums to `db`.
 fn pre_activation_grad<T: WithDType>(
     act: Activation,
@@ -290,8 +284,7 @@ impl LayerOp {
                 let dims = (bias.len(), cells, patch);
                 matmul(ys, w, Form::AsIs, &cols, Form::AsIs, dims, false);
             }
-            add_bias(ys, bias);
-            self.act.apply(ys);
+            self.act.apply_with_bias(ys, bias, Bias::Planes);
         }
         y
     }

@@ -4,7 +4,9 @@
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{dtype_dispatch, float_dispatch, input, layer_grads, matmul, Activation, Form, Real};
+use super::{
+    dtype_dispatch, float_dispatch, input, layer_grads, matmul, Activation, Bias, Form, Real,
+};
 
 struct LinearOp {
     act: Activation,
@@ -33,10 +35,7 @@ impl LinearOp {
             (rows, outs, inp),
             false,
         );
-        for row in y.chunks_exact_mut(outs) {
-            row.iter_mut().zip(b).for_each(|(v, &bias)| *v += bias);
-            self.act.apply(row);
-        }
+        self.act.apply_with_bias(&mut y, b, Bias::Rows);
         y
     }
 

@@ -16,33 +16,72 @@ pub mod softmax;
 
 use candle_core::{CpuStorage, Layout, Result, Storage, Tensor, WithDType};
 
-/// `f(a[i], b[i])` for every i, compiled for AVX2 + FMA where the CPU has them (detected at run
-/// time): the build targets baseline x86-64, whose SSE2 runs GELU's polynomial loops 4 wide.
-/// Each value takes the same operations in the same order either way (Rust never fuses a
-/// multiply and an add by itself), so the bits do not depend on the instruction set.
-pub(crate) fn map2_wide<T: WithDType>(a: &[T], b: &[T], f: impl Fn(T, T) -> T) -> Vec<T> {
-    let mut out = vec![T::zero(); a.len().min(b.len())];
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-        // SAFETY: this CPU has both features.
-        unsafe { map2_avx2(a, b, &mut out, f) };
-        return out;
-    }
-    map2_into(a, b, &mut out, f);
-    out
+/// A loop to compile for the widest vectors this CPU has (`widest`). `run` must be
+/// `#[inline(always)]`, and so must everything it calls, so that it is compiled inside the
+/// feature-enabled callers; a closure holding the loop was not inlined there, and ran scalar.
+pub(crate) trait Kernel {
+    type Out;
+    fn run(self) -> Self::Out;
 }
 
-#[inline(always)]
-fn map2_into<T: Copy>(a: &[T], b: &[T], out: &mut [T], f: impl Fn(T, T) -> T) {
-    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
-        *o = f(x, y);
+/// Runs `k` compiled for the widest vectors this CPU has (detected at run time): AVX-512, else
+/// AVX2 + FMA, else the baseline x86-64 the build targets, whose SSE2 runs GELU's polynomial
+/// loops 4 wide. Each value takes the same operations in the same order either way (Rust never
+/// fuses a multiply and an add by itself), so the bits do not depend on the instruction set.
+pub(crate) fn widest<K: Kernel>(k: K) -> K::Out {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: this CPU has the feature.
+            return unsafe { on_avx512(k) };
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            // SAFETY: this CPU has both features.
+            return unsafe { on_avx2(k) };
+        }
     }
+    k.run()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn on_avx512<K: Kernel>(k: K) -> K::Out {
+    k.run()
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-fn map2_avx2<T: Copy>(a: &[T], b: &[T], out: &mut [T], f: impl Fn(T, T) -> T) {
-    map2_into(a, b, out, f)
+fn on_avx2<K: Kernel>(k: K) -> K::Out {
+    k.run()
+}
+
+/// `f(a[i], b[i])` for every i, on the widest vectors (`widest`).
+pub(crate) fn map2_wide<T: WithDType, F: Fn(T, T) -> T>(a: &[T], b: &[T], f: F) -> Vec<T> {
+    widest(Map2 { a, b, f })
+}
+
+struct Map2<'a, T, F> {
+    a: &'a [T],
+    b: &'a [T],
+    f: F,
+}
+
+impl<T: Copy, F: Fn(T, T) -> T> Kernel for Map2<'_, T, F> {
+    type Out = Vec<T>;
+
+    /// Into a buffer it fills without zeroing it first.
+    #[inline(always)]
+    fn run(self) -> Vec<T> {
+        let n = self.a.len().min(self.b.len());
+        let mut out = Vec::with_capacity(n);
+        let pairs = self.a.iter().zip(self.b);
+        for (o, (&x, &y)) in out.spare_capacity_mut()[..n].iter_mut().zip(pairs) {
+            o.write((self.f)(x, y));
+        }
+        // SAFETY: the loop wrote the first n values.
+        unsafe { out.set_len(n) };
+        out
+    }
 }
 
 /// The contiguous data of a CPU op's input.
@@ -156,20 +195,17 @@ impl Activation {
         }
     }
 
-    fn apply<T: Real>(self, v: &mut [T]) {
-        match self {
-            Activation::Identity => {}
-            Activation::Relu => v.iter_mut().for_each(|x| {
-                if *x < T::zero() {
-                    *x = T::zero()
-                }
-            }),
-            Activation::Sigmoid => v
-                .iter_mut()
-                .for_each(|x| *x = T::one() / (T::one() + (T::zero() - *x).exp())),
-        }
+    /// `v = act(v + bias)` over a layer's output (`widest`): `bias[c]` goes to the c-th of
+    /// every `bias.len()` planes (a convolution's channels, `Bias::Planes`) or to the c-th value
+    /// of every row (a linear layer's outputs, `Bias::Rows`).
+    fn apply_with_bias<T: Real>(self, v: &mut [T], bias: &[T], layout: Bias) {
+        widest(BiasAct {
+            v,
+            bias,
+            layout,
+            act: self,
+        })
     }
-
     /// dy times the derivative, from the activation's output y.
     fn back<T: WithDType>(self, y: T, dy: T) -> T {
         match self {
@@ -177,6 +213,57 @@ impl Activation {
             Activation::Relu if y > T::zero() => dy,
             Activation::Relu => T::zero(),
             Activation::Sigmoid => dy * y * (T::one() - y),
+        }
+    }
+}
+
+/// How a layer's bias lines up with its output (`Activation::apply_with_bias`).
+#[derive(Clone, Copy)]
+enum Bias {
+    Planes,
+    Rows,
+}
+
+struct BiasAct<'a, T> {
+    v: &'a mut [T],
+    bias: &'a [T],
+    layout: Bias,
+    act: Activation,
+}
+
+impl<T: Real> BiasAct<'_, T> {
+    /// One loop per activation, so that none branches on it per value.
+    #[inline(always)]
+    fn each(self, f: impl Fn(T) -> T) {
+        let n = self.bias.len();
+        match self.layout {
+            Bias::Planes => {
+                let cells = self.v.len() / n;
+                for (plane, &b) in self.v.chunks_exact_mut(cells).zip(self.bias.iter().cycle()) {
+                    plane.iter_mut().for_each(|x| *x = f(*x + b));
+                }
+            }
+            Bias::Rows => {
+                for row in self.v.chunks_exact_mut(n) {
+                    row.iter_mut()
+                        .zip(self.bias)
+                        .for_each(|(x, &b)| *x = f(*x + b));
+                }
+            }
+        }
+    }
+}
+
+impl<T: Real> Kernel for BiasAct<'_, T> {
+    type Out = ();
+
+    #[inline(always)]
+    fn run(self) {
+        let (zero, one) = (T::zero(), T::one());
+        match self.act {
+            Activation::Identity => self.each(|x| x),
+            Activation::Relu => self.each(|x| if x < zero { zero } else { x }),
+            Activation::Sigmoid => self.each(|x| one / (one + (zero - x).exp())),
         }
     }
 }
@@ -337,8 +424,7 @@ mod tests {
         let b: Vec<f32> = a.iter().map(|x| x.sin()).collect();
         let f = |x: f32, g: f32| g * Real::erf(x) + Real::exp(x) / (1.0 + x * x);
         let wide = super::map2_wide(&a, &b, f);
-        let mut scalar = vec![0f32; a.len()];
-        super::map2_into(&a, &b, &mut scalar, f);
+        let scalar = super::Kernel::run(super::Map2 { a: &a, b: &b, f });
         assert_eq!(wide.len(), a.len());
         assert!(wide
             .iter()
