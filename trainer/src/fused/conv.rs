@@ -122,17 +122,28 @@ impl Unfold {
         }
     }
 
-    /// Calls `f(image row, phase row, column phase)` for every image row and column phase:
-    /// the image row's pixels x = j * stride + phase pair with the phase row's entries j.
-    fn for_each_phase_row(&self, mut f: impl FnMut(usize, usize, usize)) {
-        let (s, n) = (self.stride, self.size);
+    /// Calls `f(image row, phase row)` for every image row: the row's pixels x = j * stride + px
+    /// pair with the entries j of the phase rows `phase row + px * component`
+    /// (`self.component()`), all its column phases px. No division: the rows go by phase row
+    /// j and row phase py (y = j * stride + py).
+    fn for_each_phase_row(&self, mut f: impl FnMut(usize, usize)) {
+        let (s, n, m) = (self.stride, self.size, self.phase_side());
+        let component = self.component();
         for c in 0..self.channels {
-            for y in 0..n {
-                for px in 0..s.min(n) {
-                    f((c * n + y) * n, self.phase_index(c, y, px), px);
+            for j in 0..m {
+                for py in 0..s {
+                    let y = j * s + py;
+                    if y < n {
+                        f((c * n + y) * n, py * s * component + (c * m + j) * m);
+                    }
                 }
             }
         }
+    }
+
+    /// Values between one polyphase component and the next (column phase px to px + 1).
+    fn component(&self) -> usize {
+        self.channels * self.phase_side().pow(2)
     }
 
     /// One sample: image (channels, size, size) -> columns (channels * k * k, out * out), every
@@ -142,12 +153,13 @@ impl Unfold {
         let src: &[T] = if s == 1 {
             img
         } else {
-            self.for_each_phase_row(|row, phase, px| {
-                let from = img[row + px..row + n].iter().step_by(s);
-                scratch[phase..]
-                    .iter_mut()
-                    .zip(from)
-                    .for_each(|(d, v)| *d = *v);
+            let component = self.component();
+            self.for_each_phase_row(|row, phase| {
+                for px in 0..s.min(n) {
+                    let from = img[row + px..row + n].iter().step_by(s);
+                    let to = scratch[phase + px * component..].iter_mut();
+                    to.zip(from).for_each(|(d, v)| *d = *v);
+                }
             });
             scratch
         };
@@ -174,28 +186,14 @@ impl Unfold {
         }
         scratch.fill(T::zero());
         self.for_each_run(|col, at, len| add(scratch, col, at, len), |_, _| {});
-        self.for_each_phase_row(|row, phase, px| {
-            let to = img[row + px..row + n].iter_mut().step_by(s);
-            to.zip(&scratch[phase..]).for_each(|(d, v)| *d += *v);
+        let component = self.component();
+        self.for_each_phase_row(|row, phase| {
+            for px in 0..s.min(n) {
+                let to = img[row + px..row + n].iter_mut().step_by(s);
+                to.zip(&scratch[phase + px * component..])
+                    .for_each(|(d, v)| *d += *v);
+            }
         });
-    }
-}
-
-/// Scales `dy` by the activation's derivative into `dpre` and adds its channel sums to `db`.
-fn pre_activation_grad<T: WithDType>(
-    act: Activation,
-    y: &[T],
-    dy: &[T],
-    dpre: &mut [T],
-    db: &mut [f64],
-) {
-    let cells = y.len() / db.len();
-    for (c, acc) in db.iter_mut().enumerate() {
-        let r = c * cells..(c + 1) * cells;
-        for ((d, &yv), &g) in dpre[r.clone()].iter_mut().zip(&y[r.clone()]).zip(&dy[r]) {
-            *d = act.back(yv, g);
-            *acc += d.to_f64();
-        }
     }
 }
 
@@ -310,7 +308,8 @@ impl LayerOp {
             .chunks_exact(per_in)
             .zip(y.chunks_exact(per_out).zip(dy.chunks_exact(per_out)));
         for (i, (xs, (ys, dys))) in samples.enumerate() {
-            pre_activation_grad(self.act, ys, dys, &mut dpre, &mut db);
+            self.act
+                .back_with_bias((ys, dys), &mut dpre, &mut db, Bias::Planes);
             let dxs = dx.as_mut().map(|dx| &mut dx[i * per_in..(i + 1) * per_in]);
             if self.transposed {
                 let inp = per_in / cells;

@@ -50,16 +50,8 @@ impl LinearOp {
         let (rows, inp) = (y.len() / outs, w.len() / outs);
         let mut dpre = vec![T::zero(); y.len()];
         let mut db = vec![0f64; outs];
-        for ((d, ys), gs) in dpre
-            .chunks_exact_mut(outs)
-            .zip(y.chunks_exact(outs))
-            .zip(dy.chunks_exact(outs))
-        {
-            for (j, acc) in db.iter_mut().enumerate() {
-                d[j] = self.act.back(ys[j], gs[j]);
-                *acc += d[j].to_f64();
-            }
-        }
+        self.act
+            .back_with_bias((y, dy), &mut dpre, &mut db, Bias::Rows);
         // dW (out, in) = dpre^T (out, rows) * x (rows, in); dx (rows, in) = dpre * W.
         let mut dw = vec![T::zero(); w.len()];
         matmul(

@@ -206,15 +206,101 @@ impl Activation {
             act: self,
         })
     }
-    /// dy times the derivative, from the activation's output y.
-    fn back<T: WithDType>(self, y: T, dy: T) -> T {
-        match self {
-            Activation::Identity => dy,
-            Activation::Relu if y > T::zero() => dy,
-            Activation::Relu => T::zero(),
-            Activation::Sigmoid => dy * y * (T::one() - y),
+    /// `dpre = dy * act'` from the activation's output y, with the bias's gradient (the sums
+    /// of `dpre` over the values each bias value went to, `apply_with_bias`'s `layout`) added
+    /// to `db` (`widest`). A plane's sum runs in 16 f64 lanes added pairwise at the end, so
+    /// that it vectorises; a row layout adds each row into `db` in turn.
+    fn back_with_bias<T: WithDType>(
+        self,
+        (y, dy): (&[T], &[T]),
+        dpre: &mut [T],
+        db: &mut [f64],
+        layout: Bias,
+    ) {
+        widest(ActBack {
+            y,
+            dy,
+            dpre,
+            db,
+            layout,
+            act: self,
+        })
+    }
+}
+
+struct ActBack<'a, T> {
+    y: &'a [T],
+    dy: &'a [T],
+    dpre: &'a mut [T],
+    db: &'a mut [f64],
+    layout: Bias,
+    act: Activation,
+}
+
+impl<T: WithDType> ActBack<'_, T> {
+    /// One loop per activation, so that none branches on it per value.
+    #[inline(always)]
+    fn each(self, f: impl Fn(T, T) -> T) {
+        let n = self.db.len();
+        for ((d, &y), &g) in self.dpre.iter_mut().zip(self.y).zip(self.dy) {
+            *d = f(y, g);
+        }
+        match self.layout {
+            Bias::Planes => {
+                let cells = self.dpre.len() / n;
+                let planes = self.dpre.chunks_exact(cells);
+                for (plane, acc) in planes.zip((0..n).cycle()) {
+                    self.db[acc] += lane_sum(plane);
+                }
+            }
+            Bias::Rows => {
+                for row in self.dpre.chunks_exact(n) {
+                    self.db
+                        .iter_mut()
+                        .zip(row)
+                        .for_each(|(a, d)| *a += d.to_f64());
+                }
+            }
         }
     }
+}
+
+impl<T: WithDType> Kernel for ActBack<'_, T> {
+    type Out = ();
+
+    #[inline(always)]
+    fn run(self) {
+        let (zero, one) = (T::zero(), T::one());
+        match self.act {
+            Activation::Identity => self.each(|_, g| g),
+            Activation::Relu => self.each(|y, g| if y > zero { g } else { zero }),
+            Activation::Sigmoid => self.each(|y, g| g * y * (one - y)),
+        }
+    }
+}
+
+/// The sum of `v` in f64: 16 lanes (value i into lane i % 16), added pairwise at the end.
+#[inline(always)]
+fn lane_sum<T: WithDType>(v: &[T]) -> f64 {
+    const LANES: usize = 16;
+    let mut lanes = [0f64; LANES];
+    let mut chunks = v.chunks_exact(LANES);
+    for c in &mut chunks {
+        for (l, x) in lanes.iter_mut().zip(c) {
+            *l += x.to_f64();
+        }
+    }
+    for (l, x) in lanes.iter_mut().zip(chunks.remainder()) {
+        *l += x.to_f64();
+    }
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for k in 0..width {
+            lanes[k] += lanes[k + width];
+        }
+    }
+    lanes[0]
 }
 
 /// How a layer's bias lines up with its output (`Activation::apply_with_bias`).
