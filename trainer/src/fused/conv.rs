@@ -15,6 +15,31 @@ use super::{
     dtype_dispatch, float_dispatch, input, layer_grads, matmul, Activation, Bias, Form, Real,
 };
 
+/// Column entries inside one run that read no pixel: `count` stretches of `len` values,
+/// `every` apart, from `first` (`Unfold::for_each_run`).
+#[derive(Debug, Clone, Copy)]
+struct Junk {
+    first: usize,
+    len: usize,
+    count: usize,
+    every: usize,
+}
+
+impl Junk {
+    const NONE: Junk = Junk {
+        first: 0,
+        len: 0,
+        count: 0,
+        every: 0,
+    };
+
+    fn each(self, mut f: impl FnMut(usize, usize)) {
+        if self.len > 0 {
+            (0..self.count).for_each(|i| f(self.first + i * self.every, self.len));
+        }
+    }
+}
+
 /// The geometry shared by a convolution from a `size` x `size` map with `channels` channels
 /// down to `out` x `out` cells, and by its adjoint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -47,19 +72,13 @@ impl Unfold {
     }
 
     /// Scratch values that `im2col` and `col2im_add` need: the image as `stride` x `stride`
-    /// polyphase components (none at stride 1, where the image itself serves).
+    /// polyphase components (none at stride 1, where the image itself serves; the layout is
+    /// `for_each_run`'s).
     pub fn scratch(&self) -> usize {
         match self.stride {
             1 => 0,
             s => s * s * self.channels * self.phase_side().pow(2),
         }
-    }
-
-    /// Where pixel (c, y, x) lives in the polyphase layout: component (y % s, x % s), then
-    /// channel, row y / s, column x / s. A row of taps `stride` apart is contiguous there.
-    fn phase_index(&self, c: usize, y: usize, x: usize) -> usize {
-        let (s, m) = (self.stride, self.phase_side());
-        ((((y % s) * s + x % s) * self.channels + c) * m + y / s) * m + x / s
     }
 
     /// The output cells o with 0 <= o * stride + tap - padding < size: one axis of the cells
@@ -75,46 +94,66 @@ impl Unfold {
         (first, end.max(first))
     }
 
-    /// Calls `f(column run, source start, length)` for every run of the columns (one channel
-    /// and tap, one output row, or several where their sources are contiguous too) over pixels
-    /// inside the image, which are contiguous in the polyphase layout (in the image itself at
-    /// stride 1), and `gap(column run, length)` for the taps that land in the padding: the one
-    /// map both directions share. Each channel and tap takes one index computation; its rows
-    /// follow by a fixed stride.
+    /// Calls `f(column run, source start, length, junk)` for every run of the columns (one
+    /// channel and tap, its output rows as one run where their sources lie as far apart as
+    /// the rows, else one run a row) over pixels inside the image, which are contiguous in the
+    /// polyphase layout (in the image itself at stride 1), and `gap(column run, length)` for
+    /// the taps that land in the padding outside the runs: the one map both directions share.
+    /// A run over several rows also spans the padding taps between them, its `junk`, which
+    /// read neighbouring pixels; the callers zero those entries. Each channel and tap takes one
+    /// index computation; its rows follow by a fixed stride.
     fn for_each_run(
         &self,
-        mut f: impl FnMut(usize, usize, usize),
+        mut f: impl FnMut(usize, usize, usize, Junk),
         mut gap: impl FnMut(usize, usize),
     ) {
         let (k, s, p, n, o) = (self.kernel, self.stride, self.padding, self.size, self.out);
         // Consecutive output rows read source rows this far apart.
         let row_stride = if s == 1 { n } else { self.phase_side() };
+        // Per tap: the cells inside the image, and where the first one's pixel lies (its
+        // phase and its place in the phase row at stride > 1; its coordinate at stride 1).
+        let taps: Vec<((usize, usize), (usize, usize))> = (0..k)
+            .map(|t| {
+                let (first, end) = self.inside(t);
+                let at = (first * s + t).saturating_sub(p);
+                ((first, end), (at % s, at / s))
+            })
+            .collect();
+        let m = self.phase_side();
         for c in 0..self.channels {
-            for ky in 0..k {
-                let (oy0, oy1) = self.inside(ky);
-                for kx in 0..k {
+            for (ky, &((oy0, oy1), (py, jy))) in taps.iter().enumerate() {
+                for (kx, &((ox0, ox1), (px, jx))) in taps.iter().enumerate() {
                     let row = ((c * k + ky) * k + kx) * self.cells();
-                    let (ox0, ox1) = self.inside(kx);
                     gap(row, oy0 * o);
                     gap(row + oy1 * o, (o - oy1) * o);
-                    if oy1 == oy0 {
+                    if oy1 == oy0 || ox1 == ox0 {
+                        gap(row + oy0 * o, (oy1 - oy0) * o);
                         continue;
                     }
-                    let (y, x) = (oy0 * s + ky - p, ox0 * s + kx - p);
+                    // The first cell's pixel (c, y, x): at stride > 1, in the polyphase layout,
+                    // component (y % s, x % s), then channel, row y / s, column x / s (a row
+                    // of taps `stride` apart is contiguous there).
                     let start = match s {
-                        1 => (c * n + y) * n + x,
-                        _ => self.phase_index(c, y, x),
+                        1 => (c * n + jy) * n + jx,
+                        _ => ((((py * s + px) * self.channels + c) * m + jy) * m) + jx,
                     };
-                    if ox0 == 0 && ox1 == o && row_stride == o {
-                        f(row + oy0 * o, start, (oy1 - oy0) * o);
+                    if row_stride == o {
+                        let (first, end) = (row + oy0 * o, row + (oy1 - 1) * o + ox1);
+                        let junk = Junk {
+                            first: first + ox1,
+                            len: o - ox1 + ox0,
+                            count: oy1 - oy0 - 1,
+                            every: o,
+                        };
+                        gap(first, ox0);
+                        f(first + ox0, start, end - first - ox0, junk);
+                        gap(end, o - ox1);
                         continue;
                     }
                     for (i, oy) in (oy0..oy1).enumerate() {
                         let col = row + oy * o;
                         gap(col, ox0);
-                        if ox1 > ox0 {
-                            f(col + ox0, start + i * row_stride, ox1 - ox0);
-                        }
+                        f(col + ox0, start + i * row_stride, ox1 - ox0, Junk::NONE);
                         gap(col + ox1, o - ox1);
                     }
                 }
@@ -155,41 +194,65 @@ impl Unfold {
         } else {
             let component = self.component();
             self.for_each_phase_row(|row, phase| {
+                let img = &img[row..row + n];
+                if s == 2 && n % 2 == 0 {
+                    // Both column phases in one pass (a loop the compiler vectorises).
+                    let (even, odd) = scratch[phase..].split_at_mut(component);
+                    let pairs = even.iter_mut().zip(odd.iter_mut());
+                    for (pixels, (e, o)) in img.chunks_exact(2).zip(pairs) {
+                        (*e, *o) = (pixels[0], pixels[1]);
+                    }
+                    return;
+                }
                 for px in 0..s.min(n) {
-                    let from = img[row + px..row + n].iter().step_by(s);
                     let to = scratch[phase + px * component..].iter_mut();
-                    to.zip(from).for_each(|(d, v)| *d = *v);
+                    to.zip(img[px..].iter().step_by(s))
+                        .for_each(|(d, v)| *d = *v);
                 }
             });
             scratch
         };
         let cols = std::cell::RefCell::new(cols);
+        let zero = |col: usize, len: usize| cols.borrow_mut()[col..col + len].fill(T::zero());
         self.for_each_run(
-            |col, at, len| cols.borrow_mut()[col..col + len].copy_from_slice(&src[at..at + len]),
-            |col, len| cols.borrow_mut()[col..col + len].fill(T::zero()),
+            |col, at, len, junk| {
+                cols.borrow_mut()[col..col + len].copy_from_slice(&src[at..at + len]);
+                junk.each(zero);
+            },
+            zero,
         );
     }
 
-    /// One sample: adds every column entry into the pixel it reads (`img` starts zeroed);
-    /// `scratch` holds `self.scratch()` values.
-    pub fn col2im_add<T: WithDType>(&self, cols: &[T], img: &mut [T], scratch: &mut [T]) {
+    /// One sample: adds every column entry into the pixel it reads (`img` starts zeroed),
+    /// zeroing the entries that read the padding; `scratch` holds `self.scratch()` values.
+    pub fn col2im_add<T: WithDType>(&self, cols: &mut [T], img: &mut [T], scratch: &mut [T]) {
         let (s, n) = (self.stride, self.size);
-        let add = |dst: &mut [T], col: usize, at: usize, len: usize| {
+        let mut add = |dst: &mut [T], col: usize, at: usize, len: usize, junk: Junk| {
+            junk.each(|c, l| cols[c..c + l].fill(T::zero()));
             let dst = &mut dst[at..at + len];
             dst.iter_mut()
                 .zip(&cols[col..col + len])
                 .for_each(|(d, v)| *d += *v);
         };
         if s == 1 {
-            self.for_each_run(|col, at, len| add(img, col, at, len), |_, _| {});
+            self.for_each_run(|c, at, len, junk| add(img, c, at, len, junk), |_, _| {});
             return;
         }
         scratch.fill(T::zero());
-        self.for_each_run(|col, at, len| add(scratch, col, at, len), |_, _| {});
+        self.for_each_run(|c, at, len, junk| add(scratch, c, at, len, junk), |_, _| {});
         let component = self.component();
         self.for_each_phase_row(|row, phase| {
+            let img = &mut img[row..row + n];
+            if s == 2 && n % 2 == 0 {
+                let (even, odd) = scratch[phase..].split_at(component);
+                for (pixels, (e, o)) in img.chunks_exact_mut(2).zip(even.iter().zip(odd)) {
+                    pixels[0] += *e;
+                    pixels[1] += *o;
+                }
+                return;
+            }
             for px in 0..s.min(n) {
-                let to = img[row + px..row + n].iter_mut().step_by(s);
+                let to = img[px..].iter_mut().step_by(s);
                 to.zip(&scratch[phase + px * component..])
                     .for_each(|(d, v)| *d += *v);
             }
@@ -275,7 +338,7 @@ impl LayerOp {
                 let inp = per_in / cells;
                 let dims = (patch, cells, inp);
                 matmul(&mut cols, w, Form::Transposed, xs, Form::AsIs, dims, false);
-                g.col2im_add(&cols, ys, &mut scratch);
+                g.col2im_add(&mut cols, ys, &mut scratch);
             } else {
                 // y_s (out, cells) = W (out, patch) * cols (patch, cells).
                 g.im2col(xs, &mut cols, &mut scratch);
@@ -355,7 +418,7 @@ impl LayerOp {
                         dims,
                         false,
                     );
-                    g.col2im_add(&dcols, dxs, &mut scratch);
+                    g.col2im_add(&mut dcols, dxs, &mut scratch);
                 }
             }
         }
@@ -443,7 +506,7 @@ mod tests {
         let (mut cols, mut img) = (vec![f64::NAN; c.len()], vec![0f64; x.len()]);
         let mut scratch = vec![f64::NAN; g.scratch()];
         g.im2col(&x, &mut cols, &mut scratch);
-        g.col2im_add(&c, &mut img, &mut scratch);
+        g.col2im_add(&mut c.clone(), &mut img, &mut scratch);
         let lhs: f64 = cols.iter().zip(&c).map(|(a, b)| a * b).sum();
         let rhs: f64 = img.iter().zip(&x).map(|(a, b)| a * b).sum();
         assert!(
