@@ -9,10 +9,13 @@
 //! `cpu-small`, that was about 60 % of a training step. The two unfolds are each other's
 //! adjoints, so each is the other's backward.
 
+use std::mem::MaybeUninit;
+
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
 use super::{
-    dtype_dispatch, float_dispatch, input, layer_grads, matmul, Activation, Bias, Form, Real,
+    dtype_dispatch, float_dispatch, input, layer_grads, matmul, written, zeroed, Activation, Bias,
+    Form, Real,
 };
 
 /// Column entries inside one run that read no pixel: `count` stretches of `len` values,
@@ -71,7 +74,7 @@ impl Unfold {
         self.size.div_ceil(self.stride)
     }
 
-    /// Scratch values that `im2col` and `col2im_add` need: the image as `stride` x `stride`
+    /// Scratch values that `im2col` and `col2im` need: the image as `stride` x `stride`
     /// polyphase components (none at stride 1, where the image itself serves; the layout is
     /// `for_each_run`'s).
     pub fn scratch(&self) -> usize {
@@ -223,9 +226,15 @@ impl Unfold {
         );
     }
 
-    /// One sample: adds every column entry into the pixel it reads (`img` starts zeroed),
-    /// zeroing the entries that read the padding; `scratch` holds `self.scratch()` values.
-    pub fn col2im_add<T: WithDType>(&self, cols: &mut [T], img: &mut [T], scratch: &mut [T]) {
+    /// One sample: the image whose pixels are the sums of the column entries that read them,
+    /// written into `img` and returned (the column entries that read the padding are zeroed);
+    /// `scratch` holds `self.scratch()` values.
+    pub fn col2im<'a, T: WithDType>(
+        &self,
+        cols: &mut [T],
+        img: &'a mut [MaybeUninit<T>],
+        scratch: &mut [T],
+    ) -> &'a mut [T] {
         let (s, n) = (self.stride, self.size);
         let mut add = |dst: &mut [T], col: usize, at: usize, len: usize, junk: Junk| {
             junk.each(|c, l| cols[c..c + l].fill(T::zero()));
@@ -235,28 +244,33 @@ impl Unfold {
                 .for_each(|(d, v)| *d += *v);
         };
         if s == 1 {
+            let img = zeroed(img);
             self.for_each_run(|c, at, len, junk| add(img, c, at, len, junk), |_, _| {});
-            return;
+            return img;
         }
         scratch.fill(T::zero());
         self.for_each_run(|c, at, len, junk| add(scratch, c, at, len, junk), |_, _| {});
+        // Every pixel lies in one component: the components' sums are the image.
         let component = self.component();
         self.for_each_phase_row(|row, phase| {
             let img = &mut img[row..row + n];
             if s == 2 && n % 2 == 0 {
                 let (even, odd) = scratch[phase..].split_at(component);
                 for (pixels, (e, o)) in img.chunks_exact_mut(2).zip(even.iter().zip(odd)) {
-                    pixels[0] += *e;
-                    pixels[1] += *o;
+                    pixels[0].write(*e);
+                    pixels[1].write(*o);
                 }
                 return;
             }
             for px in 0..s.min(n) {
                 let to = img[px..].iter_mut().step_by(s);
                 to.zip(&scratch[phase + px * component..])
-                    .for_each(|(d, v)| *d += *v);
+                    .for_each(|(d, v)| _ = d.write(*v));
             }
         });
+        // SAFETY: the rows above are every row of every channel, and their column phases
+        // every pixel of a row.
+        unsafe { written(img) }
     }
 }
 
@@ -331,22 +345,29 @@ impl LayerOp {
         } else {
             bias.len() * cells
         };
-        let mut y = vec![T::zero(); x.len() / per_in * per_out];
-        for (xs, ys) in x.chunks_exact(per_in).zip(y.chunks_exact_mut(per_out)) {
-            if self.transposed {
+        // Each sample's map is written before it is read: col2im writes every pixel; the
+        // product's output is zeroed first (gemm reads it).
+        let total = x.len() / per_in * per_out;
+        let mut y = Vec::with_capacity(total);
+        let maps = y.spare_capacity_mut()[..total].chunks_exact_mut(per_out);
+        for (xs, ys) in x.chunks_exact(per_in).zip(maps) {
+            let ys = if self.transposed {
                 // cols (patch, cells) = W^T (patch, in) * x_s (in, cells), folded into the map.
                 let inp = per_in / cells;
                 let dims = (patch, cells, inp);
                 matmul(&mut cols, w, Form::Transposed, xs, Form::AsIs, dims, false);
-                g.col2im_add(&mut cols, ys, &mut scratch);
+                g.col2im(&mut cols, ys, &mut scratch)
             } else {
                 // y_s (out, cells) = W (out, patch) * cols (patch, cells).
                 g.im2col(xs, &mut cols, &mut scratch);
-                let dims = (bias.len(), cells, patch);
+                let (ys, dims) = (zeroed(ys), (bias.len(), cells, patch));
                 matmul(ys, w, Form::AsIs, &cols, Form::AsIs, dims, false);
-            }
+                ys
+            };
             self.act.apply_with_bias(ys, bias, Bias::Planes);
         }
+        // SAFETY: the loop wrote every sample's map.
+        unsafe { y.set_len(total) };
         y
     }
 
@@ -363,20 +384,27 @@ impl LayerOp {
         let mut cols = vec![T::zero(); cells * patch];
         let mut dcols = vec![T::zero(); cells * patch];
         let mut scratch = vec![T::zero(); g.scratch()];
-        let mut dpre = vec![T::zero(); per_out];
+        let mut dpre = Vec::with_capacity(per_out);
         let mut db = vec![0f64; outs];
         let mut dw = vec![T::zero(); w.len()];
-        let mut dx = need_dx.then(|| vec![T::zero(); x.len()]);
+        // Written sample by sample, as the forward pass's output.
+        let mut dx = need_dx.then(|| Vec::with_capacity(x.len()));
         let samples = x
             .chunks_exact(per_in)
             .zip(y.chunks_exact(per_out).zip(dy.chunks_exact(per_out)));
         for (i, (xs, (ys, dys))) in samples.enumerate() {
-            self.act
-                .back_with_bias((ys, dys), &mut dpre, &mut db, Bias::Planes);
-            let dxs = dx.as_mut().map(|dx| &mut dx[i * per_in..(i + 1) * per_in]);
+            let dpre = self.act.back_with_bias(
+                (ys, dys),
+                dpre.spare_capacity_mut(),
+                &mut db,
+                Bias::Planes,
+            );
+            let dxs = dx
+                .as_mut()
+                .map(|dx| &mut dx.spare_capacity_mut()[i * per_in..(i + 1) * per_in]);
             if self.transposed {
                 let inp = per_in / cells;
-                g.im2col(&dpre, &mut dcols, &mut scratch);
+                g.im2col(dpre, &mut dcols, &mut scratch);
                 // dW (in, patch) += x_s (in, cells) * dcols^T (cells, patch)
                 let dims = (inp, patch, cells);
                 matmul(
@@ -391,7 +419,7 @@ impl LayerOp {
                 if let Some(dxs) = dxs {
                     // dx_s (in, cells) = W (in, patch) * dcols (patch, cells)
                     let dims = (inp, cells, patch);
-                    matmul(dxs, w, Form::AsIs, &dcols, Form::AsIs, dims, false);
+                    matmul(zeroed(dxs), w, Form::AsIs, &dcols, Form::AsIs, dims, false);
                 }
             } else {
                 g.im2col(xs, &mut cols, &mut scratch);
@@ -399,7 +427,7 @@ impl LayerOp {
                 let dims = (outs, patch, cells);
                 matmul(
                     &mut dw,
-                    &dpre,
+                    dpre,
                     Form::AsIs,
                     &cols,
                     Form::Transposed,
@@ -413,14 +441,18 @@ impl LayerOp {
                         &mut dcols,
                         w,
                         Form::Transposed,
-                        &dpre,
+                        dpre,
                         Form::AsIs,
                         dims,
                         false,
                     );
-                    g.col2im_add(&mut dcols, dxs, &mut scratch);
+                    g.col2im(&mut dcols, dxs, &mut scratch);
                 }
             }
+        }
+        if let Some(dx) = dx.as_mut() {
+            // SAFETY: the loop wrote every sample's gradient.
+            unsafe { dx.set_len(x.len()) };
         }
         (dx, dw, db.into_iter().map(T::from_f64).collect())
     }
@@ -503,10 +535,13 @@ mod tests {
             .as_tensor()
             .to_vec1()
             .unwrap();
-        let (mut cols, mut img) = (vec![f64::NAN; c.len()], vec![0f64; x.len()]);
+        let (mut cols, mut img) = (
+            vec![f64::NAN; c.len()],
+            vec![MaybeUninit::uninit(); x.len()],
+        );
         let mut scratch = vec![f64::NAN; g.scratch()];
         g.im2col(&x, &mut cols, &mut scratch);
-        g.col2im_add(&mut c.clone(), &mut img, &mut scratch);
+        let img = g.col2im(&mut c.clone(), &mut img, &mut scratch);
         let lhs: f64 = cols.iter().zip(&c).map(|(a, b)| a * b).sum();
         let rhs: f64 = img.iter().zip(&x).map(|(a, b)| a * b).sum();
         assert!(

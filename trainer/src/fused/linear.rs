@@ -48,15 +48,16 @@ impl LinearOp {
         need_dx: bool,
     ) -> (Option<Vec<T>>, Vec<T>, Vec<T>) {
         let (rows, inp) = (y.len() / outs, w.len() / outs);
-        let mut dpre = vec![T::zero(); y.len()];
+        let mut buffer = Vec::with_capacity(y.len());
         let mut db = vec![0f64; outs];
-        self.act
-            .back_with_bias((y, dy), &mut dpre, &mut db, Bias::Rows);
+        let dpre =
+            self.act
+                .back_with_bias((y, dy), buffer.spare_capacity_mut(), &mut db, Bias::Rows);
         // dW (out, in) = dpre^T (out, rows) * x (rows, in); dx (rows, in) = dpre * W.
         let mut dw = vec![T::zero(); w.len()];
         matmul(
             &mut dw,
-            &dpre,
+            dpre,
             Form::Transposed,
             x,
             Form::AsIs,
@@ -67,7 +68,7 @@ impl LinearOp {
             let mut dx = vec![T::zero(); x.len()];
             matmul(
                 &mut dx,
-                &dpre,
+                dpre,
                 Form::AsIs,
                 w,
                 Form::AsIs,

@@ -14,6 +14,8 @@ pub mod layer_norm;
 pub mod linear;
 pub mod softmax;
 
+use std::mem::MaybeUninit;
+
 use candle_core::{CpuStorage, Layout, Result, Storage, Tensor, WithDType};
 
 /// A loop to compile for the widest vectors this CPU has (`widest`). `run` must be
@@ -82,6 +84,22 @@ impl<T: Copy, F: Fn(T, T) -> T> Kernel for Map2<'_, T, F> {
         unsafe { out.set_len(n) };
         out
     }
+}
+
+/// `v` as the values written into it.
+///
+/// # Safety
+/// Every value of `v` has been written.
+pub(crate) unsafe fn written<T>(v: &mut [MaybeUninit<T>]) -> &mut [T] {
+    // SAFETY: `MaybeUninit<T>` has `T`'s layout, and the caller initialised every value.
+    unsafe { &mut *(v as *mut [MaybeUninit<T>] as *mut [T]) }
+}
+
+/// `v` filled with zeros.
+pub(crate) fn zeroed<T: WithDType>(v: &mut [MaybeUninit<T>]) -> &mut [T] {
+    v.fill(MaybeUninit::new(T::zero()));
+    // SAFETY: the fill wrote every value.
+    unsafe { written(v) }
 }
 
 /// The contiguous data of a CPU op's input.
@@ -210,13 +228,13 @@ impl Activation {
     /// of `dpre` over the values each bias value went to, `apply_with_bias`'s `layout`) added
     /// to `db` (`widest`). A plane's sum runs in 16 f64 lanes added pairwise at the end, so
     /// that it vectorises; a row layout adds each row into `db` in turn.
-    fn back_with_bias<T: WithDType>(
+    fn back_with_bias<'a, T: WithDType>(
         self,
         (y, dy): (&[T], &[T]),
-        dpre: &mut [T],
+        dpre: &'a mut [MaybeUninit<T>],
         db: &mut [f64],
         layout: Bias,
-    ) {
+    ) -> &'a mut [T] {
         widest(ActBack {
             y,
             dy,
@@ -228,33 +246,36 @@ impl Activation {
     }
 }
 
-struct ActBack<'a, T> {
-    y: &'a [T],
-    dy: &'a [T],
-    dpre: &'a mut [T],
-    db: &'a mut [f64],
+struct ActBack<'a, 'b, T> {
+    y: &'b [T],
+    dy: &'b [T],
+    dpre: &'a mut [MaybeUninit<T>],
+    db: &'b mut [f64],
     layout: Bias,
     act: Activation,
 }
 
-impl<T: WithDType> ActBack<'_, T> {
+impl<'a, T: WithDType> ActBack<'a, '_, T> {
     /// One loop per activation, so that none branches on it per value.
     #[inline(always)]
-    fn each(self, f: impl Fn(T, T) -> T) {
+    fn each(self, f: impl Fn(T, T) -> T) -> &'a mut [T] {
         let n = self.db.len();
-        for ((d, &y), &g) in self.dpre.iter_mut().zip(self.y).zip(self.dy) {
-            *d = f(y, g);
+        let dpre = &mut self.dpre[..self.y.len().min(self.dy.len())];
+        for ((d, &y), &g) in dpre.iter_mut().zip(self.y).zip(self.dy) {
+            d.write(f(y, g));
         }
+        // SAFETY: the loop wrote every value of the slice.
+        let dpre = unsafe { written(dpre) };
         match self.layout {
             Bias::Planes => {
-                let cells = self.dpre.len() / n;
-                let planes = self.dpre.chunks_exact(cells);
+                let cells = dpre.len() / n;
+                let planes = dpre.chunks_exact(cells);
                 for (plane, acc) in planes.zip((0..n).cycle()) {
                     self.db[acc] += lane_sum(plane);
                 }
             }
             Bias::Rows => {
-                for row in self.dpre.chunks_exact(n) {
+                for row in dpre.chunks_exact(n) {
                     self.db
                         .iter_mut()
                         .zip(row)
@@ -262,14 +283,15 @@ impl<T: WithDType> ActBack<'_, T> {
                 }
             }
         }
+        dpre
     }
 }
 
-impl<T: WithDType> Kernel for ActBack<'_, T> {
-    type Out = ();
+impl<'a, T: WithDType> Kernel for ActBack<'a, '_, T> {
+    type Out = &'a mut [T];
 
     #[inline(always)]
-    fn run(self) {
+    fn run(self) -> &'a mut [T] {
         let (zero, one) = (T::zero(), T::one());
         match self.act {
             Activation::Identity => self.each(|_, g| g),
