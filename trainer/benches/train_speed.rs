@@ -61,6 +61,7 @@ fn main() -> anyhow::Result<()> {
             .join(format!("{recipe}.toml"));
         let mut run = RunConfig::from_file(&path)?;
         run.train.val_fraction = 0.0;
+        run.train.workers = workers;
         for name in mixings.split(',') {
             let mixing: Mixing = serde_json::from_str(&format!("\"{name}\""))?;
             run.model.insert("mixing".into(), name.into());
@@ -70,8 +71,8 @@ fn main() -> anyhow::Result<()> {
                 .map(|w| Noise::new(0, worker_stream(0, w)))
                 .collect();
             let mut step = |t: &mut mmvae_trainer::train::Trainer| -> anyhow::Result<()> {
-                let s = parallel::step(&t.model, &data, &idx, &obj, &mut noises)?;
-                t.opt.step(&s.grads, workers)?;
+                let s = parallel::step(&t.pool, &t.model, &data, &idx, &obj, &mut noises)?;
+                t.opt.step(&s.grads, &t.pool)?;
                 Ok(())
             };
             step(&mut t)?;

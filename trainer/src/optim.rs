@@ -15,6 +15,7 @@ use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var, WithDType};
 
 use crate::fused::{input, widest, Kernel, Real};
+use crate::parallel::Pool;
 
 /// Parameters below this size are updated on the calling thread: a spawn costs more than the
 /// pass.
@@ -147,9 +148,9 @@ impl Adam {
     }
 
     /// One step on every parameter that `grads` (one store per data-parallel worker) holds a
-    /// gradient for, the workers' gradients summed in worker order; `threads` threads share
-    /// each large parameter's pass (any count gives the same bits).
-    pub fn step(&mut self, grads: &[GradStore], threads: usize) -> Result<()> {
+    /// gradient for, the workers' gradients summed in worker order; the threads of `pool`
+    /// share each large parameter's pass (any count gives the same bits).
+    pub fn step(&mut self, grads: &[GradStore], pool: &Pool) -> Result<()> {
         self.t += 1;
         let k = Coefficients {
             beta1: self.beta1,
@@ -188,7 +189,7 @@ impl Adam {
             let op = Update {
                 k,
                 moments: Mutex::new(moments),
-                threads: threads.max(1),
+                pool,
             };
             let last = last.contiguous()?;
             match head {
@@ -226,7 +227,7 @@ fn composed(
 struct Update<'a> {
     k: Coefficients,
     moments: Mutex<&'a mut Moments>,
-    threads: usize,
+    pool: &'a Pool,
 }
 
 impl Update<'_> {
@@ -244,10 +245,10 @@ impl Update<'_> {
             .map_err(|_| candle_core::Error::Msg("adam: a step panicked".into()))?;
         match (w, &mut **moments) {
             (CpuStorage::F32(w), Moments::F32(s)) => {
-                update(slice_mut(w, lw)?, grads(a, b)?, s, &self.k, self.threads)
+                update(slice_mut(w, lw)?, grads(a, b)?, s, &self.k, self.pool)
             }
             (CpuStorage::F64(w), Moments::F64(s)) => {
-                update(slice_mut(w, lw)?, grads(a, b)?, s, &self.k, self.threads)
+                update(slice_mut(w, lw)?, grads(a, b)?, s, &self.k, self.pool)
             }
             _ => candle_core::bail!("adam: the weights and their moments differ in dtype"),
         }
@@ -298,13 +299,14 @@ fn grads<'a, T: WithDType>(
     Ok((input("adam", a, la)?, b))
 }
 
-/// The step over one parameter's values, split into `threads` ranges for a large one.
+/// The step over one parameter's values, split into one range a thread of `pool` for a large
+/// one.
 fn update<T: Real>(
     w: &mut [T],
     (g, g2): (&[T], Option<&[T]>),
     [m, v, vmax]: &mut [Vec<T>; 3],
     k: &Coefficients,
-    threads: usize,
+    pool: &Pool,
 ) -> Result<()> {
     let n = w.len();
     if g.len() != n
@@ -319,28 +321,29 @@ fn update<T: Real>(
             m.len()
         );
     }
-    let per = if n < SPLIT_MIN {
-        n.max(1)
-    } else {
-        n.div_ceil(threads)
-    };
+    if n < SPLIT_MIN || pool.workers() == 1 {
+        update_range(w, (g, g2), [m, v, vmax], k);
+        return Ok(());
+    }
+    let per = n.div_ceil(pool.workers());
     let mut g2 = g2.map(|b| b.chunks(per));
     let ranges = w.chunks_mut(per).zip(g.chunks(per)).zip(
         m.chunks_mut(per)
             .zip(v.chunks_mut(per))
             .zip(vmax.chunks_mut(per)),
     );
-    std::thread::scope(|s| {
-        let mut ranges = ranges.map(|((w, g), ((m, v), vmax))| {
+    // Thread t takes range t: each behind a lock only so that the broadcast's shared closure
+    // can hand it out.
+    let ranges: Vec<_> = ranges
+        .map(|((w, g), ((m, v), vmax))| {
             let g2 = g2.as_mut().and_then(Iterator::next);
-            move || update_range(w, (g, g2), [m, v, vmax], k)
-        });
-        let first = ranges.next();
-        for r in ranges {
-            s.spawn(r);
-        }
-        if let Some(mut first) = first {
-            first();
+            Mutex::new(Some((w, (g, g2), [m, v, vmax])))
+        })
+        .collect();
+    pool.broadcast(|t| {
+        let range = ranges.get(t).and_then(|r| r.lock().ok()?.take());
+        if let Some((w, g, moments)) = range {
+            update_range(w, g, moments, k);
         }
     });
     Ok(())
@@ -472,9 +475,9 @@ mod tests {
                             })
                             .collect()
                     };
-                    reference.step(&grads(&reference), 1).unwrap();
+                    reference.step(&grads(&reference), &Pool::single()).unwrap();
                     for (threads, a) in (1..).zip(fused.iter_mut()) {
-                        a.step(&grads(a), threads).unwrap();
+                        a.step(&grads(a), &Pool::new(threads).unwrap()).unwrap();
                     }
                 }
                 for a in &fused {

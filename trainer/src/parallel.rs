@@ -1,12 +1,13 @@
 //! Data-parallel training steps: the batch is split over `workers` threads, each builds its own
 //! graph on its rows and runs its own backward pass, and the optimiser sums the gradients in
 //! worker order inside its pass (`optim::Adam::step`), so a given worker count gives the same
-//! bits on every run.
+//! bits on every run. The threads are a [`Pool`], started once per training run.
 //!
 //! The objective is the single batch's: every term is a mean over rows (each worker's loss is
 //! scaled by its share of the rows), and the one term that couples rows, the sigma-VAE's shared
 //! sigma, reduces its sums over all workers through [`Shard::all_reduce`] (`fused::gaussian_nll`).
 
+use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, Condvar, Mutex};
 
 use candle_core::backprop::GradStore;
@@ -15,6 +16,50 @@ use crate::data::Tensors;
 use crate::model::MultimodalVae;
 use crate::noise::Noise;
 use crate::objective::{evaluate, part_values, ObjectiveConfig};
+
+/// The threads of the data-parallel workers, one a worker, started once and kept for every
+/// step: threads spawned for each step started with empty allocator heaps and faulted fresh
+/// (huge) pages in every step, about a tenth of a two-worker step. One worker runs on the
+/// caller's thread.
+pub struct Pool {
+    threads: Option<rayon::ThreadPool>,
+}
+
+impl Pool {
+    /// A pool of `workers` threads (none for one worker).
+    pub fn new(workers: usize) -> anyhow::Result<Pool> {
+        if workers <= 1 {
+            return Ok(Pool::single());
+        }
+        let threads = rayon::ThreadPoolBuilder::new()
+            .num_threads(workers)
+            .thread_name(|i| format!("mmvae-worker-{i}"))
+            .build()?;
+        Ok(Pool {
+            threads: Some(threads),
+        })
+    }
+
+    /// The one-worker pool: everything on the caller's thread.
+    pub fn single() -> Pool {
+        Pool { threads: None }
+    }
+
+    pub fn workers(&self) -> usize {
+        self.threads
+            .as_ref()
+            .map_or(1, rayon::ThreadPool::current_num_threads)
+    }
+
+    /// `f(w)` for every worker w, each on its own thread (rayon's broadcast: no thread runs
+    /// another's call, so workers that wait for each other cannot deadlock), in worker order.
+    pub fn broadcast<R: Send>(&self, f: impl Fn(usize) -> R + Sync) -> Vec<R> {
+        match &self.threads {
+            None => vec![f(0)],
+            Some(pool) => pool.broadcast(|ctx| f(ctx.index())),
+        }
+    }
+}
 
 /// The workers of one step, meeting at each all-reduce.
 struct Group {
@@ -126,60 +171,60 @@ struct Share {
 }
 
 /// The objective's gradients on `rows` of `data`, split into `noises.len()` consecutive shards
-/// (at most one per row); worker `w` draws its latent noise from `noises[w]`. One worker is the
-/// plain single-batch step.
+/// (at most one per row), one per worker of `pool` (which has `noises.len()` workers); worker
+/// `w` draws its latent noise from `noises[w]`. One worker is the plain single-batch step.
 pub fn step(
+    pool: &Pool,
     model: &MultimodalVae,
     data: &Tensors,
     rows: &[usize],
     obj: &ObjectiveConfig,
     noises: &mut [Noise],
 ) -> anyhow::Result<Step> {
+    if pool.workers() != noises.len().max(1) {
+        anyhow::bail!(
+            "data-parallel step: {} noise streams for a pool of {} workers",
+            noises.len(),
+            pool.workers()
+        );
+    }
     let workers = noises.len().clamp(1, rows.len().max(1));
     let per = rows.len().div_ceil(workers);
     let chunks: Vec<&[usize]> = rows.chunks(per).collect();
     let shards = Shard::group(chunks.len());
     let total = rows.len() as f64;
     let run = |shard: &Shard, chunk: &[usize], noise: &mut Noise| -> anyhow::Result<Share> {
-        let result = (|| {
-            let mut batch = data.batch(chunk)?;
-            if chunks.len() > 1 {
-                batch.shard = Some(shard.clone());
-            }
-            let share = chunk.len() as f64 / total;
-            let mut e = evaluate(model, &batch, obj, noise)?;
-            e.loss = (&e.loss * share)?;
-            let grads = e.gradients()?;
-            let loss = e.loss.to_scalar::<f32>()? as f64;
-            let parts = part_values(&e)?
-                .into_iter()
-                .map(|(n, v)| (n, v * share as f32))
-                .collect();
-            Ok(Share { grads, loss, parts })
-        })();
+        let mut batch = data.batch(chunk)?;
+        if chunks.len() > 1 {
+            batch.shard = Some(shard.clone());
+        }
+        let share = chunk.len() as f64 / total;
+        let mut e = evaluate(model, &batch, obj, noise)?;
+        e.loss = (&e.loss * share)?;
+        let grads = e.gradients()?;
+        let loss = e.loss.to_scalar::<f32>()? as f64;
+        let parts = part_values(&e)?
+            .into_iter()
+            .map(|(n, v)| (n, v * share as f32))
+            .collect();
+        Ok(Share { grads, loss, parts })
+    };
+    let noises: Vec<Mutex<&mut Noise>> = noises.iter_mut().map(Mutex::new).collect();
+    let shares = pool.broadcast(|w| {
+        let (shard, chunk) = (shards.get(w)?, chunks[w]);
+        let mut noise = noises[w].lock().unwrap_or_else(|e| e.into_inner());
+        let result = catch_unwind(AssertUnwindSafe(|| run(shard, chunk, &mut noise)))
+            .unwrap_or_else(|_| Err(anyhow::anyhow!("worker {w} panicked")));
         if result.is_err() {
+            // Release the others from any all-reduce they wait in for this worker.
             shard.fail();
         }
-        result
-    };
-    let (first, rest) = noises.split_at_mut(1);
-    let shares = std::thread::scope(|s| {
-        let handles: Vec<_> = (1..chunks.len())
-            .zip(rest.iter_mut())
-            .map(|(w, noise)| {
-                let (shard, chunk) = (&shards[w], chunks[w]);
-                s.spawn(move || run(shard, chunk, noise))
-            })
-            .collect();
-        let mut out = vec![run(&shards[0], chunks[0], &mut first[0])];
-        for h in handles {
-            out.push(
-                h.join()
-                    .unwrap_or_else(|_| Err(anyhow::anyhow!("a worker panicked"))),
-            );
-        }
-        out.into_iter().collect::<anyhow::Result<Vec<_>>>()
-    })?;
+        Some(result)
+    });
+    let shares = shares
+        .into_iter()
+        .flatten()
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let mut sum = Step {
         grads: Vec::with_capacity(shares.len()),
         loss: 0.0,

@@ -20,6 +20,7 @@ use crate::model::MultimodalVae;
 use crate::noise::Noise;
 use crate::objective::evaluate;
 use crate::optim::Adam;
+use crate::parallel::{self, Pool};
 use crate::progress::Progress;
 
 /// Checkpoint, metrics and plot file names inside a run folder.
@@ -65,6 +66,8 @@ pub struct Trainer {
     pub aux: VarMap,
     pub train: TrainConfig,
     pub opt: Adam,
+    /// The data-parallel workers' threads (`train.workers`).
+    pub pool: Pool,
     pub history: Vec<EpochMetrics>,
 }
 
@@ -100,6 +103,7 @@ impl Trainer {
             aux,
             train: train.clone(),
             opt,
+            pool: Pool::new(train.workers)?,
             history: Vec::new(),
         })
     }
@@ -129,12 +133,12 @@ impl Trainer {
         let mut order = train_idx.to_vec();
         noise.shuffle(&mut order);
         let mut obj = self.train.objective();
-        let mut noises: Vec<Noise> =
-            std::iter::once(noise)
-                .chain((1..self.train.workers).map(|w| {
-                    Noise::new(self.train.seed, crate::parallel::worker_stream(stream, w))
-                }))
-                .collect();
+        let mut noises: Vec<Noise> = std::iter::once(noise)
+            .chain(
+                (1..self.train.workers)
+                    .map(|w| Noise::new(self.train.seed, parallel::worker_stream(stream, w))),
+            )
+            .collect();
         let (mut loss_sum, mut parts_sum, mut batches) =
             (0f64, Vec::<(String, f64)>::new(), 0usize);
         let per_epoch = order.len().div_ceil(self.train.batch_size).max(1);
@@ -142,8 +146,8 @@ impl Trainer {
             let progress = epoch as f64 + i as f64 / per_epoch as f64;
             obj.beta = self.train.beta_at(progress);
             self.opt.lr = self.train.lr_at(progress);
-            let step = crate::parallel::step(&self.model, data, chunk, &obj, &mut noises)?;
-            self.opt.step(&step.grads, self.train.workers)?;
+            let step = parallel::step(&self.pool, &self.model, data, chunk, &obj, &mut noises)?;
+            self.opt.step(&step.grads, &self.pool)?;
             let loss = step.loss;
             if !loss.is_finite() {
                 bail!("epoch {epoch}: the loss became {loss}");

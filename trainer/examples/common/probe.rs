@@ -71,7 +71,9 @@ impl Probe {
                 .map(|_| self.train_idx[noise.below(self.train_idx.len())])
                 .collect();
             let l = loss(&self.trainer, &self.data, &idx)?;
-            self.trainer.opt.step(&[l.backward()?], 1)?;
+            self.trainer
+                .opt
+                .step(&[l.backward()?], &self.trainer.pool)?;
             if step % 100 == 0 {
                 report(step, &self.trainer)?;
             }
