@@ -14,8 +14,8 @@ use std::mem::MaybeUninit;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
 use super::{
-    dtype_dispatch, float_dispatch, input, layer_grads, matmul, written, zeroed, Activation, Bias,
-    Form, Real,
+    dtype_dispatch, float_dispatch, input, layer_grads, matmul, with_bias, written, zeroed,
+    Activation, Bias, Form, Real,
 };
 
 /// Column entries inside one run that read no pixel: `count` stretches of `len` values,
@@ -216,7 +216,11 @@ impl Unfold {
             scratch
         };
         let cols = std::cell::RefCell::new(cols);
-        let zero = |col: usize, len: usize| cols.borrow_mut()[col..col + len].fill(T::zero());
+        // One value (a padding tap between two rows) is the common case: a store, not a call.
+        let zero = |col: usize, len: usize| match len {
+            1 => cols.borrow_mut()[col] = T::zero(),
+            _ => cols.borrow_mut()[col..col + len].fill(T::zero()),
+        };
         self.for_each_run(
             |col, at, len, junk| {
                 cols.borrow_mut()[col..col + len].copy_from_slice(&src[at..at + len]);
@@ -346,25 +350,28 @@ impl LayerOp {
             bias.len() * cells
         };
         // Each sample's map is written before it is read: col2im writes every pixel; the
-        // product's output is zeroed first (gemm reads it).
+        // product adds onto the bias.
         let total = x.len() / per_in * per_out;
         let mut y = Vec::with_capacity(total);
         let maps = y.spare_capacity_mut()[..total].chunks_exact_mut(per_out);
         for (xs, ys) in x.chunks_exact(per_in).zip(maps) {
-            let ys = if self.transposed {
+            if self.transposed {
                 // cols (patch, cells) = W^T (patch, in) * x_s (in, cells), folded into the map.
                 let inp = per_in / cells;
                 let dims = (patch, cells, inp);
                 matmul(&mut cols, w, Form::Transposed, xs, Form::AsIs, dims, false);
-                g.col2im(&mut cols, ys, &mut scratch)
+                let ys = g.col2im(&mut cols, ys, &mut scratch);
+                self.act.apply_with_bias(ys, bias, Bias::Planes);
             } else {
-                // y_s (out, cells) = W (out, patch) * cols (patch, cells).
+                // y_s (out, cells) = bias + W (out, patch) * cols (patch, cells).
                 g.im2col(xs, &mut cols, &mut scratch);
-                let (ys, dims) = (zeroed(ys), (bias.len(), cells, patch));
-                matmul(ys, w, Form::AsIs, &cols, Form::AsIs, dims, false);
-                ys
-            };
-            self.act.apply_with_bias(ys, bias, Bias::Planes);
+                let (ys, dims) = (
+                    with_bias(ys, bias, Bias::Planes),
+                    (bias.len(), cells, patch),
+                );
+                matmul(ys, w, Form::AsIs, &cols, Form::AsIs, dims, true);
+                self.act.apply(ys);
+            }
         }
         // SAFETY: the loop wrote every sample's map.
         unsafe { y.set_len(total) };

@@ -22,10 +22,13 @@ fn cdf<T: Real>(x: T) -> T {
     half * (T::one() + (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf())
 }
 
+/// `dy * (Phi(x) + x * phi(x))`: erf's Gaussian of x / sqrt 2 is phi's e^(-x^2 / 2), so one
+/// exp serves both.
 fn grad<T: Real>(x: &[T], dy: &[T]) -> Vec<T> {
     let (c, half) = (T::from_f64(FRAC_1_SQRT_2PI), T::from_f64(0.5));
     map2_wide(x, dy, |x, g| {
-        g * (cdf(x) + x * c * (T::zero() - half * x * x).exp())
+        let (erf, gauss) = (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf_and_gauss();
+        g * (half * (T::one() + erf) + x * c * gauss)
     })
 }
 

@@ -5,7 +5,8 @@
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
 use super::{
-    dtype_dispatch, float_dispatch, input, layer_grads, matmul, Activation, Bias, Form, Real,
+    dtype_dispatch, float_dispatch, input, layer_grads, matmul, with_bias, Activation, Bias, Form,
+    Real,
 };
 
 struct LinearOp {
@@ -22,20 +23,24 @@ pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor, act: Activation) -> Result<Ten
 }
 
 impl LinearOp {
+    /// The product added onto the bias, then the activation.
     fn forward<T: Real>(&self, x: &[T], w: &[T], b: &[T]) -> Vec<T> {
         let (outs, inp) = (b.len(), w.len() / b.len());
         let rows = x.len() / inp;
-        let mut y = vec![T::zero(); rows * outs];
+        let mut y = Vec::with_capacity(rows * outs);
+        let out = with_bias(&mut y.spare_capacity_mut()[..rows * outs], b, Bias::Rows);
         matmul(
-            &mut y,
+            out,
             x,
             Form::AsIs,
             w,
             Form::Transposed,
             (rows, outs, inp),
-            false,
+            true,
         );
-        self.act.apply_with_bias(&mut y, b, Bias::Rows);
+        self.act.apply(out);
+        // SAFETY: `with_bias` wrote all rows * outs values.
+        unsafe { y.set_len(rows * outs) };
         y
     }
 

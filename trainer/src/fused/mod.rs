@@ -90,13 +90,43 @@ impl<T: Copy, F: Fn(T, T) -> T> Kernel for Map2<'_, T, F> {
 ///
 /// # Safety
 /// Every value of `v` has been written.
-pub(crate) unsafe fn written<T>(v: &mut [MaybeUninit<T>]) -> &mut [T] {
+unsafe fn written<T>(v: &mut [MaybeUninit<T>]) -> &mut [T] {
     // SAFETY: `MaybeUninit<T>` has `T`'s layout, and the caller initialised every value.
     unsafe { &mut *(v as *mut [MaybeUninit<T>] as *mut [T]) }
 }
 
+/// `v` holding `bias` as `Activation::apply_with_bias` lays it out: the start of a layer's
+/// output, which its product then adds to (values past the last whole plane or row, or all of
+/// them without a bias: zero).
+fn with_bias<'a, T: WithDType>(
+    v: &'a mut [MaybeUninit<T>],
+    bias: &[T],
+    layout: Bias,
+) -> &'a mut [T] {
+    let rest = match (bias.len(), layout) {
+        (0, _) => &mut v[..],
+        (n, Bias::Planes) => {
+            let mut planes = v.chunks_exact_mut((v.len() / n).max(1));
+            for (plane, &b) in (&mut planes).zip(bias.iter().cycle()) {
+                plane.fill(MaybeUninit::new(b));
+            }
+            planes.into_remainder()
+        }
+        (n, Bias::Rows) => {
+            let mut rows = v.chunks_exact_mut(n);
+            for row in &mut rows {
+                row.iter_mut().zip(bias).for_each(|(d, &b)| _ = d.write(b));
+            }
+            rows.into_remainder()
+        }
+    };
+    rest.fill(MaybeUninit::new(T::zero()));
+    // SAFETY: the loops wrote every whole plane or row, the fill the rest.
+    unsafe { written(v) }
+}
+
 /// `v` filled with zeros.
-pub(crate) fn zeroed<T: WithDType>(v: &mut [MaybeUninit<T>]) -> &mut [T] {
+fn zeroed<T: WithDType>(v: &mut [MaybeUninit<T>]) -> &mut [T] {
     v.fill(MaybeUninit::new(T::zero()));
     // SAFETY: the fill wrote every value.
     unsafe { written(v) }
@@ -129,7 +159,13 @@ fn with_data<T: WithDType, R>(
 /// precision (f64 ones on f32 data were about 5 % of a training step).
 pub(crate) trait Real: WithDType {
     fn exp(self) -> Self;
-    fn erf(self) -> Self;
+    #[inline(always)]
+    fn erf(self) -> Self {
+        self.erf_and_gauss().0
+    }
+    /// (erf(x), e^(-x^2)): the Gaussian that erf's own formula computes, for callers that
+    /// need both (GELU's derivative).
+    fn erf_and_gauss(self) -> (Self, Self);
     /// Correctly rounded, as the inherent method.
     fn sqrt(self) -> Self;
 }
@@ -162,7 +198,7 @@ impl Real for f32 {
     /// Abramowitz & Stegun 7.1.26 (1.5e-7 in exact arithmetic, under 6e-7 in f32's, tested):
     /// libm's erff was 7.5 % of a `paper` training step (GELU over ff = 1024).
     #[inline(always)]
-    fn erf(self) -> Self {
+    fn erf_and_gauss(self) -> (Self, Self) {
         const P: f32 = 0.327_591_1;
         const A: [f32; 5] = [
             0.254_829_6,
@@ -175,8 +211,8 @@ impl Real for f32 {
         let t = 1.0 / (1.0 + P * x);
         let poly = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4]))));
         // `Real::exp`: a plain `.exp()` here would be the inherent f32 method, libm's expf.
-        let y = 1.0 - poly * Real::exp(-x * x);
-        y.copysign(self)
+        let gauss = Real::exp(-x * x);
+        ((1.0 - poly * gauss).copysign(self), gauss)
     }
     fn sqrt(self) -> Self {
         f32::sqrt(self)
@@ -187,8 +223,8 @@ impl Real for f64 {
     fn exp(self) -> Self {
         f64::exp(self)
     }
-    fn erf(self) -> Self {
-        libm::erf(self)
+    fn erf_and_gauss(self) -> (Self, Self) {
+        (libm::erf(self), f64::exp(-self * self))
     }
     fn sqrt(self) -> Self {
         f64::sqrt(self)
@@ -215,7 +251,7 @@ impl Activation {
 
     /// `v = act(v + bias)` over a layer's output (`widest`): `bias[c]` goes to the c-th of
     /// every `bias.len()` planes (a convolution's channels, `Bias::Planes`) or to the c-th value
-    /// of every row (a linear layer's outputs, `Bias::Rows`).
+    /// of every row (a linear layer's outputs, `Bias::Rows`); no bias is `act(v)`.
     fn apply_with_bias<T: Real>(self, v: &mut [T], bias: &[T], layout: Bias) {
         widest(BiasAct {
             v,
@@ -224,6 +260,13 @@ impl Activation {
             act: self,
         })
     }
+    /// `v = act(v)` (`widest`).
+    fn apply<T: Real>(self, v: &mut [T]) {
+        if self != Activation::Identity {
+            self.apply_with_bias(v, &[], Bias::Rows)
+        }
+    }
+
     /// `dpre = dy * act'` from the activation's output y, with the bias's gradient (the sums
     /// of `dpre` over the values each bias value went to, `apply_with_bias`'s `layout`) added
     /// to `db` (`widest`). A plane's sum runs in 16 f64 lanes added pairwise at the end, so
@@ -344,6 +387,10 @@ impl<T: Real> BiasAct<'_, T> {
     #[inline(always)]
     fn each(self, f: impl Fn(T) -> T) {
         let n = self.bias.len();
+        if n == 0 {
+            self.v.iter_mut().for_each(|x| *x = f(*x));
+            return;
+        }
         match self.layout {
             Bias::Planes => {
                 let cells = self.v.len() / n;
