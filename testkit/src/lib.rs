@@ -10,22 +10,48 @@
 
 use std::alloc::{GlobalAlloc, Layout};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
 /// Wraps the allocator `A` and counts what passes through it.
 pub struct Counting<A>(pub A);
 
-static CALLS: AtomicU64 = AtomicU64::new(0);
-static BYTES: AtomicU64 = AtomicU64::new(0);
+/// A share of the process's counters, on cache lines of its own. Threads take slots in turn:
+/// two cores adding to one shared counter at every allocation passed its cache line back and
+/// forth, which slowed a two-worker training step in `train_speed`.
+#[repr(align(128))]
+struct Slot {
+    calls: AtomicU64,
+    bytes: AtomicU64,
+}
+
+const SLOTS: usize = 16;
+static COUNTS: [Slot; SLOTS] = [const {
+    Slot {
+        calls: AtomicU64::new(0),
+        bytes: AtomicU64::new(0),
+    }
+}; SLOTS];
+static NEXT_SLOT: AtomicUsize = AtomicUsize::new(0);
 
 thread_local! {
     static THREAD_CALLS: Cell<u64> = const { Cell::new(0) };
+    static THREAD_SLOT: Cell<usize> = const { Cell::new(usize::MAX) };
 }
 
 fn count(bytes: usize) {
-    CALLS.fetch_add(1, Ordering::Relaxed);
-    BYTES.fetch_add(bytes as u64, Ordering::Relaxed);
-    // `try_with`: the thread's counter may already be gone while the thread exits.
+    // `try_with`: the thread's locals may already be gone while the thread exits.
+    let slot = THREAD_SLOT
+        .try_with(|s| {
+            if s.get() == usize::MAX {
+                s.set(NEXT_SLOT.fetch_add(1, Ordering::Relaxed) % SLOTS);
+            }
+            s.get()
+        })
+        .unwrap_or(0);
+    COUNTS[slot].calls.fetch_add(1, Ordering::Relaxed);
+    COUNTS[slot]
+        .bytes
+        .fetch_add(bytes as u64, Ordering::Relaxed);
     let _ = THREAD_CALLS.try_with(|c| c.set(c.get() + 1));
 }
 
@@ -54,7 +80,12 @@ unsafe impl<A: GlobalAlloc> GlobalAlloc for Counting<A> {
 
 /// Allocations and bytes requested by the whole process so far.
 pub fn totals() -> (u64, u64) {
-    (CALLS.load(Ordering::Relaxed), BYTES.load(Ordering::Relaxed))
+    COUNTS.iter().fold((0, 0), |(c, b), s| {
+        (
+            c + s.calls.load(Ordering::Relaxed),
+            b + s.bytes.load(Ordering::Relaxed),
+        )
+    })
 }
 
 /// What `f` returns, and the allocations this thread made while running it.
