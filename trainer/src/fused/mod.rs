@@ -273,11 +273,16 @@ impl Activation {
     /// that it vectorises; a row layout adds each row into `db` in turn.
     fn back_with_bias<'a, T: WithDType>(
         self,
-        (y, dy): (&[T], &[T]),
+        (y, dy): (&'a [T], &'a [T]),
         dpre: &'a mut [MaybeUninit<T>],
         db: &mut [f64],
         layout: Bias,
-    ) -> &'a mut [T] {
+    ) -> &'a [T] {
+        if self == Activation::Identity {
+            // `dpre` is `dy`: only the bias's gradient to add.
+            widest(BiasGrad { d: dy, db, layout });
+            return dy;
+        }
         widest(ActBack {
             y,
             dy,
@@ -289,9 +294,44 @@ impl Activation {
     }
 }
 
+/// Adds the bias's gradient of the pre-activation gradient `d` to `db`
+/// (`Activation::back_with_bias`).
+#[inline(always)]
+fn add_bias_grad<T: WithDType>(d: &[T], db: &mut [f64], layout: Bias) {
+    let n = db.len();
+    match layout {
+        Bias::Planes => {
+            let planes = d.chunks_exact(d.len() / n);
+            for (plane, acc) in planes.zip((0..n).cycle()) {
+                db[acc] += lane_sum(plane);
+            }
+        }
+        Bias::Rows => {
+            for row in d.chunks_exact(n) {
+                db.iter_mut().zip(row).for_each(|(a, d)| *a += d.to_f64());
+            }
+        }
+    }
+}
+
+struct BiasGrad<'a, T> {
+    d: &'a [T],
+    db: &'a mut [f64],
+    layout: Bias,
+}
+
+impl<T: WithDType> Kernel for BiasGrad<'_, T> {
+    type Out = ();
+
+    #[inline(always)]
+    fn run(self) {
+        add_bias_grad(self.d, self.db, self.layout)
+    }
+}
+
 struct ActBack<'a, 'b, T> {
-    y: &'b [T],
-    dy: &'b [T],
+    y: &'a [T],
+    dy: &'a [T],
     dpre: &'a mut [MaybeUninit<T>],
     db: &'b mut [f64],
     layout: Bias,
@@ -301,40 +341,23 @@ struct ActBack<'a, 'b, T> {
 impl<'a, T: WithDType> ActBack<'a, '_, T> {
     /// One loop per activation, so that none branches on it per value.
     #[inline(always)]
-    fn each(self, f: impl Fn(T, T) -> T) -> &'a mut [T] {
-        let n = self.db.len();
+    fn each(self, f: impl Fn(T, T) -> T) -> &'a [T] {
         let dpre = &mut self.dpre[..self.y.len().min(self.dy.len())];
         for ((d, &y), &g) in dpre.iter_mut().zip(self.y).zip(self.dy) {
             d.write(f(y, g));
         }
         // SAFETY: the loop wrote every value of the slice.
         let dpre = unsafe { written(dpre) };
-        match self.layout {
-            Bias::Planes => {
-                let cells = dpre.len() / n;
-                let planes = dpre.chunks_exact(cells);
-                for (plane, acc) in planes.zip((0..n).cycle()) {
-                    self.db[acc] += lane_sum(plane);
-                }
-            }
-            Bias::Rows => {
-                for row in dpre.chunks_exact(n) {
-                    self.db
-                        .iter_mut()
-                        .zip(row)
-                        .for_each(|(a, d)| *a += d.to_f64());
-                }
-            }
-        }
+        add_bias_grad(dpre, self.db, self.layout);
         dpre
     }
 }
 
 impl<'a, T: WithDType> Kernel for ActBack<'a, '_, T> {
-    type Out = &'a mut [T];
+    type Out = &'a [T];
 
     #[inline(always)]
-    fn run(self) -> &'a mut [T] {
+    fn run(self) -> &'a [T] {
         let (zero, one) = (T::zero(), T::one());
         match self.act {
             Activation::Identity => self.each(|_, g| g),
