@@ -19,8 +19,29 @@ fn linspace(n: usize) -> Vec<f32> {
         .collect()
 }
 
-/// u8 HWC images (b, s, s, 3) -> f32 CHW in [0, 1] (b, 3, s, s).
+/// u8 HWC images (b, s, s, 3) -> f32 CHW in [0, 1] (b, 3, s, s). On the CPU one pass; candle's
+/// composition (a cast, then a division over the permuted, strided view) was two, the second
+/// indexing every value through the strides.
 pub fn to_chw_unit(images: &Tensor) -> Result<Tensor> {
+    if !images.device().is_cpu() || images.dtype() != DType::U8 {
+        return to_chw_unit_composed(images);
+    }
+    let (b, h, w, c) = images.dims4()?;
+    let hwc = images.flatten_all()?.to_vec1::<u8>()?;
+    // Candle's `/ 255.0` is the affine map v * (1 / 255) + 0 in f32: the same bits here.
+    let (scale, zero) = ((1.0f64 / 255.0) as f32, 0f32);
+    let mut chw = Vec::with_capacity(hwc.len());
+    for image in hwc.chunks_exact(h * w * c) {
+        for channel in 0..c {
+            let values = image[channel..].iter().step_by(c);
+            chw.extend(values.map(|&v| v as f32 * scale + zero));
+        }
+    }
+    Tensor::from_vec(chw, (b, c, h, w), images.device())
+}
+
+/// `to_chw_unit` by candle's ops (other devices).
+fn to_chw_unit_composed(images: &Tensor) -> Result<Tensor> {
     (images.to_dtype(DType::F32)?.permute((0, 3, 1, 2))? / 255.0)?.contiguous()
 }
 
@@ -179,5 +200,24 @@ impl ImageDecoder {
             x = d.forward(&x, act)?;
         }
         Ok(x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use candle_core::{Device, Tensor};
+
+    #[test]
+    fn the_one_pass_conversion_gives_the_compositions_bits() {
+        let bytes: Vec<u8> = (0..2 * 5 * 5 * 3).map(|i| (i * 37 % 256) as u8).collect();
+        let images = Tensor::from_vec(bytes, (2, 5, 5, 3), &Device::Cpu).unwrap();
+        let ours = super::to_chw_unit(&images).unwrap();
+        let theirs = super::to_chw_unit_composed(&images).unwrap();
+        assert_eq!(ours.dims(), theirs.dims());
+        let bits = |t: &Tensor| -> Vec<u32> {
+            let v: Vec<f32> = t.flatten_all().unwrap().to_vec1().unwrap();
+            v.into_iter().map(f32::to_bits).collect()
+        };
+        assert_eq!(bits(&ours), bits(&theirs));
     }
 }
