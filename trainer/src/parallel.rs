@@ -8,7 +8,9 @@
 //! sigma, reduces its sums over all workers through [`Shard::all_reduce`] (`fused::gaussian_nll`).
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
 
 use candle_core::backprop::GradStore;
 
@@ -65,7 +67,13 @@ impl Pool {
 struct Group {
     state: Mutex<Exchange>,
     turn: Condvar,
+    /// `Exchange::round`, readable without the lock, for the waiters' spin.
+    done: AtomicU64,
 }
+
+/// How long a worker spins for the others before it sleeps in an all-reduce: they are usually
+/// microseconds behind, and waking a sleeping thread on a VM costs about as much.
+const SPIN: Duration = Duration::from_micros(50);
 
 #[derive(Default)]
 struct Exchange {
@@ -93,6 +101,7 @@ impl Shard {
                 ..Exchange::default()
             }),
             turn: Condvar::new(),
+            done: AtomicU64::new(0),
         });
         (0..workers)
             .map(|index| Shard {
@@ -125,9 +134,16 @@ impl Shard {
             }
             st.result = sum;
             st.round += 1;
+            g.done.store(st.round, Ordering::Release);
             g.turn.notify_all();
             return Ok(st.result.clone());
         }
+        drop(st);
+        let until = Instant::now() + SPIN;
+        while g.done.load(Ordering::Acquire) == round && Instant::now() < until {
+            std::hint::spin_loop();
+        }
+        let mut st = g.state.lock().map_err(|_| fail("a worker panicked"))?;
         while st.round == round && !st.failed {
             st = g.turn.wait(st).map_err(|_| fail("a worker panicked"))?;
         }
