@@ -17,8 +17,8 @@ use candle_core::{CpuStorage, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Va
 use crate::fused::{input, widest, Kernel, Real};
 use crate::parallel::Pool;
 
-/// Parameters below this size are updated on the calling thread: a spawn costs more than the
-/// pass.
+/// Parameters below this size are updated on the calling thread: handing them to the pool's
+/// threads costs more than the pass.
 const SPLIT_MIN: usize = 1 << 15;
 
 pub struct Adam {

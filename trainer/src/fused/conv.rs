@@ -361,7 +361,7 @@ impl LayerOp {
                 let dims = (patch, cells, inp);
                 matmul(&mut cols, w, Form::Transposed, xs, Form::AsIs, dims, false);
                 let ys = g.col2im(&mut cols, ys, &mut scratch);
-                self.act.apply_with_bias(ys, bias, Bias::Planes);
+                self.act.apply_with_bias(ys, bias);
             } else {
                 // y_s (out, cells) = bias + W (out, patch) * cols (patch, cells).
                 g.im2col(xs, &mut cols, &mut scratch);

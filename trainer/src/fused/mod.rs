@@ -95,7 +95,7 @@ unsafe fn written<T>(v: &mut [MaybeUninit<T>]) -> &mut [T] {
     unsafe { &mut *(v as *mut [MaybeUninit<T>] as *mut [T]) }
 }
 
-/// `v` holding `bias` as `Activation::apply_with_bias` lays it out: the start of a layer's
+/// `v` holding `bias` laid out as `layout`: the start of a layer's
 /// output, which its product then adds to (values past the last whole plane or row, or all of
 /// them without a bias: zero).
 fn with_bias<'a, T: WithDType>(
@@ -250,25 +250,21 @@ impl Activation {
     }
 
     /// `v = act(v + bias)` over a layer's output (`widest`): `bias[c]` goes to the c-th of
-    /// every `bias.len()` planes (a convolution's channels, `Bias::Planes`) or to the c-th value
-    /// of every row (a linear layer's outputs, `Bias::Rows`); no bias is `act(v)`.
-    fn apply_with_bias<T: Real>(self, v: &mut [T], bias: &[T], layout: Bias) {
-        widest(BiasAct {
-            v,
-            bias,
-            layout,
-            act: self,
-        })
+    /// every `bias.len()` planes (a convolution's channels, `Bias::Planes`); no bias is
+    /// `act(v)`. (The layers whose product can start from the bias do: `with_bias`.)
+    fn apply_with_bias<T: Real>(self, v: &mut [T], bias: &[T]) {
+        widest(BiasAct { v, bias, act: self })
     }
+
     /// `v = act(v)` (`widest`).
     fn apply<T: Real>(self, v: &mut [T]) {
         if self != Activation::Identity {
-            self.apply_with_bias(v, &[], Bias::Rows)
+            self.apply_with_bias(v, &[])
         }
     }
 
     /// `dpre = dy * act'` from the activation's output y, with the bias's gradient (the sums
-    /// of `dpre` over the values each bias value went to, `apply_with_bias`'s `layout`) added
+    /// of `dpre` over the values each bias value went to, as `layout` lays the bias out) added
     /// to `db` (`widest`). A plane's sum runs in 16 f64 lanes added pairwise at the end, so
     /// that it vectorises; a row layout adds each row into `db` in turn.
     fn back_with_bias<'a, T: WithDType>(
@@ -278,11 +274,6 @@ impl Activation {
         db: &mut [f64],
         layout: Bias,
     ) -> &'a [T] {
-        if self == Activation::Identity {
-            // `dpre` is `dy`: only the bias's gradient to add.
-            widest(BiasGrad { d: dy, db, layout });
-            return dy;
-        }
         widest(ActBack {
             y,
             dy,
@@ -311,21 +302,6 @@ fn add_bias_grad<T: WithDType>(d: &[T], db: &mut [f64], layout: Bias) {
                 db.iter_mut().zip(row).for_each(|(a, d)| *a += d.to_f64());
             }
         }
-    }
-}
-
-struct BiasGrad<'a, T> {
-    d: &'a [T],
-    db: &'a mut [f64],
-    layout: Bias,
-}
-
-impl<T: WithDType> Kernel for BiasGrad<'_, T> {
-    type Out = ();
-
-    #[inline(always)]
-    fn run(self) {
-        add_bias_grad(self.d, self.db, self.layout)
     }
 }
 
@@ -360,7 +336,11 @@ impl<'a, T: WithDType> Kernel for ActBack<'a, '_, T> {
     fn run(self) -> &'a [T] {
         let (zero, one) = (T::zero(), T::one());
         match self.act {
-            Activation::Identity => self.each(|_, g| g),
+            Activation::Identity => {
+                // `dpre` is `dy`: only the bias's gradient to add.
+                add_bias_grad(self.dy, self.db, self.layout);
+                self.dy
+            }
             Activation::Relu => self.each(|y, g| if y > zero { g } else { zero }),
             Activation::Sigmoid => self.each(|y, g| g * y * (one - y)),
         }
@@ -391,7 +371,7 @@ fn lane_sum<T: WithDType>(v: &[T]) -> f64 {
     lanes[0]
 }
 
-/// How a layer's bias lines up with its output (`Activation::apply_with_bias`).
+/// How a layer's bias lines up with its output (`with_bias`, `Activation::back_with_bias`).
 #[derive(Clone, Copy)]
 enum Bias {
     Planes,
@@ -401,7 +381,6 @@ enum Bias {
 struct BiasAct<'a, T> {
     v: &'a mut [T],
     bias: &'a [T],
-    layout: Bias,
     act: Activation,
 }
 
@@ -414,20 +393,9 @@ impl<T: Real> BiasAct<'_, T> {
             self.v.iter_mut().for_each(|x| *x = f(*x));
             return;
         }
-        match self.layout {
-            Bias::Planes => {
-                let cells = self.v.len() / n;
-                for (plane, &b) in self.v.chunks_exact_mut(cells).zip(self.bias.iter().cycle()) {
-                    plane.iter_mut().for_each(|x| *x = f(*x + b));
-                }
-            }
-            Bias::Rows => {
-                for row in self.v.chunks_exact_mut(n) {
-                    row.iter_mut()
-                        .zip(self.bias)
-                        .for_each(|(x, &b)| *x = f(*x + b));
-                }
-            }
+        let cells = self.v.len() / n;
+        for (plane, &b) in self.v.chunks_exact_mut(cells).zip(self.bias.iter().cycle()) {
+            plane.iter_mut().for_each(|x| *x = f(*x + b));
         }
     }
 }
