@@ -14,8 +14,8 @@ use std::mem::MaybeUninit;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
 use super::{
-    dtype_dispatch, float_dispatch, input, layer_grads, matmul, with_bias, written, zeroed,
-    Activation, Bias, Form, Real,
+    dtype_dispatch, float_dispatch, input, layer_grads, matmul, widest, with_bias, written, zeroed,
+    Activation, Bias, Form, Kernel, Real,
 };
 
 /// Column entries inside one run that read no pixel: `count` stretches of `len` values,
@@ -36,6 +36,7 @@ impl Junk {
         every: 0,
     };
 
+    #[inline(always)]
     fn each(self, mut f: impl FnMut(usize, usize)) {
         if self.len > 0 {
             (0..self.count).for_each(|i| f(self.first + i * self.every, self.len));
@@ -105,6 +106,7 @@ impl Unfold {
     /// A run over several rows also spans the padding taps between them, its `junk`, which
     /// read neighbouring pixels; the callers zero those entries. Each channel and tap takes one
     /// index computation; its rows follow by a fixed stride.
+    #[inline(always)]
     fn for_each_run(
         &self,
         mut f: impl FnMut(usize, usize, usize, Junk),
@@ -168,6 +170,7 @@ impl Unfold {
     /// pair with the entries j of the phase rows `phase row + px * component`
     /// (`self.component()`), all its column phases px. No division: the rows go by phase row
     /// j and row phase py (y = j * stride + py).
+    #[inline(always)]
     fn for_each_phase_row(&self, mut f: impl FnMut(usize, usize)) {
         let (s, n, m) = (self.stride, self.size, self.phase_side());
         let component = self.component();
@@ -189,92 +192,192 @@ impl Unfold {
     }
 
     /// One sample: image (channels, size, size) -> columns (channels * k * k, out * out), every
-    /// entry written; `scratch` holds `self.scratch()` values.
+    /// entry written; `scratch` holds `self.scratch()` values. Compiled for the widest vectors
+    /// (`widest`): the polyphase split and merge are strided loops, the adds short ones.
     pub fn im2col<T: WithDType>(&self, img: &[T], cols: &mut [T], scratch: &mut [T]) {
+        widest(Im2col {
+            g: self,
+            img,
+            cols,
+            scratch,
+        })
+    }
+
+    /// `im2col`'s body (`#[inline(always)]`, with its closures, for `widest`).
+    #[inline(always)]
+    fn im2col_here<T: WithDType>(&self, img: &[T], cols: &mut [T], scratch: &mut [T]) {
         let (s, n) = (self.stride, self.size);
         let src: &[T] = if s == 1 {
             img
         } else {
             let component = self.component();
-            self.for_each_phase_row(|row, phase| {
-                let img = &img[row..row + n];
-                if s == 2 && n % 2 == 0 {
-                    // Both column phases in one pass (a loop the compiler vectorises).
-                    let (even, odd) = scratch[phase..].split_at_mut(component);
-                    let pairs = even.iter_mut().zip(odd.iter_mut());
-                    for (pixels, (e, o)) in img.chunks_exact(2).zip(pairs) {
-                        (*e, *o) = (pixels[0], pixels[1]);
+            self.for_each_phase_row(
+                #[inline(always)]
+                |row, phase| {
+                    let img = &img[row..row + n];
+                    if s == 2 && n % 2 == 0 {
+                        // Both column phases in one pass (a loop the compiler vectorises).
+                        let (even, odd) = scratch[phase..].split_at_mut(component);
+                        let pairs = even.iter_mut().zip(odd.iter_mut());
+                        for (pixels, (e, o)) in img.chunks_exact(2).zip(pairs) {
+                            (*e, *o) = (pixels[0], pixels[1]);
+                        }
+                        return;
                     }
-                    return;
-                }
-                for px in 0..s.min(n) {
-                    let to = scratch[phase + px * component..].iter_mut();
-                    to.zip(img[px..].iter().step_by(s))
-                        .for_each(|(d, v)| *d = *v);
-                }
-            });
+                    for px in 0..s.min(n) {
+                        let to = scratch[phase + px * component..].iter_mut();
+                        for (d, v) in to.zip(img[px..].iter().step_by(s)) {
+                            *d = *v;
+                        }
+                    }
+                },
+            );
             scratch
         };
         let cols = std::cell::RefCell::new(cols);
-        // One value (a padding tap between two rows) is the common case: a store, not a call.
-        let zero = |col: usize, len: usize| match len {
-            1 => cols.borrow_mut()[col] = T::zero(),
-            _ => cols.borrow_mut()[col..col + len].fill(T::zero()),
-        };
         self.for_each_run(
+            #[inline(always)]
             |col, at, len, junk| {
-                cols.borrow_mut()[col..col + len].copy_from_slice(&src[at..at + len]);
-                junk.each(zero);
+                let mut cols = cols.borrow_mut();
+                cols[col..col + len].copy_from_slice(&src[at..at + len]);
+                junk.each(
+                    #[inline(always)]
+                    |c, l| zero(&mut cols, c, l),
+                );
             },
-            zero,
+            #[inline(always)]
+            |col, len| zero(&mut cols.borrow_mut(), col, len),
         );
     }
 
     /// One sample: the image whose pixels are the sums of the column entries that read them,
     /// written into `img` and returned (the column entries that read the padding are zeroed);
-    /// `scratch` holds `self.scratch()` values.
+    /// `scratch` holds `self.scratch()` values (`widest`, as `im2col`).
     pub fn col2im<'a, T: WithDType>(
         &self,
         cols: &mut [T],
         img: &'a mut [MaybeUninit<T>],
         scratch: &mut [T],
     ) -> &'a mut [T] {
+        widest(Col2im {
+            g: self,
+            cols,
+            img,
+            scratch,
+        })
+    }
+
+    /// `col2im`'s body (as `im2col_here`).
+    #[inline(always)]
+    fn col2im_here<'a, T: WithDType>(
+        &self,
+        cols: &mut [T],
+        img: &'a mut [MaybeUninit<T>],
+        scratch: &mut [T],
+    ) -> &'a mut [T] {
         let (s, n) = (self.stride, self.size);
-        let mut add = |dst: &mut [T], col: usize, at: usize, len: usize, junk: Junk| {
-            junk.each(|c, l| cols[c..c + l].fill(T::zero()));
-            let dst = &mut dst[at..at + len];
-            dst.iter_mut()
-                .zip(&cols[col..col + len])
-                .for_each(|(d, v)| *d += *v);
-        };
         if s == 1 {
             let img = zeroed(img);
-            self.for_each_run(|c, at, len, junk| add(img, c, at, len, junk), |_, _| {});
+            self.for_each_run(
+                #[inline(always)]
+                |c, at, len, junk| add_run(cols, img, (c, at, len), junk),
+                |_, _| {},
+            );
             return img;
         }
         scratch.fill(T::zero());
-        self.for_each_run(|c, at, len, junk| add(scratch, c, at, len, junk), |_, _| {});
+        self.for_each_run(
+            #[inline(always)]
+            |c, at, len, junk| add_run(cols, scratch, (c, at, len), junk),
+            |_, _| {},
+        );
         // Every pixel lies in one component: the components' sums are the image.
         let component = self.component();
-        self.for_each_phase_row(|row, phase| {
-            let img = &mut img[row..row + n];
-            if s == 2 && n % 2 == 0 {
-                let (even, odd) = scratch[phase..].split_at(component);
-                for (pixels, (e, o)) in img.chunks_exact_mut(2).zip(even.iter().zip(odd)) {
-                    pixels[0].write(*e);
-                    pixels[1].write(*o);
+        self.for_each_phase_row(
+            #[inline(always)]
+            |row, phase| {
+                let img = &mut img[row..row + n];
+                if s == 2 && n % 2 == 0 {
+                    let (even, odd) = scratch[phase..].split_at(component);
+                    for (pixels, (e, o)) in img.chunks_exact_mut(2).zip(even.iter().zip(odd)) {
+                        pixels[0].write(*e);
+                        pixels[1].write(*o);
+                    }
+                    return;
                 }
-                return;
-            }
-            for px in 0..s.min(n) {
-                let to = img[px..].iter_mut().step_by(s);
-                to.zip(&scratch[phase + px * component..])
-                    .for_each(|(d, v)| _ = d.write(*v));
-            }
-        });
+                for px in 0..s.min(n) {
+                    let to = img[px..].iter_mut().step_by(s);
+                    for (d, v) in to.zip(&scratch[phase + px * component..]) {
+                        d.write(*v);
+                    }
+                }
+            },
+        );
         // SAFETY: the rows above are every row of every channel, and their column phases
         // every pixel of a row.
         unsafe { written(img) }
+    }
+}
+
+/// Zeroes `len` column entries from `col`. One value (a padding tap between two rows) is the
+/// common case: a store, not a call.
+#[inline(always)]
+fn zero<T: WithDType>(cols: &mut [T], col: usize, len: usize) {
+    match len {
+        1 => cols[col] = T::zero(),
+        _ => cols[col..col + len].fill(T::zero()),
+    }
+}
+
+/// `col2im`'s run: the `len` column entries from `col` added onto `dst` from `at`, once the
+/// run's junk (`Junk`) is zeroed.
+#[inline(always)]
+fn add_run<T: WithDType>(
+    cols: &mut [T],
+    dst: &mut [T],
+    (col, at, len): (usize, usize, usize),
+    junk: Junk,
+) {
+    junk.each(
+        #[inline(always)]
+        |c, l| cols[c..c + l].fill(T::zero()),
+    );
+    for (d, v) in dst[at..at + len].iter_mut().zip(&cols[col..col + len]) {
+        *d += *v;
+    }
+}
+
+/// `Unfold::im2col` as a `widest` kernel.
+struct Im2col<'a, T> {
+    g: &'a Unfold,
+    img: &'a [T],
+    cols: &'a mut [T],
+    scratch: &'a mut [T],
+}
+
+impl<T: WithDType> Kernel for Im2col<'_, T> {
+    type Out = ();
+
+    #[inline(always)]
+    fn run(self) {
+        self.g.im2col_here(self.img, self.cols, self.scratch)
+    }
+}
+
+/// `Unfold::col2im` as a `widest` kernel.
+struct Col2im<'a, 'b, T> {
+    g: &'b Unfold,
+    cols: &'b mut [T],
+    img: &'a mut [MaybeUninit<T>],
+    scratch: &'b mut [T],
+}
+
+impl<'a, T: WithDType> Kernel for Col2im<'a, '_, T> {
+    type Out = &'a mut [T];
+
+    #[inline(always)]
+    fn run(self) -> &'a mut [T] {
+        self.g.col2im_here(self.cols, self.img, self.scratch)
     }
 }
 
