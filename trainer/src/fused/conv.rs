@@ -14,8 +14,8 @@ use std::mem::MaybeUninit;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
 use super::{
-    dtype_dispatch, float_dispatch, input, layer_grads, matmul, widest, with_bias, written, zeroed,
-    Activation, Bias, Form, Kernel, Real,
+    dtype_dispatch, float_dispatch, input, layer_grads, matmul, matmul_fresh, widest, with_bias,
+    written, zeroed, Activation, Bias, Form, Kernel, Real,
 };
 
 /// Column entries inside one run that read no pixel: `count` stretches of `len` values,
@@ -529,7 +529,7 @@ impl LayerOp {
                 if let Some(dxs) = dxs {
                     // dx_s (in, cells) = W (in, patch) * dcols (patch, cells)
                     let dims = (inp, cells, patch);
-                    matmul(zeroed(dxs), w, Form::AsIs, &dcols, Form::AsIs, dims, false);
+                    matmul_fresh(dxs, (w, Form::AsIs), (&dcols, Form::AsIs), dims);
                 }
             } else {
                 g.im2col(xs, &mut cols, &mut scratch);

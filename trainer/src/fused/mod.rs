@@ -497,11 +497,54 @@ pub(crate) fn matmul<T: WithDType>(
     a_form: Form,
     b: &[T],
     b_form: Form,
+    dims: (usize, usize, usize),
+    accumulate: bool,
+) {
+    // SAFETY: `dst` is initialised, so gemm may read it to accumulate.
+    unsafe {
+        product(
+            dst.as_mut_ptr(),
+            dst.len(),
+            (a, a_form),
+            (b, b_form),
+            dims,
+            accumulate,
+        )
+    }
+}
+
+/// `a (m, k) * b (k, n)` written into the first m x n values of `dst` and returned: a fresh
+/// buffer needs no zero-fill first, since gemm writes every value without reading it.
+pub(crate) fn matmul_fresh<'a, T: WithDType>(
+    dst: &'a mut [MaybeUninit<T>],
+    a: (&[T], Form),
+    b: (&[T], Form),
+    dims: (usize, usize, usize),
+) -> &'a mut [T] {
+    let (m, n, _) = dims;
+    // SAFETY: without `accumulate`, gemm's alpha is 0 and it writes each of the m x n values
+    // (asserted to fit) without reading any; so they are then all written.
+    unsafe {
+        product(dst.as_mut_ptr().cast(), dst.len(), a, b, dims, false);
+        written(&mut dst[..m * n])
+    }
+}
+
+/// gemm on `dst`, `len` values from its pointer (`matmul`).
+///
+/// # Safety
+/// `dst` addresses `len` writable values that alias neither input, initialised where
+/// `accumulate`.
+unsafe fn product<T: WithDType>(
+    dst: *mut T,
+    len: usize,
+    (a, a_form): (&[T], Form),
+    (b, b_form): (&[T], Form),
     (m, n, k): (usize, usize, usize),
     accumulate: bool,
 ) {
     assert!(
-        dst.len() >= m * n && a.len() >= m * k && b.len() >= k * n,
+        len >= m * n && a.len() >= m * k && b.len() >= k * n,
         "matmul sizes"
     );
     let (a_rs, a_cs) = match a_form {
@@ -513,13 +556,13 @@ pub(crate) fn matmul<T: WithDType>(
         Form::Transposed => (1, k),
     };
     // SAFETY: the slices hold the m x n, m x k and k x n elements those strides address
-    // (asserted above), and `dst` is borrowed mutably, so it aliases neither input.
+    // (asserted above), and the caller's `dst` aliases neither input.
     unsafe {
         gemm::gemm(
             m,
             n,
             k,
-            dst.as_mut_ptr(),
+            dst,
             1,
             n as isize,
             accumulate,
