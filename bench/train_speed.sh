@@ -3,7 +3,8 @@
 # of `mmvae train` on the reach + 1 distractor cell of lab/grids/grid-distractors.toml.
 #
 # Usage: TORCH_VENV=/work/venv-torch bench/train_speed.sh [OUT_DIR]
-#   (environment: STEPS (default 5), ROUNDS (default 2), E2E=0 skips the `mmvae train` run,
+#   (environment: STEPS (default 5), WARMUP untimed steps before them (default 3), ROUNDS
+#    (default 2), E2E=0 skips the `mmvae train` run,
 #    WORKERS_E2E (default 2))
 # Needs a venv with torch and bench/peers/requirements.txt (bench/peers/README.md). The candle
 # figures are `train_speed` (trainer/benches): samples/s of whole optimiser steps (noise,
@@ -16,6 +17,7 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 out=${1:-$root/runs/train-speed}
 steps=${STEPS:-5}
+warmup=${WARMUP:-3}
 rounds=${ROUNDS:-2}
 venv=${TORCH_VENV:?set TORCH_VENV to a venv with torch (bench/peers/README.md)}
 target=${CARGO_TARGET_DIR:-$root/target}
@@ -40,12 +42,12 @@ cpus() { [ "$1" = 1 ] && echo 1 || echo "0-$(($1 - 1))"; }
 for round in $(seq "$rounds"); do
   for threads in 1 2; do
     for recipe in cpu-small paper; do
-      RAYON_NUM_THREADS=1 BENCH_WORKERS=$threads BENCH_STEPS=$steps BENCH_RECIPES=$recipe \
+      RAYON_NUM_THREADS=1 BENCH_WORKERS=$threads BENCH_STEPS=$steps BENCH_WARMUP=$warmup BENCH_RECIPES=$recipe \
         taskset -c "$(cpus "$threads")" "$bench" | sed "s/^/round $round candle-${threads}t /" |
         tee -a "$out/speed.txt"
     done
     (cd "$root/bench/peers" && taskset -c "$(cpus "$threads")" "$venv/bin/python" torch_train.py \
-      speed --threads "$threads" --steps "$steps" "$out/cases") | sed "s/^/round $round /" |
+      speed --threads "$threads" --steps "$steps" --warmup "$warmup" "$out/cases") | sed "s/^/round $round /" |
       tee -a "$out/speed.txt"
   done
 done

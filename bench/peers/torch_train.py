@@ -417,7 +417,8 @@ def run_speed(args):
             evaluate(model, b, o, eps)[0].backward()
             opt.step()
 
-        step()
+        for _ in range(args.warmup):
+            step()
         start = time.perf_counter()
         for _ in range(args.steps):
             step()
@@ -438,6 +439,7 @@ def main():
     s = sub.add_parser("speed")
     s.add_argument("--threads", type=int, required=True)
     s.add_argument("--steps", type=int, default=3)
+    s.add_argument("--warmup", type=int, default=3, help="untimed steps first, as train_speed's BENCH_WARMUP")
     s.add_argument("dir")
     s.add_argument("cases", nargs="*")
     args = ap.parse_args()

@@ -1,7 +1,8 @@
 //! Training throughput (samples/s) of each mixing method at the `cpu-small` and `paper` sizes,
 //! on synthetic 64x64 images (trajectories stored with a 100-step cap; the model trains at its
 //! `max_len`, the longest synthetic demonstration: 8 steps). Timed over BENCH_STEPS optimiser steps
-//! (default 3) of BENCH_BATCH samples (default 32) after one warm-up step; BENCH_RECIPES picks
+//! (default 3) of BENCH_BATCH samples (default 32) after BENCH_WARMUP untimed ones (default 3: the
+//! first steps of a process, the second worker's most, run slower); BENCH_RECIPES picks
 //! recipes (default "cpu-small,paper"), BENCH_MIXINGS the mixings (default "mvae,mmvae,mopoe"),
 //! BENCH_WORKERS the data-parallel workers of a step (default 1; with more, run it with
 //! RAYON_NUM_THREADS=1 so that each worker's kernels stay on its own core). Each line also gives
@@ -43,6 +44,7 @@ fn env_or(key: &str, default: usize) -> usize {
 fn main() -> anyhow::Result<()> {
     mmvae_trainer::alloc::keep_freed_pages();
     let (steps, batch) = (env_or("BENCH_STEPS", 3), env_or("BENCH_BATCH", 32));
+    let warmup = env_or("BENCH_WARMUP", 3);
     let workers = env_or("BENCH_WORKERS", 1);
     let mixings = std::env::var("BENCH_MIXINGS").unwrap_or("mvae,mmvae,mopoe".into());
     let recipes = std::env::var("BENCH_RECIPES").unwrap_or("cpu-small,paper".into());
@@ -54,7 +56,9 @@ fn main() -> anyhow::Result<()> {
     let samples = synthetic::samples(batch, 64, 100);
     let meta = synthetic::meta(batch, 64, 100);
     let idx: Vec<usize> = (0..batch).collect();
-    println!("device {device:?}, batch {batch}, {steps} timed steps, {workers} workers");
+    println!(
+        "device {device:?}, batch {batch}, {steps} timed steps after {warmup}, {workers} workers"
+    );
     for recipe in recipes.split(',') {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("configs")
@@ -75,7 +79,9 @@ fn main() -> anyhow::Result<()> {
                 t.opt.step(&s.grads, &t.pool)?;
                 Ok(())
             };
-            step(&mut t)?;
+            for _ in 0..warmup {
+                step(&mut t)?;
+            }
             let (bytes, faults) = (mmvae_testkit::totals().1, page_faults());
             let start = Instant::now();
             for _ in 0..steps {
