@@ -340,7 +340,7 @@ fn add_run<T: WithDType>(
 ) {
     junk.each(
         #[inline(always)]
-        |c, l| cols[c..c + l].fill(T::zero()),
+        |c, l| zero(cols, c, l),
     );
     for (d, v) in dst[at..at + len].iter_mut().zip(&cols[col..col + len]) {
         *d += *v;

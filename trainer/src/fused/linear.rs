@@ -5,8 +5,8 @@
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
 use super::{
-    dtype_dispatch, float_dispatch, input, layer_grads, matmul, matmul_fresh, with_bias,
-    Activation, Bias, Form, Real,
+    dtype_dispatch, float_dispatch, input, layer_grads, matmul, matmul_vec, with_bias, Activation,
+    Bias, Form, Real,
 };
 
 struct LinearOp {
@@ -59,27 +59,9 @@ impl LinearOp {
             self.act
                 .back_with_bias((y, dy), buffer.spare_capacity_mut(), &mut db, Bias::Rows);
         // dW (out, in) = dpre^T (out, rows) * x (rows, in); dx (rows, in) = dpre * W.
-        let mut dw = Vec::with_capacity(w.len());
-        matmul_fresh(
-            &mut dw.spare_capacity_mut()[..w.len()],
-            (dpre, Form::Transposed),
-            (x, Form::AsIs),
-            (outs, inp, rows),
-        );
-        // SAFETY: `matmul_fresh` wrote the outs x inp values.
-        unsafe { dw.set_len(w.len()) };
-        let dx = need_dx.then(|| {
-            let mut dx = Vec::with_capacity(x.len());
-            matmul_fresh(
-                &mut dx.spare_capacity_mut()[..x.len()],
-                (dpre, Form::AsIs),
-                (w, Form::AsIs),
-                (rows, inp, outs),
-            );
-            // SAFETY: `matmul_fresh` wrote the rows x inp values.
-            unsafe { dx.set_len(x.len()) };
-            dx
-        });
+        let dw = matmul_vec((dpre, Form::Transposed), (x, Form::AsIs), (outs, inp, rows));
+        let dx =
+            need_dx.then(|| matmul_vec((dpre, Form::AsIs), (w, Form::AsIs), (rows, inp, outs)));
         (dx, dw, db.into_iter().map(T::from_f64).collect())
     }
 }

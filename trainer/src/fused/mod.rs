@@ -530,6 +530,20 @@ pub(crate) fn matmul_fresh<'a, T: WithDType>(
     }
 }
 
+/// `a (m, k) * b (k, n)` as a new vector of m x n values (`matmul_fresh`).
+pub(crate) fn matmul_vec<T: WithDType>(
+    a: (&[T], Form),
+    b: (&[T], Form),
+    dims: (usize, usize, usize),
+) -> Vec<T> {
+    let len = dims.0 * dims.1;
+    let mut v = Vec::with_capacity(len);
+    matmul_fresh(&mut v.spare_capacity_mut()[..len], a, b, dims);
+    // SAFETY: `matmul_fresh` wrote all m x n values.
+    unsafe { v.set_len(len) };
+    v
+}
+
 /// gemm on `dst`, `len` values from its pointer (`matmul`).
 ///
 /// # Safety
