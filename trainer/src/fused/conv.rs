@@ -496,7 +496,10 @@ impl LayerOp {
         let mut scratch = vec![T::zero(); g.scratch()];
         let mut dpre = Vec::with_capacity(per_out);
         let mut db = vec![0f64; outs];
-        let mut dw = vec![T::zero(); w.len()];
+        // The weight gradient is summed transposed, (patch, rows of W), and turned once at the
+        // end: as (rows, patch) gemm would gather the columns' patch-long rows value by value
+        // for every sample, which cost as much as the product itself.
+        let mut dwt = vec![T::zero(); w.len()];
         // Written sample by sample, as the forward pass's output.
         let mut dx = need_dx.then(|| Vec::with_capacity(x.len()));
         let samples = x
@@ -515,13 +518,13 @@ impl LayerOp {
             if self.transposed {
                 let inp = per_in / cells;
                 g.im2col(dpre, &mut dcols, &mut scratch);
-                // dW (in, patch) += x_s (in, cells) * dcols^T (cells, patch)
-                let dims = (inp, patch, cells);
+                // dW^T (patch, in) += dcols (patch, cells) * x_s^T (cells, in)
+                let dims = (patch, inp, cells);
                 matmul(
-                    &mut dw,
-                    xs,
-                    Form::AsIs,
+                    &mut dwt,
                     &dcols,
+                    Form::AsIs,
+                    xs,
                     Form::Transposed,
                     dims,
                     true,
@@ -533,13 +536,13 @@ impl LayerOp {
                 }
             } else {
                 g.im2col(xs, &mut cols, &mut scratch);
-                // dW (out, patch) += dpre (out, cells) * cols^T (cells, patch)
-                let dims = (outs, patch, cells);
+                // dW^T (patch, out) += cols (patch, cells) * dpre^T (cells, out)
+                let dims = (patch, outs, cells);
                 matmul(
-                    &mut dw,
-                    dpre,
-                    Form::AsIs,
+                    &mut dwt,
                     &cols,
+                    Form::AsIs,
+                    dpre,
                     Form::Transposed,
                     dims,
                     true,
@@ -564,6 +567,10 @@ impl LayerOp {
             // SAFETY: the loop wrote every sample's gradient.
             unsafe { dx.set_len(x.len()) };
         }
+        let rows = w.len() / patch;
+        let dw = (0..w.len())
+            .map(|i| dwt[(i % patch) * rows + i / patch])
+            .collect();
         (dx, dw, db.into_iter().map(T::from_f64).collect())
     }
 }
