@@ -11,7 +11,9 @@ use std::sync::OnceLock;
 
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{dtype_dispatch, float_dispatch, input, output, with_data};
+use super::{
+    dtype_dispatch, float_dispatch, input, lane_sum_of, output, widest, with_data, Kernel,
+};
 use crate::loss::{gaussian_recon, Recon, LOG_SIGMA_FLOOR};
 use crate::parallel::Shard;
 
@@ -120,17 +122,13 @@ impl NllOp {
 
     fn forward<T: WithDType>(&self, mean: &[T], target: &[T]) -> Result<Vec<T>> {
         let d = target.len() / self.b;
-        let row_sq: Vec<f64> = mean
-            .chunks_exact(d)
-            .enumerate()
-            .map(|(r, m)| {
-                let t = &target[(r % self.b) * d..][..d];
-                m.iter()
-                    .zip(t)
-                    .map(|(m, t)| (t.to_f64() - m.to_f64()).powi(2))
-                    .sum()
-            })
-            .collect();
+        let rows = Rows {
+            mean,
+            target,
+            d,
+            b: self.b,
+        };
+        let row_sq = widest(RowSquares(rows));
         let (out, sigma) = match self.kind {
             Recon::Mse => (row_sq.iter().map(|&q| T::from_f64(q)).collect(), Vec::new()),
             Recon::Sigma => {
@@ -203,17 +201,16 @@ impl NllOp {
                     .collect()
             }
         };
-        let mut dmean = Vec::with_capacity(mean.len());
-        for (r, m) in mean.chunks_exact(d).enumerate() {
-            let t = &target[(r % self.b) * d..][..d];
-            let c = -2.0 * coeff[r];
-            dmean.extend(
-                m.iter()
-                    .zip(t)
-                    .map(|(m, t)| T::from_f64(c * (t.to_f64() - m.to_f64()))),
-            );
-        }
-        Ok(dmean)
+        let rows = Rows {
+            mean,
+            target,
+            d,
+            b: self.b,
+        };
+        Ok(widest(ScaledErrors {
+            rows,
+            coeff: &coeff,
+        }))
     }
 
     /// The target's gradient: minus the predictions', summed over the copies of each row.
@@ -243,6 +240,67 @@ impl NllOp {
             .then(|| output(self.target_grad(&dmean, target.dim(1)?), target.dims()))
             .transpose()?;
         Ok((Some(output(dmean, mean.dims())?), dtarget))
+    }
+}
+
+/// The rows of predictions `mean` (`d` values each), row r against target row r % `b`.
+#[derive(Clone, Copy)]
+struct Rows<'a, T> {
+    mean: &'a [T],
+    target: &'a [T],
+    d: usize,
+    b: usize,
+}
+
+impl<'a, T> Rows<'a, T> {
+    /// (prediction row, its target row), in order.
+    #[inline(always)]
+    fn pairs(self) -> impl Iterator<Item = (&'a [T], &'a [T])> {
+        let (d, b, target) = (self.d, self.b, self.target);
+        let rows = self.mean.chunks_exact(d).enumerate();
+        rows.map(move |(r, m)| (m, &target[(r % b) * d..][..d]))
+    }
+}
+
+/// Each row's sum of squared errors, in f64 (`widest`).
+struct RowSquares<'a, T>(Rows<'a, T>);
+
+impl<T: WithDType> Kernel for RowSquares<'_, T> {
+    type Out = Vec<f64>;
+
+    #[inline(always)]
+    fn run(self) -> Vec<f64> {
+        let rows = self.0.pairs();
+        rows.map(|(m, t)| lane_sum_of(m, t, |m, t| (t - m) * (t - m)))
+            .collect()
+    }
+}
+
+/// The gradient of the squared errors: `-2 coeff[r] (target - mean)` for every value of row
+/// r, in f64 (`widest`).
+struct ScaledErrors<'a, T> {
+    rows: Rows<'a, T>,
+    coeff: &'a [f64],
+}
+
+impl<T: WithDType> Kernel for ScaledErrors<'_, T> {
+    type Out = Vec<T>;
+
+    /// Into a buffer it fills without zeroing it first.
+    #[inline(always)]
+    fn run(self) -> Vec<T> {
+        let (mean, d) = (self.rows.mean, self.rows.d);
+        let mut out = Vec::with_capacity(mean.len());
+        let dst = out.spare_capacity_mut().chunks_exact_mut(d);
+        for (((m, t), o), &c) in self.rows.pairs().zip(dst).zip(self.coeff) {
+            let c = -2.0 * c;
+            for ((o, m), t) in o.iter_mut().zip(m).zip(t) {
+                o.write(T::from_f64(c * (t.to_f64() - m.to_f64())));
+            }
+        }
+        // SAFETY: the loop wrote every whole row of `mean` in full.
+        unsafe { out.set_len(mean.len() / d * d) };
+        out
     }
 }
 
@@ -403,5 +461,55 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("against targets"), "{err}");
+    }
+
+    #[test]
+    fn the_wide_passes_give_the_scalar_loops_bits_and_the_exact_sums() {
+        // Three copies of two target rows of 1,001 values (not a multiple of the 16 lanes).
+        let (b, d) = (2, 1001);
+        let target: Vec<f32> = (0..b * d).map(|i| (i as f32 * 0.7).sin()).collect();
+        let mean: Vec<f32> = (0..3 * b * d)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.021)
+            .collect();
+        let coeff = [0.5, -1.25, 2.0, 0.0, 3.5, -0.75];
+        let rows = Rows {
+            mean: &mean,
+            target: &target,
+            d,
+            b,
+        };
+        let (wide, scalar) = (widest(RowSquares(rows)), RowSquares(rows).run());
+        assert_eq!(wide.len(), 6);
+        assert!(wide
+            .iter()
+            .zip(&scalar)
+            .all(|(x, y)| x.to_bits() == y.to_bits()));
+        for (r, q) in wide.iter().enumerate() {
+            let t = &target[(r % b) * d..][..d];
+            let m = &mean[r * d..][..d];
+            let exact: f64 = m
+                .iter()
+                .zip(t)
+                .map(|(&m, &t)| (t as f64 - m as f64).powi(2))
+                .sum();
+            assert!(
+                (q - exact).abs() <= 1e-12 * exact,
+                "row {r}: {q} against {exact}"
+            );
+        }
+        let errors = || ScaledErrors {
+            rows,
+            coeff: &coeff,
+        };
+        let (wide, scalar) = (widest(errors()), errors().run());
+        assert_eq!(wide.len(), mean.len());
+        assert!(wide
+            .iter()
+            .zip(&scalar)
+            .all(|(x, y)| x.to_bits() == y.to_bits()));
+        // Row 4 is scored against target row 0.
+        let i = 4 * d + 17;
+        let want = -2.0 * coeff[4] * (target[17] as f64 - mean[i] as f64);
+        assert_eq!(wide[i], want as f32);
     }
 }

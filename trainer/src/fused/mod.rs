@@ -347,19 +347,28 @@ impl<'a, T: WithDType> Kernel for ActBack<'a, '_, T> {
     }
 }
 
-/// The sum of `v` in f64: 16 lanes (value i into lane i % 16), added pairwise at the end.
+/// The sum of `v` in f64 (`lane_sum_of`).
 #[inline(always)]
 fn lane_sum<T: WithDType>(v: &[T]) -> f64 {
+    lane_sum_of(v, v, |x, _| x)
+}
+
+/// The sum of `f(a[i], b[i])` over two slices of one length, in f64: 16 lanes (term i into
+/// lane i % 16), added pairwise at the end, so that it vectorises (a sum in order is one
+/// chain of dependent adds).
+#[inline(always)]
+fn lane_sum_of<T: WithDType>(a: &[T], b: &[T], f: impl Fn(f64, f64) -> f64) -> f64 {
     const LANES: usize = 16;
+    debug_assert_eq!(a.len(), b.len());
     let mut lanes = [0f64; LANES];
-    let mut chunks = v.chunks_exact(LANES);
-    for c in &mut chunks {
-        for (l, x) in lanes.iter_mut().zip(c) {
-            *l += x.to_f64();
+    let (mut ca, mut cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for ((l, x), y) in lanes.iter_mut().zip(x).zip(y) {
+            *l += f(x.to_f64(), y.to_f64());
         }
     }
-    for (l, x) in lanes.iter_mut().zip(chunks.remainder()) {
-        *l += x.to_f64();
+    for ((l, x), y) in lanes.iter_mut().zip(ca.remainder()).zip(cb.remainder()) {
+        *l += f(x.to_f64(), y.to_f64());
     }
     let mut width = LANES;
     while width > 1 {
