@@ -268,11 +268,15 @@ struct RowSquares<'a, T>(Rows<'a, T>);
 impl<T: WithDType> Kernel for RowSquares<'_, T> {
     type Out = Vec<f64>;
 
+    /// A loop, not `collect`: core's `fold` behind it is not inlined into the `widest` copy, so
+    /// the sums would run on the baseline instruction set.
     #[inline(always)]
     fn run(self) -> Vec<f64> {
-        let rows = self.0.pairs();
-        rows.map(|(m, t)| lane_sum_of(m, t, |m, t| (t - m) * (t - m)))
-            .collect()
+        let mut sums = Vec::with_capacity(self.0.mean.len() / self.0.d);
+        for (m, t) in self.0.pairs() {
+            sums.push(lane_sum_of(m, t, |m, t| (t - m) * (t - m)));
+        }
+        sums
     }
 }
 
