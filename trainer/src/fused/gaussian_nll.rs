@@ -120,14 +120,19 @@ impl NllOp {
         }
     }
 
-    fn forward<T: WithDType>(&self, mean: &[T], target: &[T]) -> Result<Vec<T>> {
-        let d = target.len() / self.b;
-        let rows = Rows {
+    /// The predictions' rows against their target rows.
+    fn rows<'a, T>(&self, mean: &'a [T], target: &'a [T]) -> Rows<'a, T> {
+        Rows {
             mean,
             target,
-            d,
+            d: target.len() / self.b,
             b: self.b,
-        };
+        }
+    }
+
+    fn forward<T: WithDType>(&self, mean: &[T], target: &[T]) -> Result<Vec<T>> {
+        let rows = self.rows(mean, target);
+        let d = rows.d;
         let row_sq = widest(RowSquares(rows));
         let (out, sigma) = match self.kind {
             Recon::Mse => (row_sq.iter().map(|&q| T::from_f64(q)).collect(), Vec::new()),
@@ -169,7 +174,8 @@ impl NllOp {
         let saved = self.saved.get().ok_or_else(|| {
             candle_core::Error::Msg("gaussian_nll: backward before forward".into())
         })?;
-        let d = target.len() / self.b;
+        let rows = self.rows(mean, target);
+        let d = rows.d;
         // dL/d(squared error) of each row: the same for every value of the row.
         let coeff: Vec<f64> = match self.kind {
             Recon::Mse => g.iter().map(|g| g.to_f64()).collect(),
@@ -200,12 +206,6 @@ impl NllOp {
                     })
                     .collect()
             }
-        };
-        let rows = Rows {
-            mean,
-            target,
-            d,
-            b: self.b,
         };
         Ok(widest(ScaledErrors {
             rows,
