@@ -23,11 +23,12 @@ impl Tensors {
     }
 }
 
-/// `y = x Wᵀ + b`.
+/// `y = x Wᵀ + b`, W kept transposed: the file's `(out, inp)` is `(inp, out)` here, so that
+/// the product runs along contiguous output columns.
 #[derive(Debug, Clone)]
 pub struct Linear {
-    pub weight: Vec<f32>, // (out, inp)
-    pub bias: Vec<f32>,   // (out,)
+    pub weight_t: Vec<f32>, // (inp, out)
+    pub bias: Vec<f32>,     // (out,)
     pub inp: usize,
     pub out: usize,
 }
@@ -39,8 +40,15 @@ impl Linear {
         inp: usize,
         out: usize,
     ) -> Result<Self, Error> {
+        let weight = t.take(&format!("{prefix}.weight"))?;
+        let mut weight_t = alloc::vec![0.0; weight.len()];
+        for (o, row) in weight.chunks_exact(inp.max(1)).enumerate().take(out) {
+            for (i, &w) in row.iter().enumerate() {
+                weight_t[i * out + o] = w;
+            }
+        }
         Ok(Linear {
-            weight: t.take(&format!("{prefix}.weight"))?,
+            weight_t,
             bias: t.take(&format!("{prefix}.bias"))?,
             inp,
             out,

@@ -16,13 +16,12 @@
 //! Guarantees and limits:
 //! - After [`Session::new`], `generate`, `caption`, `encode` and [`Model::tokenize`] allocate
 //!   nothing and never panic; bad input is an [`Error`] naming the argument.
-//! - Same build, same inputs: the same bits, across calls and sessions. The `std` build (faer's
-//!   SIMD products) and the `no_std` build (a plain loop product) agree to rounding only.
-//!   Element-wise maths (exp, erf, sin, cos, sqrt) is our own or libm's in both builds; with
-//!   `std` on x86-64, element-wise kernels run as AVX-512 or AVX2 copies of the same code
-//!   (`kernels::simd`), which give the same bits as the plain one.
+//! - Same inputs, the same bits: across calls and sessions, `std` and `no_std` builds, and the
+//!   instruction sets a session can run on ([`kernels::Isa`]: scalar, AVX2, AVX-512, NEON).
+//!   The kernels (`mmvae-kernels`) fix every value's order of operations, fused multiply-adds
+//!   included; exp and erf are their own, sin, cos and sqrt libm's (correctly rounded or
+//!   deterministic in every build).
 //! - Loops are bounded by the config's maximum lengths; shorter inputs do less work.
-//! - faer's per-thread packing buffer is created by `Session::new` for the calling thread only.
 //! - The image decoder's weights are validated but unused: inference never decodes images.
 #![no_std]
 

@@ -12,6 +12,7 @@ use crate::forward::image::{self, ImageBuffers};
 use crate::forward::transformer::TransformerBuffers;
 use crate::forward::{language, trajectory};
 use crate::kernels::positional::positional_encoding;
+use crate::kernels::Isa;
 use crate::mixing::{self, MAX_COMPONENTS, MAX_EXPERTS};
 use crate::model::Model;
 use crate::rng::Rng;
@@ -188,12 +189,15 @@ fn need_room(arg: &'static str, needed: usize, got: usize) -> Result<(), Error> 
 }
 
 impl Session {
-    /// Size every buffer for `model` and warm up the kernels, so no later call allocates.
-    ///
-    /// With the `std` feature, faer keeps a per-thread packing buffer that it allocates on its
-    /// first product in each thread: the warm-up creates it for the calling thread, so call the
-    /// session from the thread that created it (its first call on another thread allocates once).
+    /// Size every buffer for `model`, on the widest instruction set this CPU has
+    /// ([`Isa::detect`]). No later call allocates, on any thread.
     pub fn new(model: &Model) -> Result<Session, Error> {
+        Session::with_isa(model, Isa::detect())
+    }
+
+    /// [`Session::new`] on the instruction set `isa` (every one gives the same bits; a test or
+    /// a benchmark forces each: [`Isa::available`]).
+    pub fn with_isa(model: &Model, isa: Isa) -> Result<Session, Error> {
         let cfg = model.config();
         let z = cfg.latent_dim;
         let (t, l) = (cfg.trajectory.as_ref(), cfg.language.as_ref());
@@ -213,9 +217,9 @@ impl Session {
         let mut s = Session {
             fingerprint: model.fingerprint(),
             latent: z,
-            seq: TransformerBuffers::new(rows, d, ff, memory),
+            seq: TransformerBuffers::new(rows, d, ff, memory, isa),
             image: match (&cfg.image, &model.image) {
-                (Some(c), Some(w)) => Some(ImageBuffers::new(c, w)),
+                (Some(c), Some(w)) => Some(ImageBuffers::new(c, w, isa)),
                 _ => None,
             },
             pe_traj: t.map_or(Vec::new(), |c| pe(c.max_len, c.size.d_model)),

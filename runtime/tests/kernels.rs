@@ -1,19 +1,25 @@
 //! Every kernel against a naive reference at the `Close` tolerance, on seeded random inputs.
 
-use mmvae_runtime::kernels::activations::{bias_gelu_in_place, softmax_in_place};
+//! Each runs on every instruction set this CPU has (`isas`).
+
+use mmvae_runtime::kernels::activations::{bias_gelu_in_place, layer_norm, softmax_in_place};
 use mmvae_runtime::kernels::attention::{attention, attention_scratch};
 use mmvae_runtime::kernels::conv::{conv2d, conv2d_scratch, ConvDims};
-use mmvae_runtime::kernels::layer_norm::layer_norm;
-use mmvae_runtime::kernels::matmul::{gemm, linear, Accum, Rhs, Strided};
+use mmvae_runtime::kernels::gemm::{gemm, Accum, Strided};
+use mmvae_runtime::kernels::linear::linear;
 use mmvae_runtime::kernels::positional::positional_encoding;
 use mmvae_runtime::kernels::spatial::spatial_softmax;
-use mmvae_runtime::kernels::Par;
+use mmvae_runtime::kernels::Isa;
 use mmvae_runtime::rng::Rng;
 use mmvae_runtime::tolerance::{close_enough, Tolerance};
 
 fn random(n: usize, seed: u64) -> Vec<f32> {
     let mut rng = Rng::new(seed);
     (0..n).map(|_| (2.0 * rng.uniform() - 1.0) as f32).collect()
+}
+
+fn isas() -> impl Iterator<Item = Isa> {
+    Isa::available().into_iter().flatten()
 }
 
 fn check(name: &str, got: &[f32], reference: &[f32]) {
@@ -41,7 +47,7 @@ fn naive_product(
 }
 
 #[test]
-fn gemm_matches_the_naive_product_for_both_layouts_and_strides() {
+fn gemm_matches_the_naive_product_with_strides_and_keeps_to_its_columns() {
     for &(m, k, n) in &[
         (1, 1, 1),
         (3, 5, 2),
@@ -49,35 +55,22 @@ fn gemm_matches_the_naive_product_for_both_layouts_and_strides() {
         (64, 32, 100),
         (100, 48, 256),
     ] {
-        let (ld_a, ld_b) = (k + 3, n.max(k) + 2);
+        let (ld_a, ld_b) = (k + 3, n + 2);
         let a = random(m * ld_a, 1);
-        let b = random(n.max(k) * ld_b, 2);
-        for layout in [Rhs::Plain, Rhs::Transposed] {
-            let get = |p: usize, j: usize| match layout {
-                Rhs::Plain => b[p * ld_b + j],
-                Rhs::Transposed => b[j * ld_b + p],
-            };
-            let reference = naive_product(&a, ld_a, get, m, k, n);
-            let ld_out = n + 1;
+        let b = random(k * ld_b, 2);
+        let reference = naive_product(&a, ld_a, |p, j| b[p * ld_b + j], m, k, n);
+        let ld_out = n + 1;
+        for isa in isas() {
             let mut out = vec![7.0; m * ld_out];
             let lhs = Strided { data: &a, ld: ld_a };
             let rhs = Strided { data: &b, ld: ld_b };
-            gemm(
-                &mut out,
-                ld_out,
-                lhs,
-                rhs,
-                layout,
-                0.5,
-                Accum::Replace,
-                Par::Seq,
-                (m, k, n),
+            gemm(isa, &mut out, ld_out, lhs, rhs, Accum::Replace, (m, k, n));
+            let got: Vec<f32> = out.chunks(ld_out).flat_map(|r| r[..n].to_vec()).collect();
+            check(
+                &format!("gemm {m}x{k}x{n} {}", isa.name()),
+                &got,
+                &reference,
             );
-            let got: Vec<f32> = out
-                .chunks(ld_out)
-                .flat_map(|r| r[..n].iter().map(|v| 2.0 * v))
-                .collect();
-            check(&format!("gemm {m}x{k}x{n} {layout:?}"), &got, &reference);
             assert!(
                 out.chunks(ld_out).all(|r| r[n] == 7.0),
                 "gemm wrote past its columns"
@@ -87,16 +80,18 @@ fn gemm_matches_the_naive_product_for_both_layouts_and_strides() {
 }
 
 #[test]
-fn linear_adds_the_bias_to_x_times_w_transposed() {
+fn linear_adds_the_bias_to_x_times_w() {
     let (m, k, n) = (5, 7, 3);
-    let (x, w, b) = (random(m * k, 3), random(n * k, 4), random(n, 5));
-    let mut out = vec![0.0; m * n];
-    linear(&mut out, &x, &w, &b, Par::Seq, m, k, n);
-    let mut reference = naive_product(&x, k, |p, j| w[j * k + p], m, k, n);
+    let (x, w_t, b) = (random(m * k, 3), random(k * n, 4), random(n, 5));
+    let mut reference = naive_product(&x, k, |p, j| w_t[p * n + j], m, k, n);
     for (i, v) in reference.iter_mut().enumerate() {
         *v += b[i % n];
     }
-    check("linear", &out, &reference);
+    for isa in isas() {
+        let mut out = vec![0.0; m * n];
+        linear(isa, &mut out, &x, &w_t, &b, m, k, n);
+        check("linear", &out, &reference);
+    }
 }
 
 #[test]
@@ -105,7 +100,7 @@ fn layer_norm_rows_have_zero_mean_unit_variance_before_the_affine() {
     let x = random(rows * d, 6);
     let (w, b) = (random(d, 7), random(d, 8));
     let mut out = vec![0.0; rows * d];
-    layer_norm(&mut out, &x, &w, &b, rows, d);
+    layer_norm(Isa::detect(), &mut out, &x, &w, &b, rows, d);
     let reference: Vec<f32> = x
         .chunks(d)
         .flat_map(|r| {
@@ -136,43 +131,17 @@ fn bias_gelu_is_u_times_the_normal_cdf_of_u_plus_bias() {
             (0.5 * u * (1.0 + libm::erf(u / 2f64.sqrt()))) as f32
         })
         .collect();
-    bias_gelu_in_place(&mut x, &bias);
+    bias_gelu_in_place(Isa::detect(), &mut x, &bias);
     check("bias_gelu", &x, &reference);
-}
-
-#[test]
-fn erf_is_within_5e_7_of_the_exact_value() {
-    let mut worst = 0.0f64;
-    for i in -60_000..=60_000 {
-        let x = i as f32 * 1e-4;
-        let err = (f64::from(mmvae_runtime::kernels::activations::erf(x))
-            - libm::erf(f64::from(x)))
-        .abs();
-        worst = worst.max(err);
-    }
-    assert!(worst < 5e-7, "max |error| {worst:e}");
-}
-
-#[test]
-fn exp_is_within_3e_7_relative_of_the_exact_value() {
-    use mmvae_runtime::kernels::activations::exp;
-    assert_eq!(exp(0.0), 1.0);
-    let mut worst = 0.0f64;
-    for i in -86_990..=87_990 {
-        let x = i as f32 * 1e-3;
-        let exact = libm::exp(f64::from(x));
-        worst = worst.max((f64::from(exp(x)) - exact).abs() / exact);
-    }
-    assert!(worst < 3e-7, "max relative error {worst:e}");
 }
 
 #[test]
 fn softmax_of_one_value_is_exactly_one() {
     let mut x = [123.0f32, 9.0];
-    softmax_in_place(&mut x, 1);
+    softmax_in_place(Isa::detect(), &mut x[..1]);
     assert_eq!(x, [1.0, 9.0]);
     let mut y = [1.0f32, 2.0, 3.0];
-    softmax_in_place(&mut y, 3);
+    softmax_in_place(Isa::detect(), &mut y);
     let e: Vec<f32> = [1.0f64, 2.0, 3.0]
         .iter()
         .map(|v| v.exp() / (1f64.exp() + 2f64.exp() + 3f64.exp()))
@@ -222,14 +191,14 @@ fn naive_attention(
 fn attention_matches_the_naive_reference_and_ignores_masked_keys() {
     let (tq, tk, d, heads) = (7, 5, 8, 2);
     let (q, k, mut v) = (random(tq * d, 9), random(tq * d, 10), random(tq * d, 11));
-    let mut scratch = vec![0.0; attention_scratch(tq, tq)];
+    let mut scratch = vec![0.0; attention_scratch(tq, tq, d, heads)];
     let mut out = vec![0.0; tq * d];
     attention(
         &mut out,
         &q,
         &k,
         &v,
-        Par::Seq,
+        Isa::detect(),
         &mut scratch,
         tq,
         tk,
@@ -249,7 +218,7 @@ fn attention_matches_the_naive_reference_and_ignores_masked_keys() {
         &q,
         &k,
         &v,
-        Par::Seq,
+        Isa::detect(),
         &mut scratch,
         tq,
         tk,
@@ -274,7 +243,7 @@ fn check_conv(dims: ConvDims) {
     let b = random(o, 14);
     let mut out = vec![0.0; o * os * os];
     let mut scratch = vec![0.0; conv2d_scratch(&dims)];
-    conv2d(&mut out, &x, &w, &b, Par::Seq, &mut scratch, &dims);
+    conv2d(&mut out, &x, &w, &b, Isa::detect(), &mut scratch, &dims);
     let mut reference = vec![0.0; o * os * os];
     for oc in 0..o {
         for oy in 0..os {
@@ -325,7 +294,7 @@ fn spatial_softmax_finds_a_peak() {
     let mut map = vec![0.0; 25];
     map[5 + 4] = 50.0;
     let mut out = [0.0; 2];
-    spatial_softmax(&mut out, &mut map, 1, 5);
+    spatial_softmax(Isa::detect(), &mut out, &mut map, 1, 5);
     check("spatial_softmax", &out, &[1.0, -0.5]);
 }
 

@@ -3,6 +3,7 @@
 
 mod common;
 
+use mmvae_runtime::kernels::Isa;
 use mmvae_runtime::{
     Error, GenerateOptions, Inputs, Mixing, Modality, Model, ScoredDraws, Session,
 };
@@ -65,6 +66,45 @@ fn same_inputs_same_bits_across_calls_and_sessions() {
             .unwrap();
         assert_eq!((na, words.0), (nb, words.1));
         assert!(words.0[..na].iter().all(|&w| (1..10).contains(&w)));
+    }
+}
+
+/// Every instruction set this CPU has gives the scalar session's bits: generate (sampled and
+/// not), caption and encode, for every mixing.
+#[test]
+fn every_instruction_set_gives_the_same_bits() {
+    let isas: Vec<Isa> = Isa::available().into_iter().flatten().collect();
+    eprintln!(
+        "instruction sets: {:?}",
+        isas.iter().map(|i| i.name()).collect::<Vec<_>>()
+    );
+    for mixing in MIXINGS {
+        let m = common::model(mixing, 4);
+        let traj = common::trajectory();
+        let run = |isa: Isa| {
+            let mut s = Session::with_isa(&m, isa).unwrap();
+            let mut words = [0u32; 4];
+            let n = s
+                .caption(&m, &traj, T, &common::image(), &mut words)
+                .unwrap();
+            let inputs = Inputs {
+                image: Some(&common::image()),
+                trajectory: Some((&traj, T)),
+                tokens: Some(&WORDS),
+            };
+            let (mu, var) = encode(&mut s, &m, &inputs);
+            let outs = [
+                generate(&mut s, &m, None),
+                generate(&mut s, &m, Some(7)),
+                mu,
+                var,
+            ];
+            (outs.map(|v| bits(&v)), words[..n].to_vec())
+        };
+        let scalar = run(Isa::Scalar);
+        for &isa in &isas {
+            assert_eq!(run(isa), scalar, "{mixing:?} on {}", isa.name());
+        }
     }
 }
 

@@ -14,8 +14,9 @@ use std::sync::Mutex;
 use candle_core::backprop::GradStore;
 use candle_core::{CpuStorage, InplaceOp2, InplaceOp3, Layout, Result, Tensor, Var, WithDType};
 
-use crate::fused::{input, widest, Kernel, Real};
+use crate::fused::{input, wide, Real};
 use crate::parallel::Pool;
+use mmvae_kernels::{Simd, WithSimd};
 
 /// Parameters below this size are updated on the calling thread: handing them to the pool's
 /// threads costs more than the pass.
@@ -359,7 +360,7 @@ fn update_range<T: Real>(
     [m, v, vmax]: [&mut [T]; 3],
     k: &Coefficients,
 ) {
-    widest(Range {
+    wide(Range {
         w,
         g,
         moments: [m, v, vmax],
@@ -367,7 +368,7 @@ fn update_range<T: Real>(
     })
 }
 
-/// `update_range`'s loop: zipped slices and selects, which vectorise (`widest`).
+/// `update_range`'s loop: zipped slices and selects, which vectorise (`wide`).
 struct Range<'a, T> {
     w: &'a mut [T],
     g: (&'a [T], Option<&'a [T]>),
@@ -375,11 +376,11 @@ struct Range<'a, T> {
     k: &'a Coefficients,
 }
 
-impl<T: Real> Kernel for Range<'_, T> {
-    type Out = ();
+impl<T: Real> WithSimd for Range<'_, T> {
+    type Output = ();
 
     #[inline(always)]
-    fn run(self) {
+    fn with_simd<S: Simd>(self, _: S) {
         let (k, (g, g2), [m, v, vmax]) = (self.k, self.g, self.moments);
         let c = T::from_f64;
         let (zero, one) = (c(0.0), c(1.0));

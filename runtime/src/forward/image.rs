@@ -4,12 +4,12 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::PAR;
 use crate::config::{ImageConfig, ImageHead};
 use crate::kernels::activations::relu_in_place;
 use crate::kernels::conv::{conv2d, conv2d_scratch};
-use crate::kernels::matmul::linear;
+use crate::kernels::linear::linear;
 use crate::kernels::spatial::{coord_channels, hwc_u8_to_chw, spatial_softmax};
+use crate::kernels::Isa;
 use crate::layers::ImageEncoder;
 
 /// Activations of one image encoding.
@@ -21,10 +21,11 @@ pub struct ImageBuffers {
     hidden: Vec<f32>,  // (H,)
     film: Vec<f32>,    // (2 H,): scale, shift; empty without FiLM
     scratch: Vec<f32>, // largest conv2d_scratch
+    isa: Isa,          // the instruction set every kernel of the pass runs on
 }
 
 impl ImageBuffers {
-    pub fn new(cfg: &ImageConfig, enc: &ImageEncoder) -> Self {
+    pub fn new(cfg: &ImageConfig, enc: &ImageEncoder, isa: Isa) -> Self {
         let map = enc
             .convs
             .iter()
@@ -44,6 +45,7 @@ impl ImageBuffers {
             hidden: vec![0.0; cfg.enc_hidden],
             film: vec![0.0; if cfg.film { 2 * cfg.enc_hidden } else { 0 }],
             scratch: vec![0.0; scratch],
+            isa,
         }
     }
 
@@ -68,7 +70,7 @@ pub fn encode(
     mu: &mut [f32],
     logvar: &mut [f32],
 ) {
-    let (s, c) = (cfg.size, cfg.channels);
+    let (s, c, isa) = (cfg.size, cfg.channels, b.isa);
     // u8 HWC -> f32 CHW in [0, 1], then x / y coordinate channels
     hwc_u8_to_chw(&mut b.input, pixels, c, s);
     if cfg.coord_conv {
@@ -88,60 +90,43 @@ pub fn encode(
             src,
             &conv.weight,
             &conv.bias,
-            PAR,
+            isa,
             &mut b.scratch,
             &conv.dims,
         );
         let side = conv.dims.out_side();
-        relu_in_place(&mut dst[..conv.dims.out * side * side]);
+        relu_in_place(isa, &mut dst[..conv.dims.out * side * side]);
     }
     let last = if enc.convs.len() % 2 == 1 { even } else { odd };
     // head: the channel-major map itself, or its spatial-softmax keypoints
     let features: &[f32] = match (enc.head, enc.convs.last()) {
         (ImageHead::SpatialSoftmax, Some(conv)) => {
-            spatial_softmax(&mut b.head, last, conv.dims.out, conv.dims.out_side());
+            spatial_softmax(isa, &mut b.head, last, conv.dims.out, conv.dims.out_side());
             &b.head
         }
         _ => last,
     };
     // fc, FiLM h * (1 + scale) + shift, ReLU, then the posterior heads
+    let fc = &enc.fc;
     linear(
+        isa,
         &mut b.hidden,
         features,
-        &enc.fc.weight,
-        &enc.fc.bias,
-        PAR,
+        &fc.weight_t,
+        &fc.bias,
         1,
-        enc.fc.inp,
-        enc.fc.out,
+        fc.inp,
+        fc.out,
     );
     if let (Some(f), Some(e)) = (&enc.film, words_mu) {
-        linear(&mut b.film, e, &f.weight, &f.bias, PAR, 1, f.inp, f.out);
+        linear(isa, &mut b.film, e, &f.weight_t, &f.bias, 1, f.inp, f.out);
         let (scale, shift) = b.film.split_at(b.hidden.len());
         for ((h, s), t) in b.hidden.iter_mut().zip(scale).zip(shift) {
             *h = *h * (1.0 + s) + t;
         }
     }
-    relu_in_place(&mut b.hidden);
-    let (mu_l, lv_l) = (&enc.mu, &enc.logvar);
-    linear(
-        mu,
-        &b.hidden,
-        &mu_l.weight,
-        &mu_l.bias,
-        PAR,
-        1,
-        mu_l.inp,
-        mu_l.out,
-    );
-    linear(
-        logvar,
-        &b.hidden,
-        &lv_l.weight,
-        &lv_l.bias,
-        PAR,
-        1,
-        lv_l.inp,
-        lv_l.out,
-    );
+    relu_in_place(isa, &mut b.hidden);
+    for (out, l) in [(mu, &enc.mu), (logvar, &enc.logvar)] {
+        linear(isa, out, &b.hidden, &l.weight_t, &l.bias, 1, l.inp, l.out);
+    }
 }

@@ -117,7 +117,8 @@ mod tests {
             model.language.as_ref().unwrap(),
         );
         let (l, d, v) = (c.max_len, c.size.d_model, c.vocab.len());
-        let mut b = TransformerBuffers::new(l, d, c.size.ff, c.size.memory_tokens);
+        let isa = crate::kernels::Isa::detect();
+        let mut b = TransformerBuffers::new(l, d, c.size.ff, c.size.memory_tokens, isa);
         let mut pe = vec![0.0; l * d];
         positional_encoding(&mut pe, l, d);
         let z = [0.3, -1.2, 0.7, 2.0];

@@ -2,9 +2,8 @@
 //! and decoder (queries = pe, memory = latent_proj(z), `output` per step, de-normalise).
 
 use super::transformer::{decode as decode_stack, encode as encode_stack, TransformerBuffers};
-use super::PAR;
 use crate::config::TrajectoryConfig;
-use crate::kernels::matmul::linear;
+use crate::kernels::linear::linear;
 use crate::model::TrajectoryWeights;
 
 /// `mu`, `logvar (z,)` of `steps` steps of `traj (steps, dim)` (1 <= steps <= max_len).
@@ -31,8 +30,9 @@ pub fn encode(
         }
     }
     // input linear per step, + pe
+    let isa = b.isa();
     let x = b.input();
-    linear(x, norm, &w.input.weight, &w.input.bias, PAR, steps, n, d);
+    linear(isa, x, norm, &w.input.weight_t, &w.input.bias, steps, n, d);
     for (v, p) in x[..steps * d].iter_mut().zip(pe) {
         *v += p;
     }

@@ -4,11 +4,10 @@
 use alloc::vec;
 use alloc::vec::Vec;
 
-use super::PAR;
-use crate::kernels::activations::bias_gelu_in_place;
+use crate::kernels::activations::{bias_gelu_in_place, layer_norm};
 use crate::kernels::attention::{attention, attention_scratch};
-use crate::kernels::layer_norm::layer_norm;
-use crate::kernels::matmul::{linear, product};
+use crate::kernels::linear::{linear, product};
+use crate::kernels::Isa;
 use crate::layers::{
     Attention, Decoder, DecoderLayer, Encoder, EncoderLayer, LayerNorm, Linear, Width,
 };
@@ -26,13 +25,14 @@ pub struct TransformerBuffers {
     mem: Vec<f32>,     // (memory, d): decoder memory latent_proj(z); encoder mean-pooled output
     mem_v: Vec<f32>,   // (d,): v_proj(mem) of a one-token memory
     cross: Vec<f32>,   // (d,): o_proj(v_proj(mem)), the cross-attention output of every query
-    scratch: Vec<f32>, // attention_scratch(rows, keys)
+    scratch: Vec<f32>, // attention_scratch(rows, keys, d, 1): enough for any head count
+    isa: Isa,          // the instruction set every kernel of the pass runs on
 }
 
 impl TransformerBuffers {
     /// For sequences of up to `rows` positions of width up to `d`, and decoder memories of up
     /// to `memory` tokens.
-    pub fn new(rows: usize, d: usize, ff: usize, memory: usize) -> Self {
+    pub fn new(rows: usize, d: usize, ff: usize, memory: usize, isa: Isa) -> Self {
         let keys = rows.max(memory);
         TransformerBuffers {
             x: vec![0.0; rows * d],
@@ -45,7 +45,8 @@ impl TransformerBuffers {
             mem: vec![0.0; memory.max(1) * d],
             mem_v: vec![0.0; d],
             cross: vec![0.0; d],
-            scratch: vec![0.0; attention_scratch(rows, keys)],
+            scratch: vec![0.0; attention_scratch(rows, keys, d, 1)],
+            isa,
         }
     }
 
@@ -73,10 +74,15 @@ impl TransformerBuffers {
     pub fn input(&mut self) -> &mut [f32] {
         &mut self.x
     }
+
+    /// The instruction set the pass runs on.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
 }
 
-fn apply(out: &mut [f32], x: &[f32], l: &Linear, rows: usize) {
-    linear(out, x, &l.weight, &l.bias, PAR, rows, l.inp, l.out);
+fn apply(isa: Isa, out: &mut [f32], x: &[f32], l: &Linear, rows: usize) {
+    linear(isa, out, x, &l.weight_t, &l.bias, rows, l.inp, l.out);
 }
 
 /// `s = o_proj(attention(q, k, v))` over `rows` queries and `keys` keys already projected.
@@ -86,21 +92,21 @@ fn attend(b: &mut TransformerBuffers, att: &Attention, rows: usize, keys: usize,
         &b.q,
         &b.k,
         &b.v,
-        PAR,
+        b.isa,
         &mut b.scratch,
         rows,
         keys,
         w.d,
         w.heads,
     );
-    apply(&mut b.s, &b.a, &att.o, rows);
+    apply(b.isa, &mut b.s, &b.a, &att.o, rows);
 }
 
 /// `s = o_proj(attention(q_proj(x), k_proj(x), v_proj(x)))` over `rows` queries and keys.
 fn self_attention(b: &mut TransformerBuffers, att: &Attention, rows: usize, w: Width) {
-    apply(&mut b.q, &b.x, &att.q, rows);
-    apply(&mut b.k, &b.x, &att.k, rows);
-    apply(&mut b.v, &b.x, &att.v, rows);
+    apply(b.isa, &mut b.q, &b.x, &att.q, rows);
+    apply(b.isa, &mut b.k, &b.x, &att.k, rows);
+    apply(b.isa, &mut b.v, &b.x, &att.v, rows);
     attend(b, att, rows, rows, w);
 }
 
@@ -117,25 +123,25 @@ fn cross_attention(
 ) {
     let d = w.d;
     if tokens == 1 {
-        apply(&mut b.mem_v, &b.mem, &att.v, 1);
-        apply(&mut b.cross, &b.mem_v, &att.o, 1);
+        apply(b.isa, &mut b.mem_v, &b.mem, &att.v, 1);
+        apply(b.isa, &mut b.cross, &b.mem_v, &att.o, 1);
         for row in b.s[..rows * d].chunks_exact_mut(d) {
             row.copy_from_slice(&b.cross[..d]);
         }
         return;
     }
-    apply(&mut b.q, &b.x, &att.q, rows);
-    apply(&mut b.k, &b.mem, &att.k, tokens);
-    apply(&mut b.v, &b.mem, &att.v, tokens);
+    apply(b.isa, &mut b.q, &b.x, &att.q, rows);
+    apply(b.isa, &mut b.k, &b.mem, &att.k, tokens);
+    apply(b.isa, &mut b.v, &b.mem, &att.v, tokens);
     attend(b, att, rows, tokens, w);
 }
 
 /// `s = linear2(gelu(linear1(x)))`; linear1's bias is added in the GELU pass.
 fn feed_forward(b: &mut TransformerBuffers, l1: &Linear, l2: &Linear, rows: usize) {
     let (k, n) = (l1.inp, l1.out);
-    product(&mut b.h, &b.x, &l1.weight, PAR, rows, k, n);
-    bias_gelu_in_place(&mut b.h[..rows * n], &l1.bias);
-    apply(&mut b.s, &b.h, l2, rows);
+    product(b.isa, &mut b.h, &b.x, &l1.weight_t, rows, k, n);
+    bias_gelu_in_place(b.isa, &mut b.h[..rows * n], &l1.bias);
+    apply(b.isa, &mut b.s, &b.h, l2, rows);
 }
 
 /// `x = norm(x + s)`.
@@ -143,7 +149,7 @@ fn add_and_norm(b: &mut TransformerBuffers, norm: &LayerNorm, rows: usize, d: us
     for (s, x) in b.s[..rows * d].iter_mut().zip(&b.x) {
         *s += x;
     }
-    layer_norm(&mut b.x, &b.s, &norm.weight, &norm.bias, rows, d);
+    layer_norm(b.isa, &mut b.x, &b.s, &norm.weight, &norm.bias, rows, d);
 }
 
 fn encoder_layer(b: &mut TransformerBuffers, l: &EncoderLayer, rows: usize, w: Width) {
@@ -198,8 +204,8 @@ pub fn encode(
     let inv = 1.0 / len as f32;
     b.mem[..d].iter_mut().for_each(|m| *m *= inv);
     // posterior heads
-    apply(mu, &b.mem, &enc.mu, 1);
-    apply(logvar, &b.mem, &enc.logvar, 1);
+    apply(b.isa, mu, &b.mem, &enc.mu, 1);
+    apply(b.isa, logvar, &b.mem, &enc.logvar, 1);
 }
 
 /// `out (rows, n)` = the decoder's outputs for latent `z`, queries `pe (rows, d)`.
@@ -213,10 +219,10 @@ pub fn decode(
 ) {
     let d = dec.width.d;
     // memory = latent_proj(z), read as `memory_tokens` rows of d; queries = positional encodings
-    apply(&mut b.mem, z, &dec.latent_proj, 1);
+    apply(b.isa, &mut b.mem, z, &dec.latent_proj, 1);
     b.x[..rows * d].copy_from_slice(&pe[..rows * d]);
     for l in &dec.layers {
         decoder_layer(b, l, rows, dec.memory_tokens, dec.width);
     }
-    apply(out, &b.x, &dec.output, rows);
+    apply(b.isa, out, &b.x, &dec.output, rows);
 }

@@ -4,11 +4,13 @@
 //! adds -inf to their scores, which makes their softmax weight exactly 0, so they are skipped.
 
 use super::activations::softmax_in_place;
-use super::matmul::{gemm, Accum, Par, Rhs, Strided};
+use super::gemm::{gemm, Accum, Strided};
+use super::Isa;
 
-/// Workspace of [`attention`]: one head's score matrix.
-pub fn attention_scratch(tq: usize, tk: usize) -> usize {
-    tq * tk
+/// Workspace of [`attention`]: one head's score matrix `(tq, tk)` and its keys transposed,
+/// `(d / heads, tk)`.
+pub fn attention_scratch(tq: usize, tk: usize, d: usize, heads: usize) -> usize {
+    tq * tk + (d / heads.max(1)) * tk
 }
 
 /// `out (tq, d)` = attention of `q (tq, d)` over keys `k (tk, d)` and values `v (tk, d)`.
@@ -18,7 +20,7 @@ pub fn attention(
     q: &[f32],
     k: &[f32],
     v: &[f32],
-    par: Par,
+    isa: Isa,
     scratch: &mut [f32],
     tq: usize,
     tk: usize,
@@ -27,46 +29,47 @@ pub fn attention(
 ) {
     let dh = d / heads;
     let scale = 1.0 / libm::sqrtf(dh as f32);
-    let scores = &mut scratch[..tq * tk];
+    let (scores, keys_t) = scratch[..tq * tk + dh * tk].split_at_mut(tq * tk);
     for h in 0..heads {
         let off = h * dh;
-        // scores (tq, tk) = scale · Q_h (tq, dh) @ K_h (tk, dh)ᵀ
-        gemm(
-            scores,
-            tk,
-            Strided {
-                data: &q[off..],
-                ld: d,
-            },
-            Strided {
-                data: &k[off..],
-                ld: d,
-            },
-            Rhs::Transposed,
-            scale,
-            Accum::Replace,
-            par,
-            (tq, dh, tk),
-        );
+        // K_h transposed, (dh, tk), so the product runs along contiguous keys
+        for (j, key) in k.chunks(d).take(tk).enumerate() {
+            for (c, &x) in key[off..off + dh].iter().enumerate() {
+                keys_t[c * tk + j] = x;
+            }
+        }
+        // scores (tq, tk) = Q_h (tq, dh) @ K_hᵀ (dh, tk), scaled by 1 / sqrt(dh)
+        let q_h = Strided {
+            data: &q[off..],
+            ld: d,
+        };
+        let k_t = Strided {
+            data: keys_t,
+            ld: tk,
+        };
+        gemm(isa, scores, tk, q_h, k_t, Accum::Replace, (tq, dh, tk));
         for row in scores.chunks_exact_mut(tk) {
-            softmax_in_place(row, tk);
+            for x in row.iter_mut() {
+                *x *= scale;
+            }
+            softmax_in_place(isa, row);
         }
         // out_h (tq, dh) = scores (tq, tk) @ V_h (tk, dh)
+        let s = Strided {
+            data: scores,
+            ld: tk,
+        };
+        let v_h = Strided {
+            data: &v[off..],
+            ld: d,
+        };
         gemm(
+            isa,
             &mut out[off..],
             d,
-            Strided {
-                data: scores,
-                ld: tk,
-            },
-            Strided {
-                data: &v[off..],
-                ld: d,
-            },
-            Rhs::Plain,
-            1.0,
+            s,
+            v_h,
             Accum::Replace,
-            par,
             (tq, tk, dh),
         );
     }

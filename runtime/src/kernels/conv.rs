@@ -1,7 +1,8 @@
 //! 2-D convolution as im2col followed by one matrix product (weights `[out, in, k, k]`).
 
-use super::matmul::{gemm, Accum, Par, Rhs, Strided};
-use super::simd::dispatch;
+use super::gemm::{gemm, Accum, Strided};
+use super::Isa;
+use mmvae_kernels::{Simd, WithSimd};
 
 /// Shape of one convolution: input `(channels, side, side)`, square kernel, stride, padding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -130,10 +131,19 @@ fn im2col_body(col: &mut [f32], phases: &mut [f32], x: &[f32], dims: &ConvDims) 
     }
 }
 
-dispatch! {
-    /// `col (c·k·k, ho·wo)`: each column is the zero-padded input patch under one output pixel;
-    /// `phases (c, s, s, ps, ps)` is workspace (see `conv2d_scratch`).
-    pub fn im2col(col: &mut [f32], phases: &mut [f32], x: &[f32], dims: &ConvDims) => im2col_body;
+/// `col (c·k·k, ho·wo)`: each column is the zero-padded input patch under one output pixel;
+/// `phases (c, s, s, ps, ps)` is workspace (see `conv2d_scratch`). Copies only, compiled for the
+/// instruction set's vectors.
+pub fn im2col(isa: Isa, col: &mut [f32], phases: &mut [f32], x: &[f32], dims: &ConvDims) {
+    struct K<'a>(&'a mut [f32], &'a mut [f32], &'a [f32], &'a ConvDims);
+    impl WithSimd for K<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, _: S) {
+            im2col_body(self.0, self.1, self.2, self.3)
+        }
+    }
+    isa.run(K(col, phases, x, dims))
 }
 
 /// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`.
@@ -142,29 +152,29 @@ pub fn conv2d(
     x: &[f32],
     w: &[f32],
     bias: &[f32],
-    par: Par,
+    isa: Isa,
     scratch: &mut [f32],
     dims: &ConvDims,
 ) {
     let os = dims.out_side();
     let (patch, pixels) = (dims.patch(), os * os);
     let (col, phases) = scratch.split_at_mut(patch * pixels);
-    im2col(col, phases, x, dims);
+    im2col(isa, col, phases, x, dims);
     for (row, &b) in out[..dims.out * pixels].chunks_exact_mut(pixels).zip(bias) {
         row.fill(b);
     }
+    let w = Strided { data: w, ld: patch };
+    let col = Strided {
+        data: col,
+        ld: pixels,
+    };
     gemm(
+        isa,
         out,
         pixels,
-        Strided { data: w, ld: patch },
-        Strided {
-            data: col,
-            ld: pixels,
-        },
-        Rhs::Plain,
-        1.0,
+        w,
+        col,
         Accum::Add,
-        par,
         (dims.out, patch, pixels),
     );
 }

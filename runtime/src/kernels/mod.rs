@@ -1,17 +1,15 @@
-//! Numeric kernels, one file per family: pure functions, output first, inputs next, dims last.
+//! Numeric kernels, one file per family: pure functions, the instruction set first, the output
+//! next, inputs after, dims last. The element-wise maths, LayerNorm and the matrix product are
+//! `mmvae-kernels`', the ones training runs too; what only inference needs lives here.
 //!
 //! Callers check slice lengths once (the session sizes every buffer from the config); kernels
 //! only index within the dims they are given. Each kernel that needs workspace has a
-//! `<op>_scratch(dims) -> usize` (f32 count) beside it. Transcendentals come from `libm` in every
-//! build, so `std` and `no_std` builds agree on them bit for bit.
+//! `<op>_scratch(dims) -> usize` (f32 count) beside it.
 
-pub mod activations;
 pub mod attention;
 pub mod conv;
-pub mod layer_norm;
-pub mod matmul;
+pub mod linear;
 pub mod positional;
-pub mod simd;
 pub mod spatial;
 
-pub use matmul::Par;
+pub use mmvae_kernels::{activations, gemm, math, reduce, Isa};

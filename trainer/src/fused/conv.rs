@@ -14,9 +14,10 @@ use std::mem::MaybeUninit;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
 
 use super::{
-    dtype_dispatch, float_dispatch, input, layer_grads, matmul, matmul_fresh, widest, with_bias,
-    written, zeroed, Activation, Bias, Form, Kernel, Real,
+    dtype_dispatch, float_dispatch, input, layer_grads, matmul, matmul_fresh, wide, with_bias,
+    written, zeroed, Activation, Bias, Form, Real,
 };
+use mmvae_kernels::{Simd, WithSimd};
 
 /// Column entries inside one run that read no pixel: `count` stretches of `len` values,
 /// `every` apart, from `first` (`Unfold::for_each_run`).
@@ -193,9 +194,9 @@ impl Unfold {
 
     /// One sample: image (channels, size, size) -> columns (channels * k * k, out * out), every
     /// entry written; `scratch` holds `self.scratch()` values. Compiled for the widest vectors
-    /// (`widest`): the polyphase split and merge are strided loops, the adds short ones.
+    /// (`wide`): the polyphase split and merge are strided loops, the adds short ones.
     pub fn im2col<T: WithDType>(&self, img: &[T], cols: &mut [T], scratch: &mut [T]) {
-        widest(Im2col {
+        wide(Im2col {
             g: self,
             img,
             cols,
@@ -203,7 +204,7 @@ impl Unfold {
         })
     }
 
-    /// `im2col`'s body (`#[inline(always)]`, with its closures, for `widest`).
+    /// `im2col`'s body (`#[inline(always)]`, with its closures, for `wide`).
     #[inline(always)]
     fn im2col_here<T: WithDType>(&self, img: &[T], cols: &mut [T], scratch: &mut [T]) {
         let (s, n) = (self.stride, self.size);
@@ -252,14 +253,14 @@ impl Unfold {
 
     /// One sample: the image whose pixels are the sums of the column entries that read them,
     /// written into `img` and returned (the column entries that read the padding are zeroed);
-    /// `scratch` holds `self.scratch()` values (`widest`, as `im2col`).
+    /// `scratch` holds `self.scratch()` values (`wide`, as `im2col`).
     pub fn col2im<'a, T: WithDType>(
         &self,
         cols: &mut [T],
         img: &'a mut [MaybeUninit<T>],
         scratch: &mut [T],
     ) -> &'a mut [T] {
-        widest(Col2im {
+        wide(Col2im {
             g: self,
             cols,
             img,
@@ -347,7 +348,7 @@ fn add_run<T: WithDType>(
     }
 }
 
-/// `Unfold::im2col` as a `widest` kernel.
+/// `Unfold::im2col` as a `wide` kernel.
 struct Im2col<'a, T> {
     g: &'a Unfold,
     img: &'a [T],
@@ -355,16 +356,16 @@ struct Im2col<'a, T> {
     scratch: &'a mut [T],
 }
 
-impl<T: WithDType> Kernel for Im2col<'_, T> {
-    type Out = ();
+impl<T: WithDType> WithSimd for Im2col<'_, T> {
+    type Output = ();
 
     #[inline(always)]
-    fn run(self) {
+    fn with_simd<S: Simd>(self, _: S) {
         self.g.im2col_here(self.img, self.cols, self.scratch)
     }
 }
 
-/// `Unfold::col2im` as a `widest` kernel.
+/// `Unfold::col2im` as a `wide` kernel.
 struct Col2im<'a, 'b, T> {
     g: &'b Unfold,
     cols: &'b mut [T],
@@ -372,11 +373,11 @@ struct Col2im<'a, 'b, T> {
     scratch: &'b mut [T],
 }
 
-impl<'a, T: WithDType> Kernel for Col2im<'a, '_, T> {
-    type Out = &'a mut [T];
+impl<'a, T: WithDType> WithSimd for Col2im<'a, '_, T> {
+    type Output = &'a mut [T];
 
     #[inline(always)]
-    fn run(self) -> &'a mut [T] {
+    fn with_simd<S: Simd>(self, _: S) -> &'a mut [T] {
         self.g.col2im_here(self.cols, self.img, self.scratch)
     }
 }

@@ -11,11 +11,10 @@ use std::sync::OnceLock;
 
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{
-    dtype_dispatch, float_dispatch, input, lane_sum_of, output, widest, with_data, Kernel,
-};
+use super::{dtype_dispatch, float_dispatch, input, lane_sum_of, output, wide, with_data};
 use crate::loss::{gaussian_recon, Recon, LOG_SIGMA_FLOOR};
 use crate::parallel::Shard;
+use mmvae_kernels::{Simd, WithSimd};
 
 const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
 /// Added to the MSE inside the log, as `loss::gaussian_recon` does.
@@ -133,7 +132,7 @@ impl NllOp {
     fn forward<T: WithDType>(&self, mean: &[T], target: &[T]) -> Result<Vec<T>> {
         let rows = self.rows(mean, target);
         let d = rows.d;
-        let row_sq = widest(RowSquares(rows));
+        let row_sq = wide(RowSquares(rows));
         let (out, sigma) = match self.kind {
             Recon::Mse => (row_sq.iter().map(|&q| T::from_f64(q)).collect(), Vec::new()),
             Recon::Sigma => {
@@ -207,7 +206,7 @@ impl NllOp {
                     .collect()
             }
         };
-        Ok(widest(ScaledErrors {
+        Ok(wide(ScaledErrors {
             rows,
             coeff: &coeff,
         }))
@@ -262,16 +261,16 @@ impl<'a, T> Rows<'a, T> {
     }
 }
 
-/// Each row's sum of squared errors, in f64 (`widest`).
+/// Each row's sum of squared errors, in f64 (`wide`).
 struct RowSquares<'a, T>(Rows<'a, T>);
 
-impl<T: WithDType> Kernel for RowSquares<'_, T> {
-    type Out = Vec<f64>;
+impl<T: WithDType> WithSimd for RowSquares<'_, T> {
+    type Output = Vec<f64>;
 
-    /// A loop, not `collect`: core's `fold` behind it is not inlined into the `widest` copy, so
+    /// A loop, not `collect`: core's `fold` behind it is not inlined into the `wide` copy, so
     /// the sums would run on the baseline instruction set.
     #[inline(always)]
-    fn run(self) -> Vec<f64> {
+    fn with_simd<S: Simd>(self, _: S) -> Vec<f64> {
         let mut sums = Vec::with_capacity(self.0.mean.len() / self.0.d);
         for (m, t) in self.0.pairs() {
             sums.push(lane_sum_of(m, t, |m, t| (t - m) * (t - m)));
@@ -281,18 +280,18 @@ impl<T: WithDType> Kernel for RowSquares<'_, T> {
 }
 
 /// The gradient of the squared errors: `-2 coeff[r] (target - mean)` for every value of row
-/// r, in f64 (`widest`).
+/// r, in f64 (`wide`).
 struct ScaledErrors<'a, T> {
     rows: Rows<'a, T>,
     coeff: &'a [f64],
 }
 
-impl<T: WithDType> Kernel for ScaledErrors<'_, T> {
-    type Out = Vec<T>;
+impl<T: WithDType> WithSimd for ScaledErrors<'_, T> {
+    type Output = Vec<T>;
 
     /// Into a buffer it fills without zeroing it first.
     #[inline(always)]
-    fn run(self) -> Vec<T> {
+    fn with_simd<S: Simd>(self, _: S) -> Vec<T> {
         let (mean, d) = (self.rows.mean, self.rows.d);
         let mut out = Vec::with_capacity(mean.len());
         let dst = out.spare_capacity_mut().chunks_exact_mut(d);
@@ -348,6 +347,7 @@ mod tests {
         check_against, check_gradients, max_diff, random_f64, random_vars,
     };
     use candle_core::{DType, Var};
+    use mmvae_kernels::Isa;
 
     #[test]
     fn gradients_match_finite_differences_for_both_losses() {
@@ -482,13 +482,13 @@ mod tests {
             d,
             b,
         };
-        let (wide, scalar) = (widest(RowSquares(rows)), RowSquares(rows).run());
-        assert_eq!(wide.len(), 6);
-        assert!(wide
+        let (widest, scalar) = (wide(RowSquares(rows)), Isa::Scalar.run(RowSquares(rows)));
+        assert_eq!(widest.len(), 6);
+        assert!(widest
             .iter()
             .zip(&scalar)
             .all(|(x, y)| x.to_bits() == y.to_bits()));
-        for (r, q) in wide.iter().enumerate() {
+        for (r, q) in widest.iter().enumerate() {
             let t = &target[(r % b) * d..][..d];
             let m = &mean[r * d..][..d];
             let exact: f64 = m
@@ -505,15 +505,15 @@ mod tests {
             rows,
             coeff: &coeff,
         };
-        let (wide, scalar) = (widest(errors()), errors().run());
-        assert_eq!(wide.len(), mean.len());
-        assert!(wide
+        let (widest, scalar) = (wide(errors()), Isa::Scalar.run(errors()));
+        assert_eq!(widest.len(), mean.len());
+        assert!(widest
             .iter()
             .zip(&scalar)
             .all(|(x, y)| x.to_bits() == y.to_bits()));
         // Row 4 is scored against target row 0.
         let i = 4 * d + 17;
         let want = -2.0 * coeff[4] * (target[17] as f64 - mean[i] as f64);
-        assert_eq!(wide[i], want as f32);
+        assert_eq!(widest[i], want as f32);
     }
 }

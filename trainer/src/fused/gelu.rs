@@ -1,8 +1,9 @@
-//! The exact (erf) GELU, `x * Phi(x)`, with its derivative `Phi(x) + x * phi(x)` in one pass.
+//! The exact (erf) GELU, `x * Phi(x)`, with its derivative `Phi(x) + x * phi(x)` in one pass:
+//! in f32 the kernels inference runs (`mmvae_kernels::activations`).
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, WithDType};
 
-use super::{dtype_dispatch, float_dispatch, input, map2_wide, output, with_data, Real};
+use super::{dtype_dispatch, float_dispatch, input, output, with_data, Real};
 
 struct GeluOp;
 
@@ -14,24 +15,6 @@ pub fn gelu_erf(x: &Tensor) -> Result<Tensor> {
     x.contiguous()?.apply_op1(GeluOp)
 }
 
-const FRAC_1_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
-
-#[inline(always)]
-fn cdf<T: Real>(x: T) -> T {
-    let half = T::from_f64(0.5);
-    half * (T::one() + (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf())
-}
-
-/// `dy * (Phi(x) + x * phi(x))`: erf's Gaussian of x / sqrt 2 is phi's e^(-x^2 / 2), so one
-/// exp serves both.
-fn grad<T: Real>(x: &[T], dy: &[T]) -> Vec<T> {
-    let (c, half) = (T::from_f64(FRAC_1_SQRT_2PI), T::from_f64(0.5));
-    map2_wide(x, dy, |x, g| {
-        let (erf, gauss) = (x * T::from_f64(std::f64::consts::FRAC_1_SQRT_2)).erf_and_gauss();
-        g * (half * (T::one() + erf) + x * c * gauss)
-    })
-}
-
 impl CustomOp1 for GeluOp {
     fn name(&self) -> &'static str {
         "gelu_erf"
@@ -40,14 +23,14 @@ impl CustomOp1 for GeluOp {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         float_dispatch!("gelu_erf", s, T => {
             let x = input::<T>("gelu_erf", s, l)?;
-            let y = map2_wide(x, x, |v, _| v * cdf(v));
+            let y = T::gelu(x);
             Ok((T::to_cpu_storage_owned(y), l.shape().clone()))
         })
     }
 
     fn bwd(&self, x: &Tensor, _y: &Tensor, dy: &Tensor) -> Result<Option<Tensor>> {
         let dx = dtype_dispatch!("gelu_erf", x.dtype(), T => output(
-            with_data::<T, _>("gelu_erf", x, |xs| with_data("gelu_erf", dy, |g| Ok(grad(xs, g))))?,
+            with_data::<T, _>("gelu_erf", x, |xs| with_data("gelu_erf", dy, |g| Ok(T::gelu_backward(xs, g))))?,
             x.dims(),
         )?);
         Ok(Some(dx))

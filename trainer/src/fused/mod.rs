@@ -17,49 +17,21 @@ pub mod softmax;
 use std::mem::MaybeUninit;
 
 use candle_core::{CpuStorage, Layout, Result, Storage, Tensor, WithDType};
+use mmvae_kernels::{Isa, Simd, WithSimd};
 
-/// A loop to compile for the widest vectors this CPU has (`widest`). `run` must be
-/// `#[inline(always)]`, and so must everything it calls, so that it is compiled inside the
-/// feature-enabled callers; a closure holding the loop was not inlined there, and ran scalar.
-pub(crate) trait Kernel {
-    type Out;
-    fn run(self) -> Self::Out;
+/// Runs `k` compiled for the widest vectors this CPU has (`mmvae_kernels::Isa`, the dispatch
+/// inference uses too). `with_simd` must be `#[inline(always)]`, and so must everything it
+/// calls, so that it is compiled inside the feature-enabled copy; a closure holding the loop was
+/// not inlined there, and ran on the baseline instruction set. Each value takes the same
+/// operations in the same order on every instruction set (Rust never fuses a multiply and an
+/// add by itself), so the bits do not depend on it.
+pub(crate) fn wide<K: WithSimd>(k: K) -> K::Output {
+    Isa::detect().run(k)
 }
 
-/// Runs `k` compiled for the widest vectors this CPU has (detected at run time): AVX-512, else
-/// AVX2 + FMA, else the baseline x86-64 the build targets, whose SSE2 runs GELU's polynomial
-/// loops 4 wide. Each value takes the same operations in the same order either way (Rust never
-/// fuses a multiply and an add by itself), so the bits do not depend on the instruction set.
-pub(crate) fn widest<K: Kernel>(k: K) -> K::Out {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: this CPU has the feature.
-            return unsafe { on_avx512(k) };
-        }
-        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-            // SAFETY: this CPU has both features.
-            return unsafe { on_avx2(k) };
-        }
-    }
-    k.run()
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn on_avx512<K: Kernel>(k: K) -> K::Out {
-    k.run()
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn on_avx2<K: Kernel>(k: K) -> K::Out {
-    k.run()
-}
-
-/// `f(a[i], b[i])` for every i, on the widest vectors (`widest`).
+/// `f(a[i], b[i])` for every i, on the widest vectors (`wide`).
 pub(crate) fn map2_wide<T: WithDType, F: Fn(T, T) -> T>(a: &[T], b: &[T], f: F) -> Vec<T> {
-    widest(Map2 { a, b, f })
+    wide(Map2 { a, b, f })
 }
 
 struct Map2<'a, T, F> {
@@ -68,12 +40,12 @@ struct Map2<'a, T, F> {
     f: F,
 }
 
-impl<T: Copy, F: Fn(T, T) -> T> Kernel for Map2<'_, T, F> {
-    type Out = Vec<T>;
+impl<T: Copy, F: Fn(T, T) -> T> WithSimd for Map2<'_, T, F> {
+    type Output = Vec<T>;
 
     /// Into a buffer it fills without zeroing it first.
     #[inline(always)]
-    fn run(self) -> Vec<T> {
+    fn with_simd<S: Simd>(self, _: S) -> Vec<T> {
         let n = self.a.len().min(self.b.len());
         let mut out = Vec::with_capacity(n);
         let pairs = self.a.iter().zip(self.b);
@@ -156,66 +128,35 @@ fn with_data<T: WithDType, R>(
 }
 
 /// The element types of the fused ops, with their transcendental functions at their own
-/// precision (f64 ones on f32 data were about 5 % of a training step).
+/// precision: f32 takes `mmvae_kernels::math`'s, the functions inference computes with; f64
+/// (the finite-difference tests) libm's.
 pub(crate) trait Real: WithDType {
     fn exp(self) -> Self;
-    #[inline(always)]
-    fn erf(self) -> Self {
-        self.erf_and_gauss().0
-    }
-    /// (erf(x), e^(-x^2)): the Gaussian that erf's own formula computes, for callers that
-    /// need both (GELU's derivative).
-    fn erf_and_gauss(self) -> (Self, Self);
     /// Correctly rounded, as the inherent method.
     fn sqrt(self) -> Self;
+    /// GELU of every value (`gelu::gelu_erf`).
+    fn gelu(x: &[Self]) -> Vec<Self>;
+    /// `dy · gelu'(x)` for every value.
+    fn gelu_backward(x: &[Self], dy: &[Self]) -> Vec<Self>;
 }
 
 impl Real for f32 {
-    /// `2^n * e^g` with `x log2 e = n + g / ln 2`, |g| <= ln 2 / 2, and e^g by its Taylor
-    /// series to g^6 (1.2e-7 relative truncation): plain arithmetic that the compiler
-    /// vectorises in the callers' loops, where a call of libm's expf per value was 12 % of a
-    /// `paper` training step. Within 3e-7 relative of f64 exp on [-87, 88] (tested); inputs
-    /// outside are clamped to it (no infinity, no subnormals).
     #[inline(always)]
     fn exp(self) -> Self {
-        // 1.5 * 2^23: adding and subtracting it rounds to the nearest integer.
-        const ROUND: f32 = 12_582_912.0;
-        let x = self.clamp(-87.0, 88.0);
-        let n = (x * std::f32::consts::LOG2_E + ROUND) - ROUND;
-        // ln 2 in two parts (Cody & Waite): n * LN2_HI is exact, so g keeps its low bits.
-        const LN2_HI: f32 = 0.693_359_4;
-        const LN2_LO: f32 = -2.121_944_4e-4;
-        let g = (x - n * LN2_HI) - n * LN2_LO;
-        let p = 1.0
-            + g * (1.0
-                + g * (0.5
-                    + g * (1.0 / 6.0 + g * (1.0 / 24.0 + g * (1.0 / 120.0 + g * (1.0 / 720.0))))));
-        // 2^n from n + 127 in the low bits of an f32 in [2^23, 2^24): a float-to-int `as`
-        // cast saturates, which kept these loops scalar.
-        let biased = (n + (ROUND + 127.0)).to_bits();
-        p * f32::from_bits(biased << 23)
-    }
-    /// Abramowitz & Stegun 7.1.26 (1.5e-7 in exact arithmetic, under 6e-7 in f32's, tested):
-    /// libm's erff was 7.5 % of a `paper` training step (GELU over ff = 1024).
-    #[inline(always)]
-    fn erf_and_gauss(self) -> (Self, Self) {
-        const P: f32 = 0.327_591_1;
-        const A: [f32; 5] = [
-            0.254_829_6,
-            -0.284_496_74,
-            1.421_413_8,
-            -1.453_152_1,
-            1.061_405_4,
-        ];
-        let x = self.abs();
-        let t = 1.0 / (1.0 + P * x);
-        let poly = t * (A[0] + t * (A[1] + t * (A[2] + t * (A[3] + t * A[4]))));
-        // `Real::exp`: a plain `.exp()` here would be the inherent f32 method, libm's expf.
-        let gauss = Real::exp(-x * x);
-        ((1.0 - poly * gauss).copysign(self), gauss)
+        mmvae_kernels::math::exp(self)
     }
     fn sqrt(self) -> Self {
         f32::sqrt(self)
+    }
+    fn gelu(x: &[f32]) -> Vec<f32> {
+        let mut y = x.to_vec();
+        mmvae_kernels::activations::bias_gelu_in_place(Isa::detect(), &mut y, &[]);
+        y
+    }
+    fn gelu_backward(x: &[f32], dy: &[f32]) -> Vec<f32> {
+        let mut dx = vec![0.0; x.len()];
+        mmvae_kernels::activations::gelu_backward(Isa::detect(), &mut dx, x, dy);
+        dx
     }
 }
 
@@ -223,12 +164,23 @@ impl Real for f64 {
     fn exp(self) -> Self {
         f64::exp(self)
     }
-    fn erf_and_gauss(self) -> (Self, Self) {
-        (libm::erf(self), f64::exp(-self * self))
-    }
     fn sqrt(self) -> Self {
         f64::sqrt(self)
     }
+    fn gelu(x: &[f64]) -> Vec<f64> {
+        map2_wide(x, x, |u, _| u * normal_cdf(u))
+    }
+    fn gelu_backward(x: &[f64], dy: &[f64]) -> Vec<f64> {
+        const FRAC_1_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
+        map2_wide(x, dy, |u, g| {
+            g * (normal_cdf(u) + u * FRAC_1_SQRT_2PI * (-0.5 * u * u).exp())
+        })
+    }
+}
+
+/// Φ(u) in f64.
+fn normal_cdf(u: f64) -> f64 {
+    0.5 * (1.0 + libm::erf(u * std::f64::consts::FRAC_1_SQRT_2))
 }
 
 /// What follows the bias.
@@ -249,14 +201,14 @@ impl Activation {
         }
     }
 
-    /// `v = act(v + bias)` over a layer's output (`widest`): `bias[c]` goes to the c-th of
+    /// `v = act(v + bias)` over a layer's output (`wide`): `bias[c]` goes to the c-th of
     /// every `bias.len()` planes (a convolution's channels, `Bias::Planes`); no bias is
     /// `act(v)`. (The layers whose product can start from the bias do: `with_bias`.)
     fn apply_with_bias<T: Real>(self, v: &mut [T], bias: &[T]) {
-        widest(BiasAct { v, bias, act: self })
+        wide(BiasAct { v, bias, act: self })
     }
 
-    /// `v = act(v)` (`widest`).
+    /// `v = act(v)` (`wide`).
     fn apply<T: Real>(self, v: &mut [T]) {
         if self != Activation::Identity {
             self.apply_with_bias(v, &[])
@@ -265,7 +217,7 @@ impl Activation {
 
     /// `dpre = dy * act'` from the activation's output y, with the bias's gradient (the sums
     /// of `dpre` over the values each bias value went to, as `layout` lays the bias out) added
-    /// to `db` (`widest`). A plane's sum runs in 16 f64 lanes added pairwise at the end, so
+    /// to `db` (`wide`). A plane's sum runs in 16 f64 lanes added pairwise at the end, so
     /// that it vectorises; a row layout adds each row into `db` in turn.
     fn back_with_bias<'a, T: WithDType>(
         self,
@@ -274,7 +226,7 @@ impl Activation {
         db: &mut [f64],
         layout: Bias,
     ) -> &'a [T] {
-        widest(ActBack {
+        wide(ActBack {
             y,
             dy,
             dpre,
@@ -329,11 +281,11 @@ impl<'a, T: WithDType> ActBack<'a, '_, T> {
     }
 }
 
-impl<'a, T: WithDType> Kernel for ActBack<'a, '_, T> {
-    type Out = &'a [T];
+impl<'a, T: WithDType> WithSimd for ActBack<'a, '_, T> {
+    type Output = &'a [T];
 
     #[inline(always)]
-    fn run(self) -> &'a [T] {
+    fn with_simd<S: Simd>(self, _: S) -> &'a [T] {
         let (zero, one) = (T::zero(), T::one());
         match self.act {
             Activation::Identity => {
@@ -347,37 +299,16 @@ impl<'a, T: WithDType> Kernel for ActBack<'a, '_, T> {
     }
 }
 
-/// The sum of `v` in f64 (`lane_sum_of`).
+/// The sum of `v` in f64 (`mmvae_kernels::reduce::sum_of_f64`: 16 lanes added pairwise).
 #[inline(always)]
 fn lane_sum<T: WithDType>(v: &[T]) -> f64 {
-    lane_sum_of(v, v, |x, _| x)
+    mmvae_kernels::reduce::sum_of_f64(v, v, |x, _| x.to_f64())
 }
 
-/// The sum of `f(a[i], b[i])` over two slices of one length, in f64: 16 lanes (term i into
-/// lane i % 16), added pairwise at the end, so that it vectorises (a sum in order is one
-/// chain of dependent adds).
+/// The sum of `f(a[i], b[i])` over two slices of one length, in f64 (as `lane_sum`).
 #[inline(always)]
 fn lane_sum_of<T: WithDType>(a: &[T], b: &[T], f: impl Fn(f64, f64) -> f64) -> f64 {
-    const LANES: usize = 16;
-    debug_assert_eq!(a.len(), b.len());
-    let mut lanes = [0f64; LANES];
-    let (mut ca, mut cb) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
-    for (x, y) in (&mut ca).zip(&mut cb) {
-        for ((l, x), y) in lanes.iter_mut().zip(x).zip(y) {
-            *l += f(x.to_f64(), y.to_f64());
-        }
-    }
-    for ((l, x), y) in lanes.iter_mut().zip(ca.remainder()).zip(cb.remainder()) {
-        *l += f(x.to_f64(), y.to_f64());
-    }
-    let mut width = LANES;
-    while width > 1 {
-        width /= 2;
-        for k in 0..width {
-            lanes[k] += lanes[k + width];
-        }
-    }
-    lanes[0]
+    mmvae_kernels::reduce::sum_of_f64(a, b, |x, y| f(x.to_f64(), y.to_f64()))
 }
 
 /// How a layer's bias lines up with its output (`with_bias`, `Activation::back_with_bias`).
@@ -409,11 +340,11 @@ impl<T: Real> BiasAct<'_, T> {
     }
 }
 
-impl<T: Real> Kernel for BiasAct<'_, T> {
-    type Out = ();
+impl<T: Real> WithSimd for BiasAct<'_, T> {
+    type Output = ();
 
     #[inline(always)]
-    fn run(self) {
+    fn with_simd<S: Simd>(self, _: S) {
         let (zero, one) = (T::zero(), T::one());
         match self.act {
             Activation::Identity => self.each(|x| x),
@@ -613,44 +544,47 @@ fn output<T: WithDType>(data: Vec<T>, shape: &[usize]) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::Real;
+    use mmvae_kernels::Isa;
 
-    #[test]
-    fn f32_exp_is_within_3e_7_relative_of_f64_exp() {
-        let worst = (-87_000..=88_000)
-            .map(|i| i as f32 * 1e-3)
-            .filter(|x| (-87.0..=88.0).contains(x))
-            .map(|x| {
-                let want = (x as f64).exp();
-                ((Real::exp(x) as f64 - want) / want).abs()
-            })
-            .fold(0f64, f64::max);
-        assert!(worst < 3e-7, "{worst}");
-        assert_eq!(Real::exp(-1e30f32), Real::exp(-87.0f32));
-        assert_eq!(Real::exp(1e30f32), Real::exp(88.0f32));
-        assert!(Real::exp(f32::NAN).is_nan());
-    }
-
+    /// Every instruction set this CPU has gives the scalar copy's bits, through the kernels'
+    /// exp and erf (which hold to f64 in mmvae-kernels' own tests).
     #[test]
     fn the_wide_map_gives_the_scalar_loops_bits() {
         let a: Vec<f32> = (0..1000).map(|i| (i as f32 - 500.0) * 0.013).collect();
         let b: Vec<f32> = a.iter().map(|x| x.sin()).collect();
-        let f = |x: f32, g: f32| g * Real::erf(x) + Real::exp(x) / (1.0 + x * x);
-        let wide = super::map2_wide(&a, &b, f);
-        let scalar = super::Kernel::run(super::Map2 { a: &a, b: &b, f });
-        assert_eq!(wide.len(), a.len());
-        assert!(wide
-            .iter()
-            .zip(&scalar)
-            .all(|(x, y)| x.to_bits() == y.to_bits()));
+        let f = |x: f32, g: f32| g * mmvae_kernels::math::erf(x) + Real::exp(x) / (1.0 + x * x);
+        let scalar = Isa::Scalar.run(super::Map2 { a: &a, b: &b, f });
+        assert_eq!(scalar.len(), a.len());
+        for isa in Isa::available().into_iter().flatten() {
+            let wide = isa.run(super::Map2 { a: &a, b: &b, f });
+            assert!(
+                wide.iter()
+                    .zip(&scalar)
+                    .all(|(x, y)| x.to_bits() == y.to_bits()),
+                "{}",
+                isa.name()
+            );
+        }
     }
 
+    /// The f32 GELU is the one inference computes, and its derivative is the slope.
     #[test]
-    fn f32_erf_is_within_6e_7_of_libms_f64_erf() {
-        let worst = (-60_000..=60_000)
-            .map(|i| i as f32 * 1e-4)
-            .map(|x| (Real::erf(x) as f64 - libm::erf(x as f64)).abs())
-            .fold(0f64, f64::max);
-        assert!(worst < 6e-7, "{worst}");
+    fn f32_gelu_is_the_kernels_and_its_backward_the_slope() {
+        let x: Vec<f32> = (-400..400).map(|i| i as f32 * 0.02).collect();
+        let y = <f32 as Real>::gelu(&x);
+        for (&u, &g) in x.iter().zip(&y) {
+            assert_eq!(g.to_bits(), mmvae_kernels::math::gelu(u).to_bits());
+        }
+        let dx = <f32 as Real>::gelu_backward(&x, &vec![1.0; x.len()]);
+        for i in 1..x.len() - 1 {
+            let slope = (y[i + 1] - y[i - 1]) / (x[i + 1] - x[i - 1]);
+            assert!(
+                (slope - dx[i]).abs() < 2e-3,
+                "{}: {slope} against {}",
+                x[i],
+                dx[i]
+            );
+        }
     }
 }
 

@@ -1,0 +1,227 @@
+//! Element-wise activations, the row softmax and LayerNorm over f32 slices, in place where they
+//! can be: the one definition that training's fused ops and inference both run.
+
+use pulp::{Simd, WithSimd};
+
+use crate::math::{exp_v, gelu_grad_v, gelu_v};
+use crate::reduce::{max_v, sum_v};
+use crate::tail;
+use crate::Isa;
+
+/// A function of one vector. A trait, not a closure: a closure is compiled on its own,
+/// outside the instruction set's copy, and its vector operations become calls.
+trait Unary {
+    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s;
+}
+
+/// A function of two vectors (as [`Unary`]).
+trait Binary {
+    fn apply<S: Simd>(&self, s: S, a: S::f32s, b: S::f32s) -> S::f32s;
+}
+
+/// `x = f(x)` over whole vectors and a zero-padded last one.
+#[inline(always)]
+fn map_in_place<S: Simd>(s: S, x: &mut [f32], f: &impl Unary) {
+    let (head, tail) = S::as_mut_simd_f32s(x);
+    for v in head {
+        *v = f.apply(s, *v);
+    }
+    if !tail.is_empty() {
+        let t = f.apply(s, tail::load(s, tail));
+        tail::store(s, tail, t, 0);
+    }
+}
+
+/// `out = f(a, b)` over slices of one length, by whole vectors and a last partial one.
+#[inline(always)]
+fn zip_map<S: Simd>(s: S, out: &mut [f32], (a, b): (&[f32], &[f32]), f: &impl Binary) {
+    let n = out.len().min(a.len()).min(b.len());
+    let (oh, ot) = S::as_mut_simd_f32s(&mut out[..n]);
+    let (ah, at) = S::as_simd_f32s(&a[..n]);
+    let (bh, bt) = S::as_simd_f32s(&b[..n]);
+    for ((o, &x), &y) in oh.iter_mut().zip(ah).zip(bh) {
+        *o = f.apply(s, x, y);
+    }
+    if !ot.is_empty() {
+        let t = f.apply(s, tail::load(s, at), tail::load(s, bt));
+        tail::store(s, ot, t, 0);
+    }
+}
+
+struct Relu;
+impl Unary for Relu {
+    /// select, not max: the same value for NaN on every instruction set
+    #[inline(always)]
+    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
+        let zero = s.splat_f32s(0.0);
+        s.select_f32s(s.less_than_f32s(v, zero), zero, v)
+    }
+}
+
+struct Gelu;
+impl Unary for Gelu {
+    #[inline(always)]
+    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
+        gelu_v(s, v)
+    }
+}
+
+/// `e^(v - top)`.
+struct ExpBelow(f32);
+impl Unary for ExpBelow {
+    #[inline(always)]
+    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
+        exp_v(s, s.sub_f32s(v, s.splat_f32s(self.0)))
+    }
+}
+
+/// `dy · gelu'(x)`.
+struct GeluGrad;
+impl Binary for GeluGrad {
+    #[inline(always)]
+    fn apply<S: Simd>(&self, s: S, x: S::f32s, dy: S::f32s) -> S::f32s {
+        s.mul_f32s(dy, gelu_grad_v(s, x))
+    }
+}
+
+/// `gelu(x + bias)`.
+struct BiasGelu;
+impl Binary for BiasGelu {
+    #[inline(always)]
+    fn apply<S: Simd>(&self, s: S, x: S::f32s, bias: S::f32s) -> S::f32s {
+        gelu_v(s, s.add_f32s(x, bias))
+    }
+}
+
+/// `x = max(x, 0)` element-wise.
+pub fn relu_in_place(isa: Isa, x: &mut [f32]) {
+    struct K<'a>(&'a mut [f32]);
+    impl WithSimd for K<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, s: S) {
+            map_in_place(s, self.0, &Relu);
+        }
+    }
+    isa.run(K(x))
+}
+
+/// `x (rows, n) = gelu(x + bias (n,))` ([`crate::math::gelu`]); no bias is `gelu(x)`.
+pub fn bias_gelu_in_place(isa: Isa, x: &mut [f32], bias: &[f32]) {
+    struct K<'a>(&'a mut [f32], &'a [f32]);
+    impl WithSimd for K<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, s: S) {
+            let (x, bias) = (self.0, self.1);
+            if bias.is_empty() {
+                return map_in_place(s, x, &Gelu);
+            }
+            for row in x.chunks_exact_mut(bias.len()) {
+                let (rh, rt) = S::as_mut_simd_f32s(row);
+                let (bh, bt) = S::as_simd_f32s(bias);
+                for (v, &b) in rh.iter_mut().zip(bh) {
+                    *v = BiasGelu.apply(s, *v, b);
+                }
+                if !rt.is_empty() {
+                    let u = BiasGelu.apply(s, tail::load(s, rt), tail::load(s, bt));
+                    tail::store(s, rt, u, 0);
+                }
+            }
+        }
+    }
+    isa.run(K(x, bias))
+}
+
+/// `dx = dy · gelu'(x)` ([`crate::math::gelu_grad`]) over slices of one length.
+pub fn gelu_backward(isa: Isa, dx: &mut [f32], x: &[f32], dy: &[f32]) {
+    struct K<'a>(&'a mut [f32], &'a [f32], &'a [f32]);
+    impl WithSimd for K<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, s: S) {
+            zip_map(s, self.0, (self.1, self.2), &GeluGrad);
+        }
+    }
+    isa.run(K(dx, x, dy))
+}
+
+/// `x = softmax(x)`: max-subtracted, so one value gives exactly 1.
+pub fn softmax_in_place(isa: Isa, x: &mut [f32]) {
+    struct K<'a>(&'a mut [f32]);
+    impl WithSimd for K<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, s: S) {
+            let x = self.0;
+            map_in_place(s, x, &ExpBelow(max_v(s, x)));
+            let inv = 1.0 / sum_v(s, x);
+            for v in x.iter_mut() {
+                *v *= inv;
+            }
+        }
+    }
+    isa.run(K(x))
+}
+
+/// LayerNorm eps of every transformer layer (torch's default).
+pub const LAYER_NORM_EPS: f32 = 1e-5;
+
+/// `out (rows, d) = (x - mean) / sqrt(var + eps) · weight + bias`, each row on its own (biased
+/// variance, eps inside the square root, as torch).
+pub fn layer_norm(
+    isa: Isa,
+    out: &mut [f32],
+    x: &[f32],
+    weight: &[f32],
+    bias: &[f32],
+    rows: usize,
+    d: usize,
+) {
+    struct K<'a> {
+        out: &'a mut [f32],
+        x: &'a [f32],
+        weight: &'a [f32],
+        bias: &'a [f32],
+        d: usize,
+    }
+    impl WithSimd for K<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, s: S) {
+            let d = self.d;
+            let (weight, bias) = (&self.weight[..d], &self.bias[..d]);
+            for (o, xr) in self.out.chunks_exact_mut(d).zip(self.x.chunks_exact(d)) {
+                let mean = sum_v(s, xr) / d as f32;
+                // the squared deviations go through `out` first, so their sum vectorises
+                for (oi, &xi) in o.iter_mut().zip(xr) {
+                    *oi = (xi - mean) * (xi - mean);
+                }
+                let var = sum_v(s, o) / d as f32;
+                // on the vector unit: correctly rounded as the scalar ones, and no library
+                // call (libm's sqrtf without std)
+                let root = s.sqrt_f32s(s.splat_f32s(var + LAYER_NORM_EPS));
+                let (mean, inv) = (s.splat_f32s(mean), s.div_f32s(s.splat_f32s(1.0), root));
+                let (oh, ot) = S::as_mut_simd_f32s(o);
+                let (xh, xt) = S::as_simd_f32s(xr);
+                let (wh, wt) = S::as_simd_f32s(weight);
+                let (bh, bt) = S::as_simd_f32s(bias);
+                for (((oi, &xi), &w), &b) in oh.iter_mut().zip(xh).zip(wh).zip(bh) {
+                    *oi = s.mul_add_f32s(s.mul_f32s(s.sub_f32s(xi, mean), inv), w, b);
+                }
+                if !ot.is_empty() {
+                    let (xi, w, b) = (tail::load(s, xt), tail::load(s, wt), tail::load(s, bt));
+                    let t = s.mul_add_f32s(s.mul_f32s(s.sub_f32s(xi, mean), inv), w, b);
+                    tail::store(s, ot, t, 0);
+                }
+            }
+        }
+    }
+    isa.run(K {
+        out: &mut out[..rows * d],
+        x: &x[..rows * d],
+        weight,
+        bias,
+        d,
+    })
+}

@@ -1,0 +1,297 @@
+//! The matrix product, in one order: `out[i][j]` is the chain of fused multiply-adds
+//! `acc = fma(a[i][p], b[p][j], acc)` for p = 0, 1, ..., k-1, from 0 (or from `out[i][j]` when
+//! adding to it). Vectors run across j and blocks across i and j, neither of which reorders a
+//! chain, so every instruction set and every block size gives the same bits.
+//!
+//! faer's product (the `std` one) is faster on large squares but orders its sums by instruction
+//! set and block size, runs scalar without `std` and allocates there; the shapes of a generate
+//! call are small, and this one serves `std`, `no_std` and every CPU with one answer.
+
+// The register block indexes its constant-size arrays in plain loops (not iterators, not
+// `copy_from_slice`): so they unroll and the accumulators stay in registers.
+#![allow(clippy::needless_range_loop, clippy::manual_memcpy)]
+
+use pulp::{Simd, WithSimd};
+
+use crate::tail;
+use crate::Isa;
+
+/// Whether the product overwrites the output or adds to it (`Replace` never reads it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Accum {
+    Replace,
+    Add,
+}
+
+/// A row-major matrix operand: its data and the distance between the starts of two rows.
+#[derive(Debug, Clone, Copy)]
+pub struct Strided<'a> {
+    pub data: &'a [f32],
+    pub ld: usize,
+}
+
+/// The longest k-slice: 256 rows of a 16-column panel are 16 KiB, half an L1 data cache.
+const KC: usize = 256;
+/// Floats of the copy of one slice of a column panel (on the stack: 16 KiB).
+const PACK: usize = 4096;
+/// Rows of a register block.
+const MR: usize = 6;
+/// Vectors of a register block across the columns: MR · NR accumulators, NR loads of `b` and
+/// one broadcast of `a` fit the 16 registers of AVX2 (the 6 x 16 block of BLIS's kernels).
+const NR: usize = 2;
+
+/// `out (m, n) [Accum] a (m, k) @ b (k, n)`, all row-major with their row strides (`ld_out` for
+/// `out`). Each slice must hold its matrix, `(rows - 1) · ld + cols` values at least (checked:
+/// a short one panics, so callers size them from the same dims).
+pub fn gemm(
+    isa: Isa,
+    out: &mut [f32],
+    ld_out: usize,
+    a: Strided<'_>,
+    b: Strided<'_>,
+    accum: Accum,
+    (m, k, n): (usize, usize, usize),
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    let fits = |len: usize, rows: usize, ld: usize, cols: usize| {
+        rows == 0 || cols == 0 || len >= (rows - 1) * ld + cols
+    };
+    assert!(
+        fits(out.len(), m, ld_out, n)
+            && fits(a.data.len(), m, a.ld, k)
+            && fits(b.data.len(), k, b.ld, n),
+        "gemm: an operand is shorter than its dims"
+    );
+    isa.run(Product {
+        out,
+        ld_out,
+        a,
+        b,
+        accum,
+        mkn: (m, k, n),
+    })
+}
+
+struct Product<'a> {
+    out: &'a mut [f32],
+    ld_out: usize,
+    a: Strided<'a>,
+    b: Strided<'a>,
+    accum: Accum,
+    mkn: (usize, usize, usize),
+}
+
+impl WithSimd for Product<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, s: S) {
+        if self.mkn.0 > MR {
+            // b's panels are read by more than one row block: copied contiguous first
+            let mut pack = [0.0f32; PACK];
+            self.slices(s, Some(&mut pack));
+        } else {
+            self.slices(s, None);
+        }
+    }
+}
+
+impl Product<'_> {
+    /// k in slices: a slice of a column panel of b stays in L1 across the row blocks. Each
+    /// slice adds to what the one before stored (an f32 stored and reloaded is exact), so
+    /// every chain keeps its order.
+    #[inline(always)]
+    fn slices<S: Simd>(self, s: S, mut pack: Option<&mut [f32; PACK]>) {
+        let (m, k, n) = self.mkn;
+        let lanes = S::F32_LANES;
+        let Product { out, ld_out, .. } = self;
+        let kc_max = KC.min(PACK / (NR * lanes));
+        let mut p0 = 0;
+        loop {
+            let kc = kc_max.min(k - p0);
+            let op = Operands {
+                ld_out,
+                a: Strided {
+                    data: &self.a.data[p0.min(self.a.data.len())..],
+                    ld: self.a.ld,
+                },
+                b: Strided {
+                    data: &self.b.data[(p0 * self.b.ld).min(self.b.data.len())..],
+                    ld: self.b.ld,
+                },
+                accum: if p0 == 0 { self.accum } else { Accum::Add },
+                mkn: (m, kc, n),
+            };
+            // column panels: NR vectors, then single vectors, then the last columns: the
+            // vector that ends at n (its first lanes recompute columns already done, the same
+            // chains, and are not stored), or below one vector's width, a zero-padded copy
+            let mut j = 0;
+            while j + NR * lanes <= n {
+                match pack.as_deref_mut() {
+                    Some(buf) => {
+                        let packed = op.pack(buf, j, NR * lanes);
+                        op.panel::<S, NR, WHOLE>(s, out, (j, packed, 0), NR * lanes);
+                    }
+                    None => op.panel::<S, NR, WHOLE>(s, out, (j, op.b, j), NR * lanes),
+                }
+                j += NR * lanes;
+            }
+            while j + lanes <= n {
+                op.panel::<S, 1, WHOLE>(s, out, (j, op.b, j), lanes);
+                j += lanes;
+            }
+            if j < n && n >= lanes {
+                let j0 = n - lanes;
+                op.panel::<S, 1, OVERLAP>(s, out, (j0, op.b, j0), n - j);
+            } else if j < n {
+                op.panel::<S, 1, PADDED>(s, out, (0, op.b, 0), n);
+            }
+            p0 += kc;
+            if p0 >= k {
+                break;
+            }
+        }
+    }
+}
+
+/// How a block's columns meet its vectors: `C` whole vectors; one vector whose last `width`
+/// lanes alone are stored; one vector zero-padded from `width` < lanes columns.
+const WHOLE: u8 = 0;
+const OVERLAP: u8 = 1;
+const PADDED: u8 = 2;
+
+/// What every block of one product reads.
+struct Operands<'a> {
+    ld_out: usize,
+    a: Strided<'a>,
+    b: Strided<'a>,
+    accum: Accum,
+    mkn: (usize, usize, usize),
+}
+
+impl<'a> Operands<'a> {
+    /// The slice's rows of b's columns `j0 .. j0 + span`, copied contiguous into `buf`: the
+    /// rows of a wide b are a page apart, and the same cache set would hold them all.
+    #[inline(always)]
+    fn pack<'b>(&self, buf: &'b mut [f32], j0: usize, span: usize) -> Strided<'b> {
+        let k = self.mkn.1;
+        for (p, dst) in buf[..k * span].chunks_exact_mut(span).enumerate() {
+            let start = p * self.b.ld + j0;
+            dst.copy_from_slice(&self.b.data[start..start + span]);
+        }
+        Strided {
+            data: &buf[..k * span],
+            ld: span,
+        }
+    }
+
+    /// The columns of one panel (see the modes above) from `j0` of `out` and `bj0` of `b`,
+    /// every row block.
+    #[inline(always)]
+    fn panel<S: Simd, const C: usize, const MODE: u8>(
+        &self,
+        s: S,
+        out: &mut [f32],
+        (j0, b, bj0): (usize, Strided<'_>, usize),
+        width: usize,
+    ) {
+        let m = self.mkn.0;
+        let cols = (j0, b, bj0);
+        let mut i = 0;
+        while i + MR <= m {
+            self.block::<S, MR, C, MODE>(s, out, i, cols, width);
+            i += MR;
+        }
+        match m - i {
+            5 => self.block::<S, 5, C, MODE>(s, out, i, cols, width),
+            4 => self.block::<S, 4, C, MODE>(s, out, i, cols, width),
+            3 => self.block::<S, 3, C, MODE>(s, out, i, cols, width),
+            2 => self.block::<S, 2, C, MODE>(s, out, i, cols, width),
+            1 => self.block::<S, 1, C, MODE>(s, out, i, cols, width),
+            _ => {}
+        }
+    }
+
+    /// The block of `R` rows from `i0` and the panel's columns from `j0`. Plain indexing over
+    /// constant bounds, so that the accumulators stay in registers.
+    #[inline(always)]
+    fn block<S: Simd, const R: usize, const C: usize, const MODE: u8>(
+        &self,
+        s: S,
+        out: &mut [f32],
+        i0: usize,
+        (j0, b, bj0): (usize, Strided<'_>, usize),
+        width: usize,
+    ) {
+        let (k, ld_out, lanes) = (self.mkn.1, self.ld_out, S::F32_LANES);
+        // the columns read: whole vectors, or the padded ones
+        let span = if MODE == PADDED { width } else { C * lanes };
+        let zero = s.splat_f32s(0.0);
+        let mut acc = [[zero; C]; R];
+        if self.accum == Accum::Add {
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                let start = (i0 + r) * ld_out + j0;
+                *acc_r = load::<S, C, MODE>(s, &out[start..start + span]);
+            }
+        }
+        let mut a_rows: [&[f32]; R] = [&[]; R];
+        for (r, a_row) in a_rows.iter_mut().enumerate() {
+            let start = (i0 + r) * self.a.ld;
+            *a_row = &self.a.data[start..start + k];
+        }
+        if MODE == WHOLE && b.ld == span && bj0 == 0 {
+            // a packed panel: its rows are consecutive vectors, read without index checks
+            let (rows, _) = S::as_simd_f32s(&b.data[..k * span]);
+            for (p, bv) in rows.chunks_exact(C).enumerate() {
+                for r in 0..R {
+                    let av = s.splat_f32s(a_rows[r][p]);
+                    for c in 0..C {
+                        acc[r][c] = s.mul_add_f32s(av, bv[c], acc[r][c]);
+                    }
+                }
+            }
+        } else {
+            for p in 0..k {
+                let start = p * b.ld + bj0;
+                let bv = load::<S, C, MODE>(s, &b.data[start..start + span]);
+                for r in 0..R {
+                    let av = s.splat_f32s(a_rows[r][p]);
+                    for c in 0..C {
+                        acc[r][c] = s.mul_add_f32s(av, bv[c], acc[r][c]);
+                    }
+                }
+            }
+        }
+        for (r, acc_r) in acc.iter().enumerate() {
+            let start = (i0 + r) * ld_out + j0;
+            let row = &mut out[start..start + span];
+            match MODE {
+                WHOLE => {
+                    let (vecs, _) = S::as_mut_simd_f32s(row);
+                    for c in 0..C {
+                        vecs[c] = acc_r[c];
+                    }
+                }
+                OVERLAP => tail::store(s, &mut row[lanes - width..], acc_r[0], lanes - width),
+                _ => tail::store(s, row, acc_r[0], 0),
+            }
+        }
+    }
+}
+
+/// The first `C` vectors of `row`, or (`PADDED`) `row` zero-padded into one.
+#[inline(always)]
+fn load<S: Simd, const C: usize, const MODE: u8>(s: S, row: &[f32]) -> [S::f32s; C] {
+    let mut v = [s.splat_f32s(0.0); C];
+    if MODE == PADDED {
+        v[0] = tail::load(s, row);
+    } else {
+        let (whole, _) = S::as_simd_f32s(row);
+        for c in 0..C {
+            v[c] = whole[c];
+        }
+    }
+    v
+}

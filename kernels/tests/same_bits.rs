@@ -1,0 +1,219 @@
+//! Every instruction set this CPU has gives the scalar path's bits, kernel by kernel, and the
+//! scalar path holds to exact references (the fused-multiply-add chain of the product, f64
+//! values of exp, erf and GELU).
+
+use mmvae_kernels::activations::{
+    bias_gelu_in_place, gelu_backward, layer_norm, relu_in_place, softmax_in_place,
+};
+use mmvae_kernels::gemm::{gemm, Accum, Strided};
+use mmvae_kernels::math::{erf, exp, gelu, gelu_grad};
+use mmvae_kernels::reduce::{max, sum, sum_f64};
+use mmvae_kernels::Isa;
+
+/// Values over every branch-free range of the kernels: both clamps of erf and exp, signs, a few
+/// exact zeros; a fixed sequence (no seed to pass).
+fn varied(n: usize, phase: f32) -> Vec<f32> {
+    (0..n)
+        .map(|i| ((i as f32 + phase) * 0.731).sin() * 12.0 * (i % 7) as f32 / 6.0)
+        .collect()
+}
+
+fn same_bits(what: &str, isa: Isa, got: &[f32], want: &[f32]) {
+    assert_eq!(got.len(), want.len(), "{what} on {}", isa.name());
+    if let Some(i) = (0..got.len()).find(|&i| got[i].to_bits() != want[i].to_bits()) {
+        panic!(
+            "{what} on {}: index {i}: {} against scalar {}",
+            isa.name(),
+            got[i],
+            want[i]
+        );
+    }
+}
+
+/// The instruction sets to compare with scalar; prints which ones this CPU tested.
+fn wide() -> Vec<Isa> {
+    let isas: Vec<Isa> = Isa::available().into_iter().flatten().skip(1).collect();
+    eprintln!(
+        "instruction sets compared with scalar: {:?}",
+        isas.iter().map(|i| i.name()).collect::<Vec<_>>()
+    );
+    isas
+}
+
+/// `f` run on a fresh copy of `input` for each instruction set, held to the scalar result.
+fn check_in_place(what: &str, input: &[f32], f: impl Fn(Isa, &mut [f32])) {
+    let mut want = input.to_vec();
+    f(Isa::Scalar, &mut want);
+    for isa in wide() {
+        let mut got = input.to_vec();
+        f(isa, &mut got);
+        same_bits(what, isa, &got, &want);
+    }
+}
+
+#[test]
+fn activations_give_the_scalar_bits_on_every_instruction_set() {
+    // lengths around every vector width: 1, partial vectors, several whole ones and a tail
+    for n in [1, 3, 7, 8, 15, 16, 17, 37, 101] {
+        let x = varied(n * 3, n as f32);
+        check_in_place("relu", &x, relu_in_place);
+        check_in_place("gelu", &x, |isa, v| bias_gelu_in_place(isa, v, &[]));
+        let bias = varied(n, 0.5);
+        check_in_place("bias_gelu", &x, |isa, v| bias_gelu_in_place(isa, v, &bias));
+        check_in_place("softmax", &x[..n], softmax_in_place);
+        let dy = varied(n * 3, 2.0);
+        check_in_place("gelu_backward", &x, |isa, dx| {
+            gelu_backward(isa, dx, &x, &dy)
+        });
+        let (w, b) = (varied(n, 3.0), varied(n, 4.0));
+        check_in_place("layer_norm", &x, |isa, out| {
+            layer_norm(isa, out, &x, &w, &b, 3, n)
+        });
+    }
+}
+
+#[test]
+fn the_slice_kernels_give_the_scalar_functions_bits() {
+    let x = varied(203, 0.0);
+    let mut y = x.clone();
+    bias_gelu_in_place(Isa::detect(), &mut y, &[]);
+    let scalar: Vec<f32> = x.iter().map(|&u| gelu(u)).collect();
+    same_bits("gelu", Isa::detect(), &y, &scalar);
+    let dy = varied(203, 1.0);
+    let mut dx = vec![0.0; 203];
+    gelu_backward(Isa::detect(), &mut dx, &x, &dy);
+    let scalar: Vec<f32> = x.iter().zip(&dy).map(|(&u, &g)| g * gelu_grad(u)).collect();
+    same_bits("gelu_backward", Isa::detect(), &dx, &scalar);
+}
+
+/// `out (m, n) [+]= a (m, k) @ b (k, n)` as the documented chain: `fma(a, b, acc)` over p in
+/// order, from 0 or from `out`.
+fn fma_chain(
+    out: &mut [f32],
+    ld_out: usize,
+    a: (&[f32], usize),
+    b: (&[f32], usize),
+    add: bool,
+    (m, k, n): (usize, usize, usize),
+) {
+    for i in 0..m {
+        for j in 0..n {
+            let mut acc = if add { out[i * ld_out + j] } else { 0.0 };
+            for p in 0..k {
+                acc = a.0[i * a.1 + p].mul_add(b.0[p * b.1 + j], acc);
+            }
+            out[i * ld_out + j] = acc;
+        }
+    }
+}
+
+#[test]
+fn gemm_is_the_fma_chain_in_order_on_every_instruction_set() {
+    for &(m, k, n) in &[
+        (1, 1, 1),
+        (3, 5, 2),
+        (5, 7, 9),
+        (17, 33, 25),
+        (4, 64, 48),
+        (64, 32, 100),
+        (9, 48, 257),
+        (7, 600, 20),
+        (3, 0, 5),
+    ] {
+        let (ld_a, ld_b, ld_o) = (k + 3, n + 2, n + 5);
+        let a = varied(m * ld_a, 1.0);
+        let b = varied(k * ld_b, 2.0);
+        let start = varied(m * ld_o, 3.0);
+        for add in [false, true] {
+            let mut want = start.clone();
+            fma_chain(&mut want, ld_o, (&a, ld_a), (&b, ld_b), add, (m, k, n));
+            let accum = if add { Accum::Add } else { Accum::Replace };
+            for isa in Isa::available().into_iter().flatten() {
+                let mut got = start.clone();
+                let (sa, sb) = (
+                    Strided { data: &a, ld: ld_a },
+                    Strided { data: &b, ld: ld_b },
+                );
+                gemm(isa, &mut got, ld_o, sa, sb, accum, (m, k, n));
+                same_bits(&format!("gemm {m}x{k}x{n} add={add}"), isa, &got, &want);
+            }
+        }
+    }
+}
+
+#[test]
+fn exp_is_within_3e_7_relative_of_the_exact_value_and_keeps_nan() {
+    assert_eq!(exp(0.0), 1.0);
+    let mut worst = 0.0f64;
+    for i in -86_990..=87_990 {
+        let x = i as f32 * 1e-3;
+        let exact = f64::from(x).exp();
+        worst = worst.max((f64::from(exp(x)) - exact).abs() / exact);
+    }
+    assert!(worst < 3e-7, "max relative error {worst:e}");
+    assert_eq!(exp(-1e30), exp(-87.0));
+    assert_eq!(exp(1e30), exp(88.0));
+    assert!(exp(f32::NAN).is_nan());
+}
+
+#[test]
+fn erf_is_within_5e_7_of_the_exact_value() {
+    let mut worst = 0.0f64;
+    for i in -60_000..=60_000 {
+        let x = i as f32 * 1e-4;
+        worst = worst.max((f64::from(erf(x)) - libm::erf(f64::from(x))).abs());
+    }
+    assert!(worst < 5e-7, "max |error| {worst:e}");
+    assert_eq!(erf(100.0), erf(4.0));
+    assert!(erf(f32::NAN).is_nan());
+}
+
+#[test]
+fn gelu_and_its_derivative_follow_the_normal_cdf() {
+    let mut worst = (0.0f64, 0.0f64);
+    for i in -8_000..=8_000 {
+        let u = i as f32 * 1e-3;
+        let v = f64::from(u);
+        let cdf = 0.5 * (1.0 + libm::erf(v / 2f64.sqrt()));
+        let pdf = (-0.5 * v * v).exp() / (2.0 * std::f64::consts::PI).sqrt();
+        worst.0 = worst.0.max((f64::from(gelu(u)) - v * cdf).abs());
+        worst.1 = worst
+            .1
+            .max((f64::from(gelu_grad(u)) - (cdf + v * pdf)).abs());
+    }
+    assert!(worst.0 < 4e-6 && worst.1 < 2e-6, "{worst:?}");
+}
+
+#[test]
+fn softmax_of_one_value_is_exactly_one() {
+    let mut x = [123.0f32];
+    softmax_in_place(Isa::detect(), &mut x);
+    assert_eq!(x, [1.0]);
+    let mut y = [1.0f32, 2.0, 3.0];
+    softmax_in_place(Isa::detect(), &mut y);
+    let total: f64 = [1.0f64, 2.0, 3.0].iter().map(|v| v.exp()).sum();
+    for (got, v) in y.iter().zip([1.0f64, 2.0, 3.0]) {
+        assert!((f64::from(*got) - v.exp() / total).abs() < 1e-7);
+    }
+}
+
+#[test]
+fn sums_add_lanes_pairwise_then_the_tail() {
+    // 2^24 + 1 is not an f32: added one at a time, the two ones would both be lost; lanes 1
+    // and 9 hold them, and they meet (as 2) before lane 0's 2^24.
+    let mut x = [0.0f32; 18];
+    x[0] = 16_777_216.0;
+    x[1] = 1.0;
+    x[9] = 1.0;
+    assert_eq!(sum(&x), 16_777_218.0);
+    assert_eq!(x.iter().sum::<f32>(), 16_777_216.0);
+    let y: [f32; 37] = core::array::from_fn(|i| i as f32);
+    assert_eq!(sum(&y), 666.0);
+    assert_eq!(sum(&[]), 0.0);
+    assert_eq!(sum_f64(&y), 666.0);
+    let mut z: [f32; 37] = core::array::from_fn(|i| -(i as f32));
+    assert_eq!(max(&z), 0.0);
+    z[36] = 6.0;
+    assert_eq!(max(&z), 6.0);
+    assert_eq!(max(&[]), f32::NEG_INFINITY);
+}
