@@ -4,5 +4,6 @@
 //! (`mmvae-runtime`). Training lives in `mmvae-trainer`, the simulator in `mmvae-sim`, the
 //! experiment pipeline and the `mmvae` command line in `mmvae-lab`, the C ABI in `mmvae-ffi`.
 //! See `docs/ARCHITECTURE.md`.
+#![forbid(unsafe_code)]
 
 pub use mmvae_runtime::*;

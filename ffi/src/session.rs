@@ -108,12 +108,17 @@ pub unsafe extern "C" fn mmvae_session_generate(
     steps_out: *mut usize,
 ) -> mmvae_result {
     boundary(|| {
-        // SAFETY: the caller's contract, for every pointer below.
+        // SAFETY: `session` is NULL or live, as the caller's contract states.
         let s = unsafe { arg_mut(session, "session")? };
+        // SAFETY: `image` is NULL or valid as the caller's contract states.
         let image = unsafe { slice_arg(image, image_len, "image")? };
+        // SAFETY: `tokens` is NULL or valid as the caller's contract states.
         let tokens = unsafe { slice_arg(tokens, n_tokens, "tokens")? };
+        // SAFETY: `options` is NULL or valid as the caller's contract states.
         let opts = unsafe { options.as_ref() }.copied().unwrap_or_default();
+        // SAFETY: `trajectory_out` is NULL or valid as the caller's contract states.
         let out = unsafe { slice_arg_mut(trajectory_out, capacity, "trajectory_out")? };
+        // SAFETY: `steps_out` is NULL or valid as the caller's contract states.
         let steps = unsafe { arg_mut(steps_out, "steps_out")? };
         let options = GenerateOptions {
             sample_seed: (opts.sample != 0).then_some(opts.seed),
@@ -145,12 +150,16 @@ pub unsafe extern "C" fn mmvae_session_caption(
     n_out: *mut usize,
 ) -> mmvae_result {
     boundary(|| {
-        // SAFETY: the caller's contract, for every pointer below.
+        // SAFETY: `session` is NULL or live, as the caller's contract states.
         let s = unsafe { arg_mut(session, "session")? };
         let dim = s.model.config().trajectory.as_ref().map_or(0, |t| t.dim);
+        // SAFETY: `trajectory` is NULL or valid as the caller's contract states.
         let traj = unsafe { slice_arg(trajectory, steps.saturating_mul(dim), "trajectory")? };
+        // SAFETY: `image` is NULL or valid as the caller's contract states.
         let image = unsafe { slice_arg(image, image_len, "image")? };
+        // SAFETY: `tokens_out` is NULL or valid as the caller's contract states.
         let out = unsafe { slice_arg_mut(tokens_out, capacity, "tokens_out")? };
+        // SAFETY: `n_out` is NULL or valid as the caller's contract states.
         let n = unsafe { arg_mut(n_out, "n_out")? };
         *n = s
             .session
@@ -179,16 +188,21 @@ pub unsafe extern "C" fn mmvae_session_encode(
     capacity: usize,
 ) -> mmvae_result {
     boundary(|| {
-        // SAFETY: the caller's contract, for every pointer below.
+        // SAFETY: `session` is NULL or live, as the caller's contract states.
         let s = unsafe { arg_mut(session, "session")? };
         let dim = s.model.config().trajectory.as_ref().map_or(0, |t| t.dim);
         let inputs = Inputs {
+            // SAFETY: `image` is NULL or valid as the caller's contract states.
             image: unsafe { optional_slice(image, image_len) },
+            // SAFETY: `trajectory` is NULL or valid as the caller's contract states.
             trajectory: unsafe { optional_slice(trajectory, steps.saturating_mul(dim)) }
                 .map(|t| (t, steps)),
+            // SAFETY: `tokens` is NULL or valid as the caller's contract states.
             tokens: unsafe { optional_slice(tokens, n_tokens) },
         };
+        // SAFETY: `mu_out` is NULL or valid as the caller's contract states.
         let mu = unsafe { slice_arg_mut(mu_out, capacity, "mu_out")? };
+        // SAFETY: `var_out` is NULL or valid as the caller's contract states.
         let var = unsafe { slice_arg_mut(var_out, capacity, "var_out")? };
         s.session
             .encode(&s.model, &inputs, mu, var)

@@ -14,6 +14,7 @@
 //! - [`summary`]: a finished cell's summary file; [`report`]: docs/results.md from the
 //!   committed summaries; [`charts`]: reach curves (the paper's Fig. 4) and bars beside the
 //!   paper.
+#![forbid(unsafe_code)]
 
 pub mod catalog;
 pub mod charts;

@@ -2,6 +2,7 @@
 //! hand scenes to C/C++ programs and replay what they generated.
 //!
 //! Each command group lives in its own module under `cli/`; this file only dispatches.
+#![forbid(unsafe_code)]
 
 mod cli;
 

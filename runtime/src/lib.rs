@@ -24,6 +24,7 @@
 //! - Loops are bounded by the config's maximum lengths; shorter inputs do less work.
 //! - The image decoder's weights are validated but unused: inference never decodes images.
 #![no_std]
+#![forbid(unsafe_code)]
 
 extern crate alloc;
 #[cfg(feature = "std")]

@@ -13,6 +13,7 @@
 //! - [`scene_files`]: one test scene as files for C/C++ programs, and trajectories as CSV.
 //! - [`presets`]: the 36 datasets; [`language`]: instructions; [`generate`]: dataset generation.
 //! - [`sheet`]: contact sheets of samples with their trajectories drawn in.
+#![forbid(unsafe_code)]
 
 pub mod atomic;
 pub mod camera;
