@@ -10,8 +10,8 @@
 //!   allocate nothing after [`Session::new`].
 //! - [`kernels`]: the numeric kernels; [`forward`]: the forward passes built on them;
 //!   [`mixing`]: PoE / MoE / MoPoE; [`rng`]: the seeded generator.
-//! - [`synth`]: random-weight model files; [`tolerance`]: named tolerance levels for tests;
-//!   [`cost`]: the FLOP of a call, for benches.
+//! - `synth` (feature `testing`, off by default): random-weight model files for tests, benches
+//!   and the C examples; [`cost`]: the FLOP of a call, for benches.
 //!
 //! Guarantees and limits:
 //! - After [`Session::new`], `generate`, `caption`, `encode` and [`Model::tokenize`] allocate
@@ -41,8 +41,8 @@ pub mod mixing;
 pub mod model;
 pub mod rng;
 pub mod session;
+#[cfg(any(test, feature = "testing"))]
 pub mod synth;
-pub mod tolerance;
 
 pub use config::{
     ConvSpec, ImageConfig, ImageHead, LanguageConfig, Mixing, Modality, ModelConfig,

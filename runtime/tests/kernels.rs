@@ -9,7 +9,7 @@ use mmvae_runtime::kernels::positional::positional_encoding;
 use mmvae_runtime::kernels::spatial::spatial_softmax;
 use mmvae_runtime::kernels::Par;
 use mmvae_runtime::rng::Rng;
-use mmvae_runtime::tolerance::{close_enough, Tolerance};
+use mmvae_testkit::tolerance::{close_enough, Tolerance};
 
 fn random(n: usize, seed: u64) -> Vec<f32> {
     let mut rng = Rng::new(seed);

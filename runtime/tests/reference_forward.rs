@@ -7,8 +7,8 @@ mod common;
 use std::collections::HashMap;
 
 use mmvae_runtime::synth::{random_tensors, safetensors_bytes};
-use mmvae_runtime::tolerance::{close_enough, Tolerance};
 use mmvae_runtime::{GenerateOptions, Model, Session};
+use mmvae_testkit::tolerance::{close_enough, Tolerance};
 
 type W = HashMap<String, Vec<f64>>;
 type M = Vec<Vec<f64>>; // rows

@@ -1,16 +1,22 @@
-//! The counting global allocator of the tests and benches: it forwards every call to the
-//! allocator it wraps and counts allocations (calls to `alloc`, `alloc_zeroed` and `realloc`)
-//! and the bytes they ask for, per process and per thread.
+//! What the tests and benches of every crate share.
+//!
+//! The counting global allocator (this module): it forwards every call to the allocator it
+//! wraps and counts allocations (calls to `alloc`, `alloc_zeroed` and `realloc`) and the bytes
+//! they ask for, per process and per thread.
 //!
 //! ```ignore
 //! #[global_allocator]
 //! static ALLOC: mmvae_testkit::Counting<std::alloc::System> = mmvae_testkit::Counting(std::alloc::System);
 //! let ((), n) = mmvae_testkit::allocations_in(|| session.generate(..));
 //! ```
+//!
+//! [`tolerance`]: the named tolerance levels and the comparison of the parity tests.
 
 use std::alloc::{GlobalAlloc, Layout};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+
+pub mod tolerance;
 
 /// Wraps the allocator `A` and counts what passes through it.
 pub struct Counting<A>(pub A);

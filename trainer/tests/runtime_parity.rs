@@ -3,8 +3,8 @@
 //! mixing method and both image heads.
 
 use candle_core::{Device, Tensor};
-use mmvae_runtime::tolerance::{close_enough, Tolerance};
 use mmvae_runtime::{synth, GenerateOptions, Inputs, Model, ModelConfig, Session};
+use mmvae_testkit::tolerance::{close_enough, Tolerance};
 use mmvae_trainer::model::MultimodalVae;
 
 const B: usize = 4;

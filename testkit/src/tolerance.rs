@@ -3,9 +3,6 @@
 //! `close_enough` passes when `|a - b| <= atol + rtol · |reference|` for every element; its
 //! error names the tensor, the first outlier (index, both values) and how many elements fail.
 
-use alloc::format;
-use alloc::string::String;
-
 /// How close two results must be.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Tolerance {
