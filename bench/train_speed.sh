@@ -7,7 +7,7 @@
 #    (default 2), E2E=0 skips the `mmvae train` run,
 #    WORKERS_E2E (default 2))
 # Needs a venv with torch and bench/peers/requirements.txt (bench/peers/README.md). The candle
-# figures are `train_speed` (trainer/benches): samples/s of whole optimiser steps (noise,
+# figures are `train_speed` (bench/benches): samples/s of whole optimiser steps (noise,
 # objective, backward, Adam) on a 32-sample synthetic batch; "threads" is the data-parallel
 # worker count, each worker's kernels on one thread (RAYON_NUM_THREADS=1), pinned to as many
 # cores. torch runs the same models, objectives and batch (`torch_train.py speed`) with
@@ -24,8 +24,8 @@ target=${CARGO_TARGET_DIR:-$root/target}
 mkdir -p "$out"
 
 cargo build --release -p mmvae-lab --bin mmvae
-cargo build --release -p mmvae-trainer --example loss_of_batch
-bench=$(cargo bench -p mmvae-trainer --bench train_speed --no-run --message-format=json 2>/dev/null |
+cargo build --release -p mmvae-bench --example loss_of_batch
+bench=$(cargo bench -p mmvae-bench --bench train_speed --no-run --message-format=json 2>/dev/null |
   python3 -c 'import json,sys
 for l in sys.stdin:
     m = json.loads(l)

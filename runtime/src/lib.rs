@@ -11,7 +11,7 @@
 //! - [`kernels`]: the numeric kernels; [`forward`]: the forward passes built on them;
 //!   [`mixing`]: PoE / MoE / MoPoE; [`rng`]: the seeded generator.
 //! - `synth` (feature `testing`, off by default): random-weight model files for tests, benches
-//!   and the C examples; [`cost`]: the FLOP of a call, for benches.
+//!   and the C examples.
 //!
 //! Guarantees and limits:
 //! - After [`Session::new`], `generate`, `caption`, `encode` and [`Model::tokenize`] allocate
@@ -31,7 +31,6 @@ extern crate alloc;
 extern crate std;
 
 pub mod config;
-pub mod cost;
 pub mod error;
 pub mod format;
 pub mod forward;

@@ -3,12 +3,12 @@
 //! `reach-fixed` model (the shipped models/reach-fixed.safetensors) and the `paper` config
 //! (trainer/configs/paper.toml with random weights from `synth::random_model_bytes`).
 //!
-//! `RAYON_NUM_THREADS=1 taskset -c 1 cargo bench -p mmvae-trainer --bench forward_speed --
+//! `RAYON_NUM_THREADS=1 taskset -c 1 cargo bench -p mmvae-bench --bench forward_speed --
 //! [runtime calls, default 10000] [candle calls, default 2000] [models, default reach-fixed,paper]`
 //!
 //! Prints per side p50 / p99 / p99.9 / max latency, the mean on-CPU time per call (all threads),
 //! heap allocations and minor page faults during the timed calls, an output checksum, FLOP per call
-//! (`mmvae_runtime::cost`), GFLOP/s at p50 and its share of this core's peak FP32 rate (derived
+//! (`mmvae_bench::cost`), GFLOP/s at p50 and its share of this core's peak FP32 rate (derived
 //! from /proc/cpuinfo, formula printed), the session's workspace and the load average.
 //! Figures and how to read them: docs/performance.md, "Runtime vs candle".
 
@@ -17,7 +17,8 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use candle_core::{Device, Tensor};
-use mmvae_runtime::cost::generate_flops;
+use mmvae_bench::cost::generate_flops;
+use mmvae_bench::minor_faults;
 use mmvae_runtime::{synth, GenerateOptions, Model, Session};
 use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::model::MultimodalVae;
@@ -57,15 +58,6 @@ fn time_calls(calls: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow
         faults,
         cpu,
     })
-}
-
-/// Minor page faults of this process so far (/proc/self/stat, field 10): a first touch of a
-/// page inside a timed call would show here.
-fn minor_faults() -> Option<u64> {
-    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
-    // fields after the parenthesised command name, which may itself hold spaces
-    let rest = stat.rsplit_once(')')?.1;
-    rest.split_whitespace().nth(7)?.parse().ok()
 }
 
 /// Nanoseconds every thread of this process has run on a CPU (Linux schedstat): unlike wall
@@ -168,7 +160,7 @@ fn model_file(name: &str, dir: &Path) -> anyhow::Result<PathBuf> {
             // the shipped model's dataset sizes: 64 px images, 100 steps, 4 words
             let shipped = Model::from_path(shipped)?;
             let t = shipped.config().trajectory.as_ref().context("trajectory")?;
-            let run = RunConfig::from_file(&root.join("configs/paper.toml"))?;
+            let run = RunConfig::from_file(&root.join("../trainer/configs/paper.toml"))?;
             let meta = synthetic::meta(1, 64, t.max_len);
             let cfg = run.model_config(&meta, t.max_len, &t.mean, &t.std)?;
             let path = dir.join("paper.safetensors");

@@ -3,9 +3,10 @@
 //!
 //! A multiply-add counts 2. Element-wise work (LayerNorm, GELU, softmax, exp) is not counted, so
 //! the figure is a lower bound of the work done. Cross-attention on a one-token memory costs
-//! `v_proj` + `o_proj` of that token only (see `forward::transformer`).
+//! `v_proj` + `o_proj` of that token only (as `mmvae_runtime::forward::transformer` runs it).
 
-use crate::config::ModelConfig;
+use mmvae_runtime::config::conv_out_size;
+use mmvae_runtime::ModelConfig;
 
 /// Self-attention (q, k, v, o projections; scores and weighted values) and the feed-forward of
 /// one post-LN layer over `rows` positions.
@@ -26,14 +27,14 @@ fn image_flops(cfg: &ModelConfig) -> usize {
     let Some(c) = &cfg.image else { return 0 };
     let (mut channels, mut side, mut f) = (c.in_channels(), c.size, 0);
     for s in &c.enc_convs {
-        side = crate::config::conv_out_size(side, s).unwrap_or(0);
+        side = conv_out_size(side, s).unwrap_or(0);
         f += 2 * s.out * channels * s.kernel * s.kernel * side * side;
         channels = s.out;
     }
     f + 2 * c.head_features() * c.enc_hidden + 4 * c.enc_hidden * cfg.latent_dim
 }
 
-/// FLOP of [`Session::generate`](crate::Session::generate) with an instruction of `words` words
+/// FLOP of [`Session::generate`](mmvae_runtime::Session::generate) with an instruction of `words` words
 /// (0 for a model without language).
 pub fn generate_flops(cfg: &ModelConfig, words: usize) -> u64 {
     let z = cfg.latent_dim;

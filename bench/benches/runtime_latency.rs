@@ -2,14 +2,14 @@
 //! thread, with workspace bytes, allocations during the timed calls, an output checksum, the
 //! FLOP count and the achieved GFLOP/s.
 //!
-//! `cargo run --release -p mmvae-runtime --example bench -- [paper|reach-fixed] [calls] [peak GFLOP/s] [scored draws]`
+//! `cargo bench -p mmvae-bench --bench runtime_latency -- [paper|reach-fixed] [calls] [peak GFLOP/s] [scored draws]`
 //! The two configs are those of bench/peers/configs/: the paper recipe and the shipped
 //! reach-fixed model. A quick runtime-only loop for profiling (`perf record` on it); the figures
-//! beside candle come from `trainer/benches/forward_speed.rs`.
+//! beside candle come from `forward_speed`.
 
 use std::time::Instant;
 
-use mmvae_runtime::cost::generate_flops;
+use mmvae_bench::cost::generate_flops;
 use mmvae_runtime::{synth, GenerateOptions, Model, ModelConfig, ScoredDraws, Session};
 
 #[global_allocator]
@@ -33,7 +33,8 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
+    // `cargo bench` passes `--bench`: keep the positional arguments only
+    let args: Vec<String> = std::env::args().filter(|a| !a.starts_with("--")).collect();
     let name = args.get(1).map_or("paper", String::as_str);
     let calls: usize = args.get(2).map_or(10_000, |s| s.parse().expect("calls"));
     let peak: f64 = args

@@ -7,6 +7,9 @@
 //! BENCH_WORKERS the data-parallel workers of a step (default 1; with more, run it with
 //! RAYON_NUM_THREADS=1 so that each worker's kernels stay on its own core). Each line also gives
 //! the bytes allocated and the page faults per timed step.
+//!
+//! `cargo bench -p mmvae-bench --bench train_speed`; `bench/train_speed.sh` runs it beside
+//! PyTorch (`--profile dev` builds sooner, with debug assertions on).
 
 use std::path::Path;
 use std::time::Instant;
@@ -23,15 +26,9 @@ use mmvae_trainer::synthetic;
 static GLOBAL: mmvae_testkit::Counting<mimalloc::MiMalloc> =
     mmvae_testkit::Counting(mimalloc::MiMalloc);
 
-/// Minor page faults of this process so far (field 10 of /proc/self/stat; 0 where absent).
+/// Minor page faults of this process so far (0 where they cannot be read).
 fn page_faults() -> u64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    // Fields after the command name, which is in parentheses and may hold spaces.
-    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
-    rest.split_whitespace()
-        .nth(7)
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0)
+    mmvae_bench::minor_faults().unwrap_or(0)
 }
 
 fn env_or(key: &str, default: usize) -> usize {
@@ -61,7 +58,7 @@ fn main() -> anyhow::Result<()> {
     );
     for recipe in recipes.split(',') {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("configs")
+            .join("../trainer/configs")
             .join(format!("{recipe}.toml"));
         let mut run = RunConfig::from_file(&path)?;
         run.train.val_fraction = 0.0;

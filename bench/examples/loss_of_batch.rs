@@ -2,7 +2,7 @@
 //! (bench/peers/torch_train.py): per recipe and mixing, the initial model file, the batch, the
 //! latent noise `evaluate` draws (in its order), and candle's loss, named parts and gradients.
 //!
-//! `cargo run -p mmvae-trainer --example loss_of_batch -- OUT_DIR [RECIPE,..] [BATCH]`
+//! `cargo run -p mmvae-bench --example loss_of_batch -- OUT_DIR [RECIPE,..] [BATCH]`
 //! (recipes default "cpu-small,paper", batch 32: the synthetic batch of `train_speed`) writes
 //! `OUT_DIR/RECIPE-MIXING.model.safetensors` and `OUT_DIR/RECIPE-MIXING.batch.safetensors`.
 
@@ -47,7 +47,7 @@ fn main() -> anyhow::Result<()> {
 /// Build the recipe's model on the synthetic batch, evaluate once and write both files.
 fn write_case(out: &Path, recipe: &str, mixing: Mixing, n: usize) -> anyhow::Result<()> {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("configs")
+        .join("../trainer/configs")
         .join(format!("{recipe}.toml"));
     let mut run = RunConfig::from_file(&path)?;
     run.train.val_fraction = 0.0;
