@@ -39,7 +39,7 @@ fn env_or(key: &str, default: usize) -> usize {
 }
 
 fn main() -> anyhow::Result<()> {
-    mmvae_trainer::alloc::keep_freed_pages();
+    mmvae_lab::alloc::keep_freed_pages();
     let (steps, batch) = (env_or("BENCH_STEPS", 3), env_or("BENCH_BATCH", 32));
     let warmup = env_or("BENCH_WARMUP", 3);
     let workers = env_or("BENCH_WORKERS", 1);

@@ -1,15 +1,16 @@
 //! The lab's charts: accuracy against the reach threshold (the paper's Fig. 4) for one or more
 //! models, and the experiment's accuracies beside the paper's as bars. They are drawn with the
-//! trainer's chart pieces (`mmvae_trainer::plot`: the embedded font, line charts, colours).
+//! chart pieces of [`crate::plot`] (the embedded font, line charts, colours).
 
 use std::path::Path;
 
 use image::RgbImage;
-use mmvae_trainer::plot::{
-    canvas, render_lines, tick, write_png, Area, LineChart, Scale, Series, COLOURS, SANS,
-};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use crate::plot::{
+    canvas, render_lines, tick, write_png, Area, LineChart, Scale, Series, COLOURS, SANS,
+};
 
 /// The reach-threshold curve (paper Fig. 4): per model, the share of test scenes whose grasp
 /// point came within each distance of the target. `curves`: (model name, (threshold m, fraction)).

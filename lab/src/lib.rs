@@ -14,7 +14,12 @@
 //! - [`summary`]: a finished cell's summary file; [`report`]: docs/results.md from the
 //!   committed summaries; [`charts`]: reach curves (the paper's Fig. 4) and bars beside the
 //!   paper.
+//! - [`plot`]: PNG charts with the embedded font (line charts; the training curve that
+//!   [`pipeline::train`] draws every epoch).
+//! - [`alloc`]: the process allocator's settings for the binaries that train (`mmvae`, the
+//!   training benches).
 
+pub mod alloc;
 pub mod catalog;
 pub mod charts;
 pub mod eval;
@@ -23,6 +28,7 @@ pub mod inspect;
 pub mod paper;
 pub mod pictures;
 pub mod pipeline;
+pub mod plot;
 pub mod report;
 pub mod runner;
 pub mod summary;

@@ -6,8 +6,8 @@
 mod cli;
 
 // candle allocates a fresh buffer for every tensor op; glibc's malloc hands large ones back to
-// the kernel, and the page faults took ~20 % of a training step (measured with perf stat);
-// `mmvae_trainer::alloc` keeps mimalloc from doing the same.
+// the kernel, so every training step would fault them in again; `mmvae_lab::alloc` keeps
+// mimalloc from doing the same.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
@@ -51,7 +51,7 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
-    mmvae_trainer::alloc::keep_freed_pages();
+    mmvae_lab::alloc::keep_freed_pages();
     match Cli::parse().command {
         Some(Command::FormatVersion) => println!("{}", mmvae_runtime::FORMAT_VERSION),
         Some(Command::Data(a)) => cli::data::run(&a)?,

@@ -13,10 +13,10 @@ use mmvae_sim::episode::{film, Episode, Filming};
 use mmvae_sim::presets::Preset;
 use mmvae_sim::scene::Scene;
 use mmvae_sim::success::Verdict;
-use mmvae_trainer::plot::{draw_on, write_png, Area, SANS};
 use plotters::prelude::*;
 
 use crate::eval::{generate_trajectory, per_scene, Plan, SceneInputs};
+use crate::plot::{draw_on, write_png, Area, SANS};
 
 /// The picture's camera image is the 64 px model input enlarged this much (512 px).
 pub const SCALE: usize = 8;

@@ -65,6 +65,9 @@ pub enum Start<'a> {
     Resume { epochs: Option<usize> },
 }
 
+/// The training curve inside a run folder, redrawn after every epoch.
+pub const LOSS_PNG: &str = "loss.png";
+
 /// Train on the dataset folders `data` (one, or several read as one) into the run folder
 /// `out`: checkpoint every epoch, metrics.csv, loss.png, best.safetensors.
 pub fn train(start_from: Start, data: &[PathBuf], out: &Path) -> anyhow::Result<()> {
@@ -91,7 +94,14 @@ pub fn train(start_from: Start, data: &[PathBuf], out: &Path) -> anyhow::Result<
         trainer.train.epochs,
         device
     ));
-    fit(&mut trainer, &tensors, &train_idx, &val_idx, out)
+    fit(
+        &mut trainer,
+        &tensors,
+        &train_idx,
+        &val_idx,
+        out,
+        |history| crate::plot::training_curve(&out.join(LOSS_PNG), history),
+    )
 }
 
 /// Export the run folder's last checkpoint as a model file; returns the epochs it trained.

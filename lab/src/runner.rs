@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use mmvae_sim::presets::Preset;
 use mmvae_trainer::config::RunConfig;
-use mmvae_trainer::plot;
 use mmvae_trainer::progress::{say, Progress};
 use mmvae_trainer::train::{checkpoint_epochs, CHECKPOINT};
 
@@ -18,6 +17,7 @@ use crate::experiment::{
     bar_chart, mixing_name, recon_name, sbatch_script, tables, Cell, Grid, Outcome, SlurmJob,
 };
 use crate::pipeline::{self, Start};
+use crate::plot;
 use crate::summary;
 
 const EVAL_JSON: &str = "eval/eval.json";

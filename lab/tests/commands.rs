@@ -138,6 +138,9 @@ fn cli_trains_exports_and_infers() {
         18,
         "{log}"
     );
+    // The training curve is drawn after every epoch.
+    let png = std::fs::read(run_dir.join(mmvae_lab::pipeline::LOSS_PNG)).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     ok(&[&train[..], &["--resume".as_ref()]].concat());
     let model = dir.path().join("model.safetensors");
     ok(&[

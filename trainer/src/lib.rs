@@ -12,12 +12,10 @@
 //!   training objectives (MVAE subsets, MMVAE IWAE / DReG, MoPoE).
 //! - [`data`], [`noise`], [`init`], [`optim`], [`train`]: the training loop;
 //!   [`progress`]: progress bars on a terminal, lines in logs;
-//!   [`parallel`]: data-parallel steps; [`alloc`]: the binaries' allocator settings;
-//!   [`plot`]: the charts (loss curves here, the lab's reach curves and bars).
+//!   [`parallel`]: data-parallel steps.
 //! - [`config`]: TOML run configs; [`export`]: model files of docs/model-format.md.
 //! - [`synthetic`]: a small synthetic dataset and a tiny model config for tests and benches.
 
-pub mod alloc;
 pub mod config;
 pub mod conv;
 pub mod data;
@@ -34,7 +32,6 @@ pub mod noise;
 pub mod objective;
 pub mod optim;
 pub mod parallel;
-pub mod plot;
 pub mod progress;
 pub mod sequence;
 pub mod synthetic;

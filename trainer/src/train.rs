@@ -23,10 +23,9 @@ use crate::optim::Adam;
 use crate::parallel::{self, Pool};
 use crate::progress::Progress;
 
-/// Checkpoint, metrics and plot file names inside a run folder.
+/// Checkpoint and metrics file names inside a run folder.
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
 pub const METRICS: &str = "metrics.csv";
-pub const LOSS_PNG: &str = "loss.png";
 /// The model file of the epoch with the lowest validation trajectory error so far.
 pub const BEST: &str = "best.safetensors";
 /// Metadata key of the trainer state inside a checkpoint.
@@ -301,16 +300,18 @@ pub fn write_metrics(path: &Path, history: &[EpochMetrics]) -> anyhow::Result<()
         .with_context(|| format!("writing {}", path.display()))
 }
 
-/// Train for the configured epochs (continuing a resumed trainer), writing the checkpoint,
-/// metrics and plot into `out` after every epoch, and the model file `BEST` whenever the
-/// validation trajectory error (image + instruction -> trajectory) is the lowest so far: the
-/// total loss keeps falling after that error has turned up (the image term dominates it).
+/// Train for the configured epochs (continuing a resumed trainer), writing the checkpoint and
+/// metrics into `out` after every epoch, and the model file `BEST` whenever the validation
+/// trajectory error (image + instruction -> trajectory) is the lowest so far: the total loss
+/// keeps falling after that error has turned up (the image term dominates it). After each
+/// epoch's files, `after_epoch` gets the history so far (the lab draws the training curve).
 pub fn fit(
     t: &mut Trainer,
     data: &Tensors,
     train_idx: &[usize],
     val_idx: &[usize],
     out: &Path,
+    mut after_epoch: impl FnMut(&[EpochMetrics]) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
     while t.history.len() < t.train.epochs {
         let epoch = t.history.len();
@@ -346,7 +347,7 @@ pub fn fit(
         });
         t.save_checkpoint(&out.join(CHECKPOINT))?;
         write_metrics(&out.join(METRICS), &t.history)?;
-        crate::plot::training_curve(&out.join(LOSS_PNG), &t.history)?;
+        after_epoch(&t.history)?;
     }
     Ok(())
 }

@@ -230,7 +230,7 @@ fn the_grounding_head_never_enters_the_model_file() {
         assert_eq!(before.is_empty(), weight == 0.0, "weight {weight}");
         let out = dir.path().join(format!("run-{weight}"));
         std::fs::create_dir_all(&out).unwrap();
-        fit(&mut t, &data, &tr, &va, &out).unwrap();
+        fit(&mut t, &data, &tr, &va, &out, |_| Ok(())).unwrap();
         let after = t.named_vars().into_iter().filter(|(n, _)| is_head(n));
         for ((name, v), b) in after.zip(&before) {
             let moved = (v.as_tensor() - b)
@@ -278,14 +278,14 @@ fn a_run_with_the_head_resumes_bit_for_bit() {
     run.train.epochs = 2;
     let (mut a, data, tr, va) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
     let dir_a = tempfile::tempdir().unwrap();
-    fit(&mut a, &data, &tr, &va, dir_a.path()).unwrap();
+    fit(&mut a, &data, &tr, &va, dir_a.path(), |_| Ok(())).unwrap();
     run.train.epochs = 1;
     let (mut b, data, tr, va) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
     let dir_b = tempfile::tempdir().unwrap();
-    fit(&mut b, &data, &tr, &va, dir_b.path()).unwrap();
+    fit(&mut b, &data, &tr, &va, dir_b.path(), |_| Ok(())).unwrap();
     let mut b = Trainer::load_checkpoint(&dir_b.path().join(CHECKPOINT), &Device::Cpu).unwrap();
     b.train.epochs = 2;
-    fit(&mut b, &data, &tr, &va, dir_b.path()).unwrap();
+    fit(&mut b, &data, &tr, &va, dir_b.path(), |_| Ok(())).unwrap();
     assert_eq!(weights(&a), weights(&b));
 }
 

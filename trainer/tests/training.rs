@@ -1,12 +1,12 @@
 //! The training loop's files and determinism: a resumed run equals an uninterrupted one, the
-//! metrics CSV and loss PNG are written.
+//! metrics CSV is written and the after-epoch hook sees every epoch.
 
 mod common;
 
 use candle_core::Device;
 use mmvae_trainer::model::Inputs;
 use mmvae_trainer::progress::Progress;
-use mmvae_trainer::train::{fit, start, Trainer, BEST, CHECKPOINT, LOSS_PNG, METRICS};
+use mmvae_trainer::train::{fit, start, Trainer, BEST, CHECKPOINT, METRICS};
 
 fn weights(t: &Trainer) -> Vec<Vec<f32>> {
     mmvae_trainer::export::model_tensors(&t.varmap, &t.model.cfg)
@@ -27,17 +27,27 @@ fn resumed_equals_uninterrupted(workers: usize) -> (Trainer, tempfile::TempDir) 
     run.train.workers = workers;
     let (mut a, data, tr, va) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
     let dir_a = tempfile::tempdir().unwrap();
-    fit(&mut a, &data, &tr, &va, dir_a.path()).unwrap();
+    let mut seen = Vec::new();
+    fit(&mut a, &data, &tr, &va, dir_a.path(), |h| {
+        seen.push(h.len());
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(
+        seen,
+        [1, 2],
+        "the hook runs after every epoch with the history so far"
+    );
 
     run.train.epochs = 1;
     let (mut b, data, tr, va) = start(&run, &meta, &samples, &Device::Cpu).unwrap();
     let dir_b = tempfile::tempdir().unwrap();
-    fit(&mut b, &data, &tr, &va, dir_b.path()).unwrap();
+    fit(&mut b, &data, &tr, &va, dir_b.path(), |_| Ok(())).unwrap();
     let mut b = Trainer::load_checkpoint(&dir_b.path().join(CHECKPOINT), &Device::Cpu).unwrap();
     assert_eq!(b.history.len(), 1);
     assert_eq!(b.train.workers, workers);
     b.train.epochs = 2;
-    fit(&mut b, &data, &tr, &va, dir_b.path()).unwrap();
+    fit(&mut b, &data, &tr, &va, dir_b.path(), |_| Ok(())).unwrap();
 
     assert_eq!(weights(&a), weights(&b), "{workers} workers");
     // The history passes through JSON in the checkpoint: compare at f32 precision.
@@ -67,8 +77,6 @@ fn resumed_training_equals_uninterrupted_training() {
         lines[0].starts_with("epoch,train_loss,val_loss,val_traj_err_m,samples_per_s,train_image"),
         "{csv}"
     );
-    let png = std::fs::read(dir_b.path().join(LOSS_PNG)).unwrap();
-    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 }
 
 #[test]
@@ -92,7 +100,7 @@ fn the_best_model_file_is_the_epoch_with_the_lowest_validation_trajectory_error(
     let mut exports = Vec::new();
     for epochs in 1..=5 {
         t.train.epochs = epochs;
-        fit(&mut t, &data, &tr, &va, dir.path()).unwrap();
+        fit(&mut t, &data, &tr, &va, dir.path(), |_| Ok(())).unwrap();
         let path = dir.path().join(format!("epoch-{epochs}.safetensors"));
         mmvae_trainer::export::export(&t.varmap, &t.model.cfg, &path).unwrap();
         exports.push(std::fs::read(path).unwrap());

@@ -1,7 +1,7 @@
 //! PNG charts with title, axes, ticks, units and legend, drawn by plotters into memory with the
 //! DejaVu Sans font embedded in the binary (no system fonts, so the same pixels on every
-//! machine): line charts, and the training curve drawn with them. The lab's charts (reach
-//! curves, bars) are built on the same pieces.
+//! machine): line charts, and the training curve drawn with them. [`crate::charts`] (reach
+//! curves, bars) and [`crate::pictures`] are built on the same pieces.
 
 use std::path::Path;
 use std::sync::OnceLock;
@@ -13,9 +13,9 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::train::EpochMetrics;
+use mmvae_trainer::train::EpochMetrics;
 
-/// DejaVu Sans (trainer/assets/fonts, its licence beside it).
+/// DejaVu Sans (lab/assets/fonts, its licence beside it).
 const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 /// The family every text style names; the embedded font is registered under it.
 pub const SANS: &str = "sans-serif";

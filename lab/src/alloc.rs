@@ -1,9 +1,10 @@
-//! The allocator settings of the trainer's binaries (`mmvae`, the benches), which use mimalloc.
+//! The process allocator's settings for the binaries that train: `mmvae` and the training
+//! benches. Each binary makes mimalloc its `#[global_allocator]`; a library never sets it.
 //!
 //! candle returns every op's buffer to the allocator when the tensor drops, and mimalloc hands
-//! freed pages back to the kernel after a delay (1 s in the bundled v3), so each training step faulted the same
-//! memory back in as fresh zeroed pages (50,000 page faults in a 10 s run, about 9 % of the
-//! time: docs/performance.md). With purging off, freed pages stay in the process for reuse.
+//! freed pages back to the kernel after a delay (1 s in the bundled v3), so every training step
+//! would fault the same memory back in as fresh zeroed pages. With purging off, freed pages stay
+//! in the process for reuse (`train_speed` counts the page faults a step: docs/performance.md).
 
 use libmimalloc_sys::{mi_option_get, mi_option_set, mi_option_t};
 
