@@ -309,8 +309,8 @@ pub fn target_position_nll(
 /// Per-row trajectory reconstruction loss (b,) from the point estimate that generation decodes
 /// (`MultimodalVae::joint` of every expert but the trajectory's), not a draw: every subset ELBO
 /// decodes draws, and with distractors a draw's noise hides the image's few useful dimensions
-/// for longer than the budget lasts, while the mean path learns them (measured with
-/// `examples/path_probe.rs`).
+/// for longer than the budget lasts, while the mean path learns them (docs/training.md,
+/// `test_path_weight`).
 pub fn test_path_nll(
     model: &MultimodalVae,
     batch: &Batch,
