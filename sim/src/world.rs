@@ -415,11 +415,11 @@ pub fn object(physics: &mut PhysicsWorld, kind: ObjectKind, pose: &[f32; 7]) -> 
     physics.insert(body, object_collider(kind)).0
 }
 
-/// The integration parameters measured to hold friction grasps at 500 Hz (NOTES, docs/sim.md).
+/// The integration parameters that hold friction grasps at 500 Hz (NOTES, docs/sim.md).
 /// The multibody arm is solved in one substep of 8 Gauss-Seidel iterations: Rapier rebuilds a
-/// multibody's mass matrix every substep, which made the 4 substeps that the kinematic arm
-/// keeps (so its datasets keep their bytes) 2.4x slower, and held objects slipped 1.0-1.2 mm
-/// in a 0.2 m lift there against at most 0.6 mm here (docs/sim.md).
+/// multibody's mass matrix every substep, so one substep builds it once a physics step, and
+/// held objects slip less in a lift than with the 4 substeps that the kinematic arm keeps (so
+/// its datasets keep their bytes); docs/sim.md, "Solver", compares the settings.
 pub fn integration_parameters(settings: &SimSettings) -> IntegrationParameters {
     let (substeps, pgs) = match settings.arm {
         ArmDrive::Motors => (1, 8),

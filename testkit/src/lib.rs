@@ -21,9 +21,9 @@ pub mod tolerance;
 /// Wraps the allocator `A` and counts what passes through it.
 pub struct Counting<A>(pub A);
 
-/// A share of the process's counters, on cache lines of its own. Threads take slots in turn:
-/// two cores adding to one shared counter at every allocation passed its cache line back and
-/// forth, which slowed a two-worker training step in `train_speed`.
+/// A share of the process's counters, on cache lines of its own. Threads take slots in turn, so
+/// that two cores allocating at once do not pass one counter's cache line back and forth at
+/// every allocation, which would slow the two-worker training steps that `train_speed` times.
 #[repr(align(128))]
 struct Slot {
     calls: AtomicU64,

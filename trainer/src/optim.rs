@@ -3,10 +3,9 @@
 //!
 //! On the CPU a step is one pass per parameter over plain buffers, updating the weights in
 //! place, split over the caller's threads (as llm.c's AdamW kernel): composed of candle's ops it
-//! was 16 passes, each a fresh buffer, and about a fifth of a `cpu-small` step, on one thread
-//! while the data-parallel workers waited. The pass takes each value through the same f32 /
-//! f64 operations in the same order as that composition, so both give the same bits (tested);
-//! other devices run the composition.
+//! takes 16 passes, each into a fresh buffer, on one thread while the data-parallel workers
+//! wait. The pass takes each value through the same f32 / f64 operations in the same order as
+//! that composition, so both give the same bits (tested); other devices run the composition.
 
 use std::collections::HashMap;
 use std::sync::Mutex;
