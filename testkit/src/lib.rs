@@ -1,23 +1,29 @@
-//! The counting global allocator of the tests and benches: it forwards every call to the
-//! allocator it wraps and counts allocations (calls to `alloc`, `alloc_zeroed` and `realloc`)
-//! and the bytes they ask for, per process and per thread.
+//! What the tests and benches of every crate share.
+//!
+//! The counting global allocator (this module): it forwards every call to the allocator it
+//! wraps and counts allocations (calls to `alloc`, `alloc_zeroed` and `realloc`) and the bytes
+//! they ask for, per process and per thread.
 //!
 //! ```ignore
 //! #[global_allocator]
 //! static ALLOC: mmvae_testkit::Counting<std::alloc::System> = mmvae_testkit::Counting(std::alloc::System);
 //! let ((), n) = mmvae_testkit::allocations_in(|| session.generate(..));
 //! ```
+//!
+//! [`tolerance`]: the named tolerance levels and the comparison of the parity tests.
 
 use std::alloc::{GlobalAlloc, Layout};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 
+pub mod tolerance;
+
 /// Wraps the allocator `A` and counts what passes through it.
 pub struct Counting<A>(pub A);
 
-/// A share of the process's counters, on cache lines of its own. Threads take slots in turn:
-/// two cores adding to one shared counter at every allocation passed its cache line back and
-/// forth, which slowed a two-worker training step in `train_speed`.
+/// A share of the process's counters, on cache lines of its own. Threads take slots in turn, so
+/// that two cores allocating at once do not pass one counter's cache line back and forth at
+/// every allocation, which would slow the two-worker training steps that `train_speed` times.
 #[repr(align(128))]
 struct Slot {
     calls: AtomicU64,
