@@ -12,6 +12,7 @@
 use std::mem::MaybeUninit;
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
+use mmvae_kernels::gemm::Accum;
 
 use super::{
     dtype_dispatch, float_dispatch, input, layer_grads, matmul, matmul_fresh, wide, with_bias,
@@ -463,7 +464,15 @@ impl LayerOp {
                 // cols (patch, cells) = W^T (patch, in) * x_s (in, cells), folded into the map.
                 let inp = per_in / cells;
                 let dims = (patch, cells, inp);
-                matmul(&mut cols, w, Form::Transposed, xs, Form::AsIs, dims, false);
+                matmul(
+                    &mut cols,
+                    w,
+                    Form::Transposed,
+                    xs,
+                    Form::AsIs,
+                    dims,
+                    Accum::Replace,
+                );
                 let ys = g.col2im(&mut cols, ys, &mut scratch);
                 self.act.apply_with_bias(ys, bias);
             } else {
@@ -473,7 +482,7 @@ impl LayerOp {
                     with_bias(ys, bias, Bias::Planes),
                     (bias.len(), cells, patch),
                 );
-                matmul(ys, w, Form::AsIs, &cols, Form::AsIs, dims, true);
+                matmul(ys, w, Form::AsIs, &cols, Form::AsIs, dims, Accum::Add);
                 self.act.apply(ys);
             }
         }
@@ -528,7 +537,7 @@ impl LayerOp {
                     xs,
                     Form::Transposed,
                     dims,
-                    true,
+                    Accum::Add,
                 );
                 if let Some(dxs) = dxs {
                     // dx_s (in, cells) = W (in, patch) * dcols (patch, cells)
@@ -546,7 +555,7 @@ impl LayerOp {
                     dpre,
                     Form::Transposed,
                     dims,
-                    true,
+                    Accum::Add,
                 );
                 if let Some(dxs) = dxs {
                     // dcols (patch, cells) = W^T (patch, out) * dpre (out, cells)
@@ -558,7 +567,7 @@ impl LayerOp {
                         dpre,
                         Form::AsIs,
                         dims,
-                        false,
+                        Accum::Replace,
                     );
                     g.col2im(&mut dcols, dxs, &mut scratch);
                 }

@@ -3,6 +3,7 @@
 //! backward pass allocates and accumulates its own gradient (the bias's a reduction).
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor, WithDType};
+use mmvae_kernels::gemm::Accum;
 
 use super::{
     dtype_dispatch, float_dispatch, input, layer_grads, matmul, matmul_vec, with_bias, Activation,
@@ -36,7 +37,7 @@ impl LinearOp {
             w,
             Form::Transposed,
             (rows, outs, inp),
-            true,
+            Accum::Add,
         );
         self.act.apply(out);
         // SAFETY: `with_bias` wrote all rows * outs values.

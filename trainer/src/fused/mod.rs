@@ -17,6 +17,7 @@ pub mod softmax;
 use std::mem::MaybeUninit;
 
 use candle_core::{CpuStorage, Layout, Result, Storage, Tensor, WithDType};
+use mmvae_kernels::gemm::Accum;
 use mmvae_kernels::{Isa, Simd, WithSimd};
 
 /// Runs `k` compiled for the widest vectors this CPU has (`mmvae_kernels::Isa`, the dispatch
@@ -429,7 +430,8 @@ pub(crate) enum Form {
 }
 
 /// `dst (m, n) [+]= a (m, k) * b (k, n)`, all row-major, on this thread (the callers' workers
-/// are the parallelism); `accumulate` adds to `dst` instead of overwriting it.
+/// are the parallelism); `Accum::Add` adds to `dst` instead of overwriting it (the operand
+/// vocabulary of `mmvae_kernels::gemm`, whose fixed-order product inference runs).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn matmul<T: WithDType>(
     dst: &mut [T],
@@ -438,7 +440,7 @@ pub(crate) fn matmul<T: WithDType>(
     b: &[T],
     b_form: Form,
     dims: (usize, usize, usize),
-    accumulate: bool,
+    accum: Accum,
 ) {
     // SAFETY: `dst` is initialised, so gemm may read it to accumulate.
     unsafe {
@@ -448,7 +450,7 @@ pub(crate) fn matmul<T: WithDType>(
             (a, a_form),
             (b, b_form),
             dims,
-            accumulate,
+            accum,
         )
     }
 }
@@ -462,10 +464,17 @@ pub(crate) fn matmul_fresh<'a, T: WithDType>(
     dims: (usize, usize, usize),
 ) -> &'a mut [T] {
     let (m, n, _) = dims;
-    // SAFETY: without `accumulate`, gemm's alpha is 0 and it writes each of the m x n values
+    // SAFETY: with `Accum::Replace`, gemm's alpha is 0 and it writes each of the m x n values
     // (asserted to fit) without reading any; so they are then all written.
     unsafe {
-        product(dst.as_mut_ptr().cast(), dst.len(), a, b, dims, false);
+        product(
+            dst.as_mut_ptr().cast(),
+            dst.len(),
+            a,
+            b,
+            dims,
+            Accum::Replace,
+        );
         written(&mut dst[..m * n])
     }
 }
@@ -488,15 +497,16 @@ pub(crate) fn matmul_vec<T: WithDType>(
 ///
 /// # Safety
 /// `dst` addresses `len` writable values that alias neither input, initialised where
-/// `accumulate`.
+/// adding (`Accum::Add`).
 unsafe fn product<T: WithDType>(
     dst: *mut T,
     len: usize,
     (a, a_form): (&[T], Form),
     (b, b_form): (&[T], Form),
     (m, n, k): (usize, usize, usize),
-    accumulate: bool,
+    accum: Accum,
 ) {
+    let accumulate = accum == Accum::Add;
     assert!(
         len >= m * n && a.len() >= m * k && b.len() >= k * n,
         "matmul sizes"
