@@ -35,7 +35,7 @@ pub struct ShippedModel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Figures {
-    pub preset: String,
+    pub preset: Preset,
     pub trials: usize,
     pub seed: u64,
     pub arm: ArmDrive,
@@ -51,7 +51,7 @@ pub struct Figures {
 
 impl Figures {
     /// The `mmvae eval` command for `model` (as the command line names it) under `plan`.
-    pub fn command_for(model: &str, preset: &str, plan: &Plan) -> String {
+    pub fn command_for(model: &str, preset: Preset, plan: &Plan) -> String {
         format!(
             "mmvae eval {model} --preset {preset} --trials {} --seed {} --arm {}",
             plan.trials, plan.seed, plan.arm
@@ -105,7 +105,6 @@ impl Catalog {
             ensure!(!m.presets.is_empty(), "{}: serves no preset", m.file);
             let model = model_arg(dir, &m.file);
             for f in &m.presets {
-                Preset::from_name(&f.preset).with_context(|| m.file.clone())?;
                 let figures = [
                     Some(f.accuracy_paper),
                     Some(f.accuracy_code),
@@ -118,7 +117,7 @@ impl Catalog {
                     f.preset
                 );
                 ensure!(f.trials > 0, "{} on {}: no trials", m.file, f.preset);
-                let want = Figures::command_for(&model, &f.preset, &f.plan());
+                let want = Figures::command_for(&model, f.preset, &f.plan());
                 ensure!(
                     f.command == want,
                     "{} on {}: the command `{}` is not the figures' `{want}`",
@@ -177,14 +176,14 @@ pub fn record(
     for preset in presets {
         let report = evaluate(&loaded, preset, plan, || {})?;
         let f = Figures {
-            preset: preset.name.clone(),
+            preset: *preset,
             trials: plan.trials,
             seed: plan.seed,
             arm: plan.arm,
             accuracy_paper: report.accuracy_paper,
             accuracy_code: report.accuracy_code,
             caption_accuracy: report.caption_accuracy,
-            command: Figures::command_for(&model_arg(dir, &file), &preset.name, plan),
+            command: Figures::command_for(&model_arg(dir, &file), *preset, plan),
         };
         on_preset(&f);
         figures.push(f);

@@ -60,7 +60,7 @@ pub struct Trial {
 /// The whole evaluation, as written to JSON.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Report {
-    pub preset: String,
+    pub preset: Preset,
     pub trials: usize,
     pub seed: u64,
     pub steps_executed: usize,
@@ -224,7 +224,7 @@ pub fn evaluate(
     };
     let captions: Vec<bool> = per_trial.iter().filter_map(|t| t.caption_correct).collect();
     Ok(Report {
-        preset: preset.name.clone(),
+        preset: *preset,
         trials,
         seed: plan.seed,
         steps_executed: plan.steps,

@@ -23,7 +23,7 @@ pub struct Grid {
     pub base: PathBuf,
     /// Where datasets, runs and tables go.
     pub out: PathBuf,
-    pub presets: Vec<String>,
+    pub presets: Vec<Preset>,
     pub mixings: Vec<Mixing>,
     pub recons: Vec<Recon>,
     pub budget: Budget,
@@ -60,7 +60,7 @@ fn default_arm() -> ArmDrive {
 /// One cell of the grid and its folders.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cell {
-    pub preset: String,
+    pub preset: Preset,
     pub mixing: Mixing,
     pub recon: Recon,
 }
@@ -105,9 +105,6 @@ impl Grid {
     }
 
     fn check(&self) -> anyhow::Result<()> {
-        for p in &self.presets {
-            Preset::from_name(p)?;
-        }
         let b = &self.budget;
         let empty = [
             (self.presets.is_empty(), "presets"),
@@ -126,11 +123,11 @@ impl Grid {
     /// Every cell, preset-major (a preset's dataset serves all of its cells in a row).
     pub fn cells(&self) -> Vec<Cell> {
         let mut cells = Vec::new();
-        for preset in &self.presets {
+        for &preset in &self.presets {
             for &mixing in &self.mixings {
                 for &recon in &self.recons {
                     cells.push(Cell {
-                        preset: preset.clone(),
+                        preset,
                         mixing,
                         recon,
                     });
@@ -140,14 +137,16 @@ impl Grid {
         cells
     }
 
-    pub fn data_dir(&self, preset: &str) -> PathBuf {
-        self.out.join("data").join(preset)
+    pub fn data_dir(&self, preset: Preset) -> PathBuf {
+        self.out.join("data").join(preset.name())
     }
 
     pub fn cell_dir(&self, c: &Cell) -> PathBuf {
-        self.out
-            .join(&c.preset)
-            .join(format!("{}-{}", mixing_name(c.mixing), recon_name(c.recon)))
+        self.out.join(c.preset.name()).join(format!(
+            "{}-{}",
+            mixing_name(c.mixing),
+            recon_name(c.recon)
+        ))
     }
 }
 
@@ -161,10 +160,9 @@ impl Grid {
             return g;
         };
         for preset in presets.flatten() {
-            let name = preset.file_name().to_string_lossy().into_owned();
-            if Preset::from_name(&name).is_err() {
+            let Ok(found) = Preset::from_name(&preset.file_name().to_string_lossy()) else {
                 continue; // data/, tables.md, ...
-            }
+            };
             for cell in std::fs::read_dir(preset.path())
                 .into_iter()
                 .flatten()
@@ -177,8 +175,8 @@ impl Grid {
                 if !cell.path().join(evaluated).is_file() {
                     continue;
                 }
-                if !g.presets.contains(&name) {
-                    g.presets.push(name.clone());
+                if !g.presets.contains(&found) {
+                    g.presets.push(found);
                 }
                 if !g.mixings.contains(&m) {
                     g.mixings.push(m);
@@ -314,14 +312,14 @@ fn row(
     presets: &[Preset],
     outcome: &dyn Fn(&Cell) -> Option<Outcome>,
 ) -> Option<String> {
-    let has = |p: &Preset| grid.presets.contains(&p.name);
+    let has = |p: &Preset| grid.presets.contains(p);
     if !presets.iter().any(has) {
         return None;
     }
     let mut md = format!("| {heading} | {} |", mixing_name(m));
     for preset in presets {
         let cell = Cell {
-            preset: preset.name.clone(),
+            preset: *preset,
             mixing: m,
             recon: r,
         };
@@ -400,9 +398,7 @@ pub fn bar_chart(grid: &Grid, outcome: &dyn Fn(&Cell) -> Option<Outcome>) -> Bar
         .iter()
         .map(|c| {
             let ours = outcome(c);
-            let paper = Preset::from_name(&c.preset)
-                .ok()
-                .and_then(|p| paper::accuracy(&p, c.mixing, c.recon));
+            let paper = paper::accuracy(&c.preset, c.mixing, c.recon);
             let label = format!(
                 "{} {} {}",
                 c.preset,
@@ -454,7 +450,7 @@ mod tests {
         Grid {
             base: "cpu-small.toml".into(),
             out: "out".into(),
-            presets: presets.iter().map(|s| s.to_string()).collect(),
+            presets: presets.iter().map(|s| s.parse().unwrap()).collect(),
             mixings: vec![Mixing::Mvae, Mixing::Mmvae],
             recons: vec![Recon::Sigma],
             budget: Budget {
@@ -474,7 +470,7 @@ mod tests {
     fn tables_show_ours_beside_the_paper_and_only_the_grids_rows() {
         let g = grid(&["reach-random", "reach-var2"]);
         let md = tables(&g, &|c| {
-            (c.preset == "reach-random" && c.mixing == Mixing::Mvae).then_some(Outcome {
+            (c.preset.name() == "reach-random" && c.mixing == Mixing::Mvae).then_some(Outcome {
                 paper: 0.985,
                 code: 0.99,
                 mark: "",
@@ -501,7 +497,7 @@ mod tests {
     fn bars_show_ours_under_both_criteria_beside_the_paper() {
         let g = grid(&["reach-random", "reach-var2"]);
         let chart = bar_chart(&g, &|c| {
-            (c.preset == "reach-random" && c.mixing == Mixing::Mvae).then_some(Outcome {
+            (c.preset.name() == "reach-random" && c.mixing == Mixing::Mvae).then_some(Outcome {
                 paper: 0.5,
                 code: 0.75,
                 mark: "",
@@ -519,13 +515,13 @@ mod tests {
         let g = grid(&["reach-fixed", "left-fixed"]);
         let cells = g.cells();
         assert_eq!(cells.len(), 4);
-        assert_eq!(cells[1].preset, "reach-fixed");
+        assert_eq!(cells[1].preset.name(), "reach-fixed");
         assert_eq!(cells[1].mixing, Mixing::Mmvae);
         assert_eq!(
             g.cell_dir(&cells[1]),
             Path::new("out/reach-fixed/mmvae-sigma")
         );
-        assert_eq!(g.data_dir("left-fixed"), Path::new("out/data/left-fixed"));
+        assert_eq!(g.data_dir(g.presets[1]), Path::new("out/data/left-fixed"));
     }
 
     #[test]

@@ -38,9 +38,7 @@ pub const TABLE2_COLUMNS: [(Variability, &str); 3] = [
 
 /// The preset with these tasks and this layout, if there is one.
 pub fn preset(tasks: &[Task], layout: Layout) -> Option<Preset> {
-    Preset::all()
-        .into_iter()
-        .find(|p| p.tasks == tasks && p.layout == layout)
+    Preset::all().find(|p| p.tasks() == tasks && p.layout() == layout)
 }
 
 /// Table I (MSE, sigma-VAE) in column order, for one row and mixing.
@@ -77,11 +75,14 @@ fn table2(row: usize, m: Mixing) -> Option<[u8; 3]> {
 
 /// The paper's accuracy (%) for a preset, mixing and loss, where the paper reports one.
 pub fn accuracy(preset: &Preset, m: Mixing, r: Recon) -> Option<u8> {
-    match preset.layout {
+    tabulated(preset.tasks(), preset.layout(), m, r)
+}
+
+/// The paper's accuracy (%) for a task set and layout, where the paper reports one.
+fn tabulated(tasks: &[Task], layout: Layout, m: Mixing, r: Recon) -> Option<u8> {
+    match layout {
         Layout::Tabletop(row) => {
-            let col = TABLE1_COLUMNS
-                .iter()
-                .position(|(tasks, _)| *tasks == preset.tasks.as_slice())?;
+            let col = TABLE1_COLUMNS.iter().position(|(t, _)| *t == tasks)?;
             let (mse, sigma) = table1(row, m)?;
             Some(if r == Recon::Mse {
                 mse[col]
@@ -90,9 +91,7 @@ pub fn accuracy(preset: &Preset, m: Mixing, r: Recon) -> Option<u8> {
             })
         }
         Layout::Drawer(v) => {
-            let row = TABLE2_ROWS
-                .iter()
-                .position(|(task, _)| preset.tasks == [*task])?;
+            let row = TABLE2_ROWS.iter().position(|(task, _)| tasks == [*task])?;
             let col = TABLE2_COLUMNS.iter().position(|(c, _)| *c == v)?;
             (r == Recon::Sigma)
                 .then(|| table2(row, m))
@@ -135,12 +134,9 @@ mod tests {
         assert_eq!(named("reach-var3", Mixing::Mvae, Recon::Mse), None);
         assert_eq!(named("reach-var3", Mixing::Mopoe, Recon::Sigma), None);
         // A task set the paper does not tabulate has no number.
-        let odd = Preset {
-            name: "left-right-fixed".into(),
-            tasks: vec![Task::MoveLeft, Task::MoveRight],
-            layout: Layout::Tabletop(Complexity::Fixed),
-        };
-        assert_eq!(accuracy(&odd, Mixing::Mvae, Recon::Sigma), None);
+        let odd = [Task::MoveLeft, Task::MoveRight];
+        let fixed = Layout::Tabletop(Complexity::Fixed);
+        assert_eq!(tabulated(&odd, fixed, Mixing::Mvae, Recon::Sigma), None);
     }
 
     #[test]

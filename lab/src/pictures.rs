@@ -235,7 +235,7 @@ pub fn render_episode(
     let caption = vec![
         format!(
             "{} test scene {index} (seed {}): {}",
-            preset.name,
+            preset,
             plan.seed,
             instruction_line(&scene)
         ),

@@ -27,7 +27,7 @@ pub fn generate_data(
     arm: ArmDrive,
     out: &Path,
 ) -> anyhow::Result<DatasetMeta> {
-    let bar = Progress::new(format!("data gen {}", preset.name), n as u64, "demos");
+    let bar = Progress::new(format!("data gen {preset}"), n as u64, "demos");
     let opts = GenerateOptions {
         settings: SimSettings {
             arm,
@@ -36,7 +36,7 @@ pub fn generate_data(
         ..GenerateOptions::default()
     };
     let meta = generate_with(preset, n, seed, out, &opts, |k| bar.set_position(k as u64))
-        .with_context(|| format!("generating {} into {}", preset.name, out.display()))?;
+        .with_context(|| format!("generating {preset} into {}", out.display()))?;
     bar.finish(&format!(
         "{}: {} demonstrations in {} shards, {} discarded by the expert's own check",
         out.display(),
@@ -127,11 +127,7 @@ pub fn evaluate_model(
     );
     let name = model.file_stem().unwrap_or_default().to_string_lossy();
     let model = Model::from_path(model).map_err(|e| anyhow::anyhow!("{}: {e}", model.display()))?;
-    let bar = Progress::new(
-        format!("eval {}", preset.name),
-        plan.trials as u64,
-        "scenes",
-    );
+    let bar = Progress::new(format!("eval {preset}"), plan.trials as u64, "scenes");
     let report = evaluate(&model, preset, plan, || bar.inc(1))?;
     bar.finish(&format!(
         "{:.1} % under the paper's text, {:.1} % under the authors' code",
@@ -147,7 +143,7 @@ pub fn evaluate_model(
     write("eval.md", report.markdown().as_bytes())?;
     crate::charts::reach_curves(
         &out.join("reach_curve.png"),
-        &format!("Reach accuracy against distance, {}", preset.name),
+        &format!("Reach accuracy against distance, {preset}"),
         &[(name.into_owned(), report.reach_curve.clone())],
     )?;
     if render > 0 {

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::bail;
 use mmvae_runtime::{Mixing, Model};
+use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::ArmDrive;
 use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::loss::Recon;
@@ -94,7 +95,7 @@ made from.
 
 fn cell_of(s: &Summary) -> Cell {
     Cell {
-        preset: s.preset.clone(),
+        preset: s.preset,
         mixing: s.mixing,
         recon: s.recon,
     }
@@ -143,7 +144,7 @@ const FIGURES_HEAD: &str = " | scenes (seed) | arm | paper's text | authors' cod
 
 /// One evaluation's row: preset, scenes (seed), arm, (paper's text, authors' code, captioning).
 fn figures_row(
-    preset: &str,
+    preset: Preset,
     trials: usize,
     seed: u64,
     arm: ArmDrive,
@@ -174,7 +175,7 @@ fn catalog_section(catalog: &Catalog) -> anyhow::Result<String> {
         md += &format!("| preset{FIGURES_HEAD}");
         for f in &m.presets {
             let a = (f.accuracy_paper, f.accuracy_code, f.caption_accuracy);
-            md += &figures_row(&f.preset, f.trials, f.seed, f.arm, a);
+            md += &figures_row(f.preset, f.trials, f.seed, f.arm, a);
         }
         md += "\n```sh\n";
         for f in &m.presets {
@@ -199,7 +200,7 @@ fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
         let recon = RunConfig::from_file(&dir.join(&m.recipe))?.train.recon;
         for f in &m.presets {
             let cell = Cell {
-                preset: f.preset.clone(),
+                preset: f.preset,
                 mixing,
                 recon,
             };
@@ -241,10 +242,10 @@ fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
         Some(*o)
     };
     for r in [Recon::Sigma, Recon::Mse] {
-        let presets: BTreeSet<String> = served
+        let presets: BTreeSet<Preset> = served
             .iter()
             .filter(|(c, _, _)| c.recon == r)
-            .map(|(c, _, _)| c.preset.clone())
+            .map(|(c, _, _)| c.preset)
             .collect();
         if !presets.is_empty() {
             md += &tables(&table_grid(presets.into_iter().collect(), r), &outcome);
@@ -287,7 +288,7 @@ fn shipped(cells: &[(PathBuf, Summary)], results: &Path) -> anyhow::Result<Strin
         md += &format!("\n| evaluated on{FIGURES_HEAD}");
         for e in &s.evaluations {
             let a = (e.accuracy_paper, e.accuracy_code, e.caption_accuracy);
-            md += &figures_row(&e.preset, e.trials, e.seed, e.arm, a);
+            md += &figures_row(e.preset, e.trials, e.seed, e.arm, a);
         }
         md += "\n```sh\n";
         for c in s
@@ -336,10 +337,10 @@ fn grid_section(cells: &[(PathBuf, Summary)], results: &Path) -> anyhow::Result<
          first. `-`: not run, or no figure in the paper.\n",
     );
     for r in [Recon::Sigma, Recon::Mse] {
-        let presets: BTreeSet<String> = cells
+        let presets: BTreeSet<Preset> = cells
             .iter()
             .filter(|(_, s)| s.recon == r)
-            .map(|(_, s)| s.preset.clone())
+            .map(|(_, s)| s.preset)
             .collect();
         if !presets.is_empty() {
             md += &tables(&table_grid(presets.into_iter().collect(), r), &outcome);
@@ -368,7 +369,7 @@ fn grid_section(cells: &[(PathBuf, Summary)], results: &Path) -> anyhow::Result<
 
 /// A grid of the given presets, every mixing and one loss, for laying cells out as the paper's
 /// tables; only its presets, mixings and losses are read, so the rest is left empty.
-fn table_grid(presets: Vec<String>, recon: Recon) -> Grid {
+fn table_grid(presets: Vec<Preset>, recon: Recon) -> Grid {
     Grid {
         base: PathBuf::new(),
         out: PathBuf::new(),
@@ -555,6 +556,7 @@ mod tests {
         }
         std::fs::copy(root.join("tabletop.train.toml"), dir.path().join("r.toml")).unwrap();
         let figures = |file: &str, preset: &str, paper: f64| {
+            let preset: Preset = preset.parse().unwrap();
             let plan = Plan {
                 trials: 500,
                 seed: 2026,
@@ -564,7 +566,7 @@ mod tests {
             };
             let name = dir.path().file_name().unwrap().to_string_lossy();
             Figures {
-                preset: preset.into(),
+                preset,
                 trials: plan.trials,
                 seed: plan.seed,
                 arm: plan.arm,

@@ -6,7 +6,6 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use mmvae_sim::presets::Preset;
 use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::plot;
 use mmvae_trainer::progress::{say, Progress};
@@ -63,10 +62,9 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
     } else {
         Start::Fresh(&run)
     };
-    pipeline::train(start, &[grid.data_dir(&c.preset)], &run_dir)?;
+    pipeline::train(start, &[grid.data_dir(c.preset)], &run_dir)?;
     let model = dir.join("model.safetensors");
     pipeline::pick_best(&run_dir, &model)?;
-    let preset = Preset::from_name(&c.preset)?;
     let plan = Plan {
         trials: grid.budget.trials,
         seed: grid.budget.eval_seed,
@@ -74,7 +72,7 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
         arm: grid.budget.arm,
         scored_draws: 0,
     };
-    pipeline::evaluate_model(&model, &preset, &plan, 0, &dir.join("eval"))?;
+    pipeline::evaluate_model(&model, &c.preset, &plan, 0, &dir.join("eval"))?;
     Ok(())
 }
 
@@ -99,11 +97,11 @@ fn write_tables(grid: &Grid, path: &Path) -> anyhow::Result<()> {
     let bars = bar_chart(grid, &|c| outcome(grid, c)).render(1000)?;
     plot::write_png(&dir.join(BARS_PNG), &bars)?;
     // Each preset's cells on one reach-threshold plot.
-    for preset in &grid.presets {
+    for &preset in &grid.presets {
         let curves: Vec<(String, Vec<(f32, f64)>)> = grid
             .cells()
             .iter()
-            .filter(|c| &c.preset == preset)
+            .filter(|c| c.preset == preset)
             .filter_map(|c| {
                 let report: Report = serde_json::from_str(&eval_json(grid, c)?).ok()?;
                 let name = format!("{} {}", mixing_name(c.mixing), recon_name(c.recon));
@@ -160,13 +158,12 @@ fn run_locked_cell(
     if is_done(grid, c) {
         return Ok(Some(()));
     }
-    let data = grid.data_dir(&c.preset);
+    let data = grid.data_dir(c.preset);
     std::fs::create_dir_all(data.parent().unwrap_or(Path::new(".")))?;
     {
         let _data = lock(&data.with_extension("lock"), true)?;
-        let preset = Preset::from_name(&c.preset)?;
         let b = &grid.budget;
-        pipeline::generate_data(&preset, b.demos, b.data_seed, b.arm, &data)?;
+        pipeline::generate_data(&c.preset, b.demos, b.data_seed, b.arm, &data)?;
     }
     run_cell(grid, base, c)?;
     summary::of_cell(grid_file, grid, base, c)?

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use mmvae_runtime::Mixing;
+use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::ArmDrive;
 use mmvae_trainer::config::RunConfig;
 use mmvae_trainer::loss::Recon;
@@ -27,7 +28,7 @@ pub struct Summary {
     #[serde(default)]
     pub shipped: Option<String>,
     /// The cell: what it was trained on and how its posteriors are mixed and its losses taken.
-    pub preset: String,
+    pub preset: Preset,
     pub mixing: Mixing,
     pub recon: Recon,
     /// The grid file or run config that trained it.
@@ -60,7 +61,7 @@ pub struct TrainBudget {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Evaluation {
-    pub preset: String,
+    pub preset: Preset,
     pub trials: usize,
     /// Seed of the test scenes.
     pub seed: u64,
@@ -92,7 +93,6 @@ impl Summary {
     }
 
     fn check(&self) -> anyhow::Result<()> {
-        mmvae_sim::presets::Preset::from_name(&self.preset)?;
         if self.train.is_empty() || self.evaluations.is_empty() {
             bail!("`train` and `evaluations` must not be empty");
         }
@@ -164,7 +164,7 @@ pub fn of_cell(
     );
     Ok(Summary {
         shipped: None,
-        preset: c.preset.clone(),
+        preset: c.preset,
         mixing: c.mixing,
         recon: c.recon,
         config: grid_file.display().to_string(),
@@ -219,9 +219,10 @@ pub(crate) mod tests {
 
     /// A summary of one kinematic evaluation of `preset` at `accuracy`.
     pub(crate) fn example(preset: &str, mixing: Mixing, accuracy: f64) -> Summary {
+        let preset: Preset = preset.parse().unwrap();
         Summary {
             shipped: None,
-            preset: preset.into(),
+            preset,
             mixing,
             recon: Recon::Sigma,
             config: "lab/grids/grid-cpu.toml".into(),
@@ -236,7 +237,7 @@ pub(crate) mod tests {
             machine: "2 cores of a test CPU".into(),
             note: None,
             evaluations: vec![Evaluation {
-                preset: preset.into(),
+                preset,
                 trials: 100,
                 seed: 2026,
                 steps: 70,

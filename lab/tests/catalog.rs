@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use mmvae_lab::catalog::Catalog;
 use mmvae_lab::eval::{evaluate, Plan};
 use mmvae_runtime::Model;
-use mmvae_sim::presets::Preset;
 
 /// Scenes re-evaluated per preset.
 const SCENES: usize = 10;
@@ -72,8 +71,7 @@ fn every_shipped_model_is_listed_and_its_figures_hold_on_other_scenes() {
                 seed: f.seed + 1,
                 ..f.plan()
             };
-            let preset = Preset::from_name(&f.preset).unwrap();
-            let report = evaluate(&model, &preset, &plan, || {}).unwrap();
+            let report = evaluate(&model, &f.preset, &plan, || {}).unwrap();
             let solved = (report.accuracy_paper * SCENES as f64).round() as usize;
             let need = floor(SCENES, lower_bound(f.accuracy_paper, f.trials));
             assert!(

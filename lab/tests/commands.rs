@@ -1,7 +1,7 @@
 //! The `mmvae` commands end to end: `train` (and `--resume`), `export` and `infer` on a tiny
 //! synthetic dataset; `scene` and `replay` as the README's C section runs them: the expert's
 //! trajectory of the written scene replays to success, staying put to failure, and a broken
-//! trajectory file is refused with its line.
+//! trajectory file is refused with its line; an unknown preset is refused by name.
 
 use std::path::Path;
 use std::process::Command;
@@ -35,6 +35,45 @@ fn replay(dir: &Path, csv: &str, steps: usize) -> std::process::Output {
         &steps.to_string(),
         "--json",
     ])
+}
+
+/// Every command that takes a preset refuses an unknown one before doing anything, naming it
+/// and listing the presets.
+#[test]
+fn an_unknown_preset_on_the_command_line_is_named_with_the_presets() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    for args in [
+        &["scene", "--preset", "reach-moon", "-o", out][..],
+        &[
+            "data",
+            "gen",
+            "--preset",
+            "reach-moon",
+            "--n",
+            "1",
+            "--out",
+            out,
+        ],
+        &["eval", "m.safetensors", "--preset", "reach-moon"],
+        &[
+            "catalog",
+            "m.safetensors",
+            "--recipe",
+            "r.toml",
+            "--presets",
+            "reach-fixed,reach-moon",
+        ],
+    ] {
+        let o = mmvae(args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("unknown preset `reach-moon`") && err.contains("reach-lift-insert-var2"),
+            "{args:?}: {err}"
+        );
+    }
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
 }
 
 #[test]

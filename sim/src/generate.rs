@@ -108,7 +108,7 @@ pub fn make_sample(
 fn fresh_meta(preset: &Preset, seed: u64, settings: &SimSettings) -> DatasetMeta {
     DatasetMeta {
         generator_version: GENERATOR_VERSION,
-        preset: preset.name.clone(),
+        preset: preset.name().to_string(),
         seed,
         count: 0,
         discarded: 0,

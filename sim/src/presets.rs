@@ -6,6 +6,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::scene::{ObjectKind, Placement, Scene, Task};
 use crate::world::DROP_Z;
@@ -50,50 +51,88 @@ pub enum Layout {
     Drawer(Variability),
 }
 
-/// One of the 36 presets.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Preset {
-    pub name: String,
-    /// Tasks drawn in turn: scene `i` gets `tasks[i % len]`.
-    pub tasks: Vec<Task>,
-    pub layout: Layout,
-}
+/// One of the 36 presets: an entry of `PRESETS`, so a value always names a real one. Its
+/// name (`Display`, `FromStr`, serde) is the one dataset folders, grids, `results/` and
+/// `models/models.json` use.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Preset(u8);
 
-#[derive(Debug, thiserror::Error)]
-#[error("unknown preset `{name}`; the presets are: {}", known.join(", "))]
+/// A name that is none of the presets'; the message lists them.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown preset `{name}`; the presets are: {}", listed())]
 pub struct UnknownPreset {
     pub name: String,
-    pub known: Vec<String>,
 }
 
-const TASK_SETS: [(&str, &[Task]); 6] = [
-    ("reach", &[Task::Reach]),
-    ("left", &[Task::MoveLeft]),
-    ("right", &[Task::MoveRight]),
-    ("lift", &[Task::Lift]),
-    ("right-lift", &[Task::MoveRight, Task::Lift]),
-    (
-        "right-left-lift",
-        &[Task::MoveRight, Task::MoveLeft, Task::Lift],
-    ),
-];
-const COMPLEXITIES: [(&str, Complexity); 4] = [
-    ("fixed", Complexity::Fixed),
-    ("random", Complexity::Random),
-    ("1distractor", Complexity::Distractors(1)),
-    ("2distractors", Complexity::Distractors(2)),
-];
-const LENGTHS: [(&str, Task); 4] = [
-    ("reach", Task::Reach),
-    ("reach-lift", Task::ReachLift),
-    ("reach-lift-insert", Task::ReachLiftInsert),
-    ("reach-lift-insert-close", Task::ReachLiftInsertClose),
-];
-const VARIABILITIES: [(&str, Variability); 3] = [
-    ("var1", Variability::Var1),
-    ("var2", Variability::Var2),
-    ("var3", Variability::Var3),
-];
+fn listed() -> String {
+    Preset::names().collect::<Vec<_>>().join(", ")
+}
+
+/// Every preset (name, tasks drawn in turn, layout), in the spec's order: the 24 language
+/// presets (task set x scene complexity), then the 12 drawer presets (task length x position
+/// variability). The one table of preset names.
+const PRESETS: [(&str, &[Task], Layout); 36] = {
+    use Task::*;
+    const FIXED: Layout = Layout::Tabletop(Complexity::Fixed);
+    const RANDOM: Layout = Layout::Tabletop(Complexity::Random);
+    const ONE: Layout = Layout::Tabletop(Complexity::Distractors(1));
+    const TWO: Layout = Layout::Tabletop(Complexity::Distractors(2));
+    const VAR1: Layout = Layout::Drawer(Variability::Var1);
+    const VAR2: Layout = Layout::Drawer(Variability::Var2);
+    const VAR3: Layout = Layout::Drawer(Variability::Var3);
+    const RIGHT_LIFT: &[Task] = &[MoveRight, Lift];
+    const RIGHT_LEFT_LIFT: &[Task] = &[MoveRight, MoveLeft, Lift];
+    [
+        ("reach-fixed", &[Reach], FIXED),
+        ("reach-random", &[Reach], RANDOM),
+        ("reach-1distractor", &[Reach], ONE),
+        ("reach-2distractors", &[Reach], TWO),
+        ("left-fixed", &[MoveLeft], FIXED),
+        ("left-random", &[MoveLeft], RANDOM),
+        ("left-1distractor", &[MoveLeft], ONE),
+        ("left-2distractors", &[MoveLeft], TWO),
+        ("right-fixed", &[MoveRight], FIXED),
+        ("right-random", &[MoveRight], RANDOM),
+        ("right-1distractor", &[MoveRight], ONE),
+        ("right-2distractors", &[MoveRight], TWO),
+        ("lift-fixed", &[Lift], FIXED),
+        ("lift-random", &[Lift], RANDOM),
+        ("lift-1distractor", &[Lift], ONE),
+        ("lift-2distractors", &[Lift], TWO),
+        ("right-lift-fixed", RIGHT_LIFT, FIXED),
+        ("right-lift-random", RIGHT_LIFT, RANDOM),
+        ("right-lift-1distractor", RIGHT_LIFT, ONE),
+        ("right-lift-2distractors", RIGHT_LIFT, TWO),
+        ("right-left-lift-fixed", RIGHT_LEFT_LIFT, FIXED),
+        ("right-left-lift-random", RIGHT_LEFT_LIFT, RANDOM),
+        ("right-left-lift-1distractor", RIGHT_LEFT_LIFT, ONE),
+        ("right-left-lift-2distractors", RIGHT_LEFT_LIFT, TWO),
+        ("reach-var1", &[Reach], VAR1),
+        ("reach-var2", &[Reach], VAR2),
+        ("reach-var3", &[Reach], VAR3),
+        ("reach-lift-var1", &[ReachLift], VAR1),
+        ("reach-lift-var2", &[ReachLift], VAR2),
+        ("reach-lift-var3", &[ReachLift], VAR3),
+        ("reach-lift-insert-var1", &[ReachLiftInsert], VAR1),
+        ("reach-lift-insert-var2", &[ReachLiftInsert], VAR2),
+        ("reach-lift-insert-var3", &[ReachLiftInsert], VAR3),
+        (
+            "reach-lift-insert-close-var1",
+            &[ReachLiftInsertClose],
+            VAR1,
+        ),
+        (
+            "reach-lift-insert-close-var2",
+            &[ReachLiftInsertClose],
+            VAR2,
+        ),
+        (
+            "reach-lift-insert-close-var3",
+            &[ReachLiftInsertClose],
+            VAR3,
+        ),
+    ]
+};
 
 /// Which seed stream a scene comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -154,49 +193,52 @@ fn scatter(rng: &mut ChaCha8Rng, count: usize, xs: (f32, f32), ys: (f32, f32)) -
 
 impl Preset {
     /// All 36, in the spec's order: the 24 language presets, then the 12 drawer presets.
-    pub fn all() -> Vec<Preset> {
-        let tabletop = TASK_SETS.iter().flat_map(|(t, tasks)| {
-            COMPLEXITIES.iter().map(move |(c, cx)| Preset {
-                name: format!("{t}-{c}"),
-                tasks: tasks.to_vec(),
-                layout: Layout::Tabletop(*cx),
-            })
-        });
-        let drawer = LENGTHS.iter().flat_map(|(t, task)| {
-            VARIABILITIES.iter().map(move |(v, var)| Preset {
-                name: format!("{t}-{v}"),
-                tasks: vec![*task],
-                layout: Layout::Drawer(*var),
-            })
-        });
-        tabletop.chain(drawer).collect()
+    pub fn all() -> impl ExactSizeIterator<Item = Preset> + Clone {
+        (0..PRESETS.len() as u8).map(Preset)
+    }
+
+    /// Every preset's name, in the order of `all`.
+    pub fn names() -> impl ExactSizeIterator<Item = &'static str> + Clone {
+        PRESETS.iter().map(|(name, _, _)| *name)
     }
 
     pub fn from_name(name: &str) -> Result<Preset, UnknownPreset> {
         Self::all()
-            .into_iter()
-            .find(|p| p.name == name)
+            .find(|p| p.name() == name)
             .ok_or_else(|| UnknownPreset {
                 name: name.to_string(),
-                known: Self::all().into_iter().map(|p| p.name).collect(),
             })
+    }
+
+    pub fn name(self) -> &'static str {
+        PRESETS[self.0 as usize].0
+    }
+
+    /// Tasks drawn in turn: scene `i` gets `tasks[i % len]`.
+    pub fn tasks(self) -> &'static [Task] {
+        PRESETS[self.0 as usize].1
+    }
+
+    pub fn layout(self) -> Layout {
+        PRESETS[self.0 as usize].2
     }
 
     /// Whether its samples carry an instruction.
     pub fn has_language(&self) -> bool {
-        matches!(self.layout, Layout::Tabletop(_))
+        matches!(self.layout(), Layout::Tabletop(_))
     }
 
     /// The task of scene `index`.
     pub fn task(&self, index: u64) -> Task {
-        self.tasks[(index % self.tasks.len() as u64) as usize]
+        let tasks = self.tasks();
+        tasks[(index % tasks.len() as u64) as usize]
     }
 
     /// Scene `index` (attempt `attempt`) of `seed` in `stream`, as placed before settling.
     pub fn draw_scene(&self, stream: Stream, seed: u64, index: u64, attempt: u64) -> Scene {
         let scene_seed = scene_seed(stream, seed, index, attempt);
         let mut rng = ChaCha8Rng::seed_from_u64(scene_seed);
-        let (objects, drawer, robot_base) = match self.layout {
+        let (objects, drawer, robot_base) = match self.layout() {
             Layout::Tabletop(c) => {
                 let objects = match c {
                     Complexity::Fixed => {
@@ -241,26 +283,97 @@ impl Preset {
     }
 }
 
+impl std::str::FromStr for Preset {
+    type Err = UnknownPreset;
+
+    fn from_str(s: &str) -> Result<Self, UnknownPreset> {
+        Self::from_name(s)
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The name, not the table index: a `{:?}` of a cell or a grid reads as its files do.
+impl std::fmt::Debug for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Preset({:?})", self.name())
+    }
+}
+
+impl Serialize for Preset {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for Preset {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Self::from_name(&String::deserialize(d)?).map_err(serde::de::Error::custom)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn there_are_36_presets_with_the_issue_names() {
-        let all = Preset::all();
-        assert_eq!(all.len(), 36);
+        assert_eq!(Preset::all().len(), 36);
         for name in [
             "right-left-lift-2distractors",
             "reach-fixed",
             "reach-lift-insert-close-var3",
         ] {
-            assert_eq!(Preset::from_name(name).unwrap().name, name);
+            assert_eq!(Preset::from_name(name).unwrap().name(), name);
         }
         let err = Preset::from_name("lift-3distractors")
             .unwrap_err()
             .to_string();
         assert!(
-            err.contains("lift-3distractors") && err.contains("reach-lift-var1"),
+            err.contains("`lift-3distractors`") && err.contains("reach-lift-var1"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn every_preset_reads_back_from_its_name_as_text_and_in_serde() {
+        let mut names = std::collections::HashSet::new();
+        for p in Preset::all() {
+            assert!(names.insert(p.name()), "{p} twice");
+            assert_eq!(p.to_string(), p.name());
+            assert_eq!(p.to_string().parse::<Preset>().unwrap(), p);
+            let json = serde_json::to_string(&p).unwrap();
+            assert_eq!(json, format!("\"{p}\""));
+            assert_eq!(serde_json::from_str::<Preset>(&json).unwrap(), p);
+            // A name is its tasks, then its layout: the table's three columns agree.
+            let tail = match p.layout() {
+                Layout::Tabletop(Complexity::Fixed) => "-fixed",
+                Layout::Tabletop(Complexity::Random) => "-random",
+                Layout::Tabletop(Complexity::Distractors(1)) => "-1distractor",
+                Layout::Tabletop(Complexity::Distractors(_)) => "-2distractors",
+                Layout::Drawer(Variability::Var1) => "-var1",
+                Layout::Drawer(Variability::Var2) => "-var2",
+                Layout::Drawer(Variability::Var3) => "-var3",
+            };
+            let word = |t: &Task| match t {
+                Task::MoveLeft => "left".to_string(),
+                Task::MoveRight => "right".to_string(),
+                t => serde_json::to_value(t)
+                    .unwrap()
+                    .as_str()
+                    .unwrap()
+                    .to_string(),
+            };
+            let head: Vec<String> = p.tasks().iter().map(word).collect();
+            assert_eq!(format!("{}{tail}", head.join("-")), p.name(), "{p:?}");
+        }
+        let err = serde_json::from_str::<Preset>("\"reach-moon\"").unwrap_err();
+        assert!(
+            err.to_string().contains("unknown preset `reach-moon`"),
             "{err}"
         );
     }

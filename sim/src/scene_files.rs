@@ -19,7 +19,7 @@ use crate::scene::Scene;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SceneFile {
-    pub preset: String,
+    pub preset: Preset,
     /// Seed of the test stream and index of the scene in it (`mmvae_sim::test_scene`).
     pub seed: u64,
     pub index: usize,
@@ -61,7 +61,7 @@ pub fn write_scene_dir(
     let scene = crate::test_scene(preset, seed, index);
     let image = crate::render(&scene);
     let file = SceneFile {
-        preset: preset.name.clone(),
+        preset: *preset,
         seed,
         index,
         instruction: crate::language::instruction(&scene).join(" "),

@@ -120,6 +120,5 @@ fn expert_succeeds_with_the_kinematic_arm_on_20_scenes_of_every_task_set() {
 #[test]
 #[ignore = "all 36 presets x 200 scenes: minutes; run with --ignored --nocapture"]
 fn expert_succeeds_on_200_scenes_of_every_preset() {
-    let all = Preset::all();
-    check_expert(all.iter().map(|p| p.name.as_str()), 200, ArmDrive::Motors);
+    check_expert(Preset::names(), 200, ArmDrive::Motors);
 }

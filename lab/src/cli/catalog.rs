@@ -18,7 +18,7 @@ pub struct CatalogArgs {
     pub recipe: PathBuf,
     /// The presets it serves, comma-separated.
     #[arg(long, value_delimiter = ',', required = true)]
-    pub presets: Vec<String>,
+    pub presets: Vec<Preset>,
     #[arg(long, default_value_t = 500)]
     pub trials: usize,
     /// Seed of the test scene stream.
@@ -32,11 +32,6 @@ pub struct CatalogArgs {
 }
 
 pub fn run(a: &CatalogArgs) -> anyhow::Result<()> {
-    let presets = a
-        .presets
-        .iter()
-        .map(|p| Preset::from_name(p))
-        .collect::<Result<Vec<_>, _>>()?;
     let plan = Plan {
         trials: a.trials,
         seed: a.seed,
@@ -44,7 +39,7 @@ pub fn run(a: &CatalogArgs) -> anyhow::Result<()> {
         arm: a.arm,
         scored_draws: 0,
     };
-    record(&a.catalog, &a.model, &a.recipe, &presets, &plan, |f| {
+    record(&a.catalog, &a.model, &a.recipe, &a.presets, &plan, |f| {
         let caption = f
             .caption_accuracy
             .map_or("-".into(), |c| format!("{:.1} %", 100.0 * c));

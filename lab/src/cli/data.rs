@@ -24,7 +24,7 @@ pub enum DataCommand {
 pub struct GenArgs {
     /// One of the 36 presets, e.g. `lift-2distractors` or `reach-lift-var3`.
     #[arg(long)]
-    pub preset: String,
+    pub preset: Preset,
     /// Demonstrations to keep.
     #[arg(long)]
     pub n: usize,
@@ -58,8 +58,7 @@ pub fn run(args: &DataArgs) -> anyhow::Result<()> {
 }
 
 fn gen(a: &GenArgs) -> anyhow::Result<()> {
-    let preset = Preset::from_name(&a.preset)?;
-    mmvae_lab::pipeline::generate_data(&preset, a.n, a.seed, a.arm, &a.out)?;
+    mmvae_lab::pipeline::generate_data(&a.preset, a.n, a.seed, a.arm, &a.out)?;
     Ok(())
 }
 

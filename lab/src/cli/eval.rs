@@ -14,7 +14,7 @@ pub struct EvalArgs {
     pub model: PathBuf,
     /// One of the 36 preset names, e.g. `reach-random`.
     #[arg(long)]
-    pub preset: String,
+    pub preset: Preset,
     #[arg(long, default_value_t = 500)]
     pub trials: usize,
     /// Seed of the test scene stream (separate from every training stream).
@@ -43,7 +43,6 @@ pub struct EvalArgs {
 }
 
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
-    let preset = Preset::from_name(&a.preset)?;
     let plan = Plan {
         trials: a.trials,
         seed: a.seed,
@@ -55,7 +54,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| a.model.with_extension("eval"));
-    let report = pipeline::evaluate_model(&a.model, &preset, &plan, a.render, &out)?;
+    let report = pipeline::evaluate_model(&a.model, &a.preset, &plan, a.render, &out)?;
     progress::suspend(|| print!("{}", report.markdown()));
     progress::say(&format!("wrote {}", out.display()));
     Ok(())

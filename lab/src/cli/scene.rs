@@ -10,7 +10,7 @@ use mmvae_sim::scene_files::write_scene_dir;
 pub struct SceneArgs {
     /// One of the 36 preset names, e.g. `reach-1distractor`.
     #[arg(long)]
-    pub preset: String,
+    pub preset: Preset,
     /// Seed of the test scene stream (separate from every training stream).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -23,8 +23,7 @@ pub struct SceneArgs {
 }
 
 pub fn run(a: &SceneArgs) -> anyhow::Result<()> {
-    let preset = Preset::from_name(&a.preset)?;
-    let file = write_scene_dir(&preset, a.seed, a.index, &a.out)?;
+    let file = write_scene_dir(&a.preset, a.seed, a.index, &a.out)?;
     println!("{}", file.instruction);
     eprintln!(
         "wrote {}: scene.ppm, scene.png, instruction.txt, scene.json",

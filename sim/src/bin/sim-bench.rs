@@ -106,7 +106,7 @@ fn bench(
     println!(
         "  one core: {n} demonstrations of {} in {secs:.2} s = {:.1} demos/s ({} control steps; \
          load {})",
-        preset.name,
+        preset,
         n as f64 / secs,
         steps?,
         load()
