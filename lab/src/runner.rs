@@ -45,8 +45,7 @@ fn run_cell(grid: &Grid, base: &RunConfig, c: &Cell) -> anyhow::Result<()> {
     let dir = grid.cell_dir(c);
     std::fs::create_dir_all(&dir)?;
     let mut run = base.clone();
-    run.model
-        .insert("mixing".into(), mixing_name(c.mixing).into());
+    run.model.mixing = c.mixing;
     run.train.recon = c.recon;
     run.train.epochs = grid.budget.epochs;
     if let Some(b) = grid.budget.batch_size {

@@ -19,7 +19,7 @@ use anyhow::{bail, Context};
 use candle_core::{Device, Tensor};
 use mmvae_runtime::cost::generate_flops;
 use mmvae_runtime::{synth, GenerateOptions, Model, Session};
-use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::config::{DatasetFacts, RunConfig};
 use mmvae_trainer::model::MultimodalVae;
 use mmvae_trainer::synthetic;
 
@@ -170,7 +170,8 @@ fn model_file(name: &str, dir: &Path) -> anyhow::Result<PathBuf> {
             let t = shipped.config().trajectory.as_ref().context("trajectory")?;
             let run = RunConfig::from_file(&root.join("configs/paper.toml"))?;
             let meta = synthetic::meta(1, 64, t.max_len);
-            let cfg = run.model_config(&meta, t.max_len, &t.mean, &t.std)?;
+            let facts = DatasetFacts::of(&meta, t.max_len, &t.mean, &t.std);
+            let cfg = run.model.complete(&facts)?;
             let path = dir.join("paper.safetensors");
             std::fs::write(&path, synth::random_model_bytes(&cfg, 1))?;
             Ok(path)

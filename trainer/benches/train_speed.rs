@@ -68,7 +68,7 @@ fn main() -> anyhow::Result<()> {
         run.train.workers = workers;
         for name in mixings.split(',') {
             let mixing: Mixing = serde_json::from_str(&format!("\"{name}\""))?;
-            run.model.insert("mixing".into(), name.into());
+            run.model.mixing = mixing;
             let (mut t, data, _, _) = mmvae_trainer::train::start(&run, &meta, &samples, &device)?;
             let obj = t.train.objective();
             let mut noises: Vec<Noise> = (0..workers)

@@ -54,7 +54,7 @@ fn write_case(out: &Path, recipe: &str, mixing: Mixing, n: usize) -> anyhow::Res
     let name = serde_json::to_string(&mixing)?
         .trim_matches('"')
         .to_string();
-    run.model.insert("mixing".into(), name.clone().into());
+    run.model.mixing = mixing;
     let samples = synthetic::samples(n, 64, 100);
     let (t, data, _, _) = start(&run, &synthetic::meta(n, 64, 100), &samples, &Device::Cpu)?;
     let batch = data.batch(&(0..n).collect::<Vec<_>>())?;

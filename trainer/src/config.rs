@@ -1,12 +1,15 @@
-//! Training run configuration from TOML: `[model]` (the fields of `mmvae_runtime::ModelConfig`
-//! that are not taken from the dataset) and `[train]` (optimiser, loss and objective options).
+//! Training run configuration from TOML: `[model]` (the model's sizes that are not taken from
+//! the dataset, `ModelSpec`) and `[train]` (optimiser, loss and objective options).
 
 use std::path::Path;
 
-use anyhow::{bail, Context};
-use mmvae_runtime::{ModelConfig, FORMAT_VERSION};
-use mmvae_sim::dataset::{DatasetMeta, STEP_DIM};
+use anyhow::{anyhow, bail, Context};
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+
+mod model;
+
+pub use model::{Conv, DatasetFacts, ImageSpec, ModelSpec, SequenceSpec};
 
 use crate::loss::Recon;
 use crate::objective::{MmvaeObjective, MvaeSubsets, ObjectiveConfig};
@@ -28,6 +31,13 @@ fn default_film_dropout() -> f64 {
 }
 fn default_workers() -> usize {
     1
+}
+
+/// A TOML file's text as a `T`; an error names the key it is about
+/// (`model.image.enc_convs[0].strides`) beside TOML's own message (the line, what was expected).
+pub fn from_toml<T: DeserializeOwned>(text: &str) -> anyhow::Result<T> {
+    let de = toml::Deserializer::parse(text)?;
+    serde_path_to_error::deserialize(de).map_err(|e| anyhow!("`{}`: {}", e.path(), e.inner()))
 }
 
 /// How the learning rate moves over the run.
@@ -218,22 +228,11 @@ impl TrainConfig {
     }
 }
 
-/// What a dataset decides of a model config.
-struct DatasetFacts<'a> {
-    steps: usize,
-    mean: &'a [f32],
-    std: &'a [f32],
-    /// Empty for a dataset without language.
-    vocab: &'a [String],
-    max_sentence_len: usize,
-    image_size: usize,
-}
-
 /// A whole config file.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunConfig {
-    pub model: toml::Table,
+    pub model: ModelSpec,
     pub train: TrainConfig,
 }
 
@@ -244,20 +243,11 @@ impl RunConfig {
         Self::parse(&text).with_context(|| format!("config {}", path.display()))
     }
 
+    /// A config file's text, its keys and types checked; whether `[model]`'s sizes fit the
+    /// dataset is `ModelSpec::complete`'s.
     pub fn parse(text: &str) -> anyhow::Result<Self> {
-        let run: RunConfig = toml::from_str(text)?;
+        let run: RunConfig = from_toml(text)?;
         run.train.validate()?;
-        // `[model]` is completed by the dataset at training time; its own keys and types are
-        // checked now, with placeholders for what the dataset decides.
-        let placeholder = DatasetFacts {
-            steps: 1,
-            mean: &[0.0; STEP_DIM],
-            std: &[1.0; STEP_DIM],
-            vocab: &["<pad>".to_string()],
-            max_sentence_len: 1,
-            image_size: 64,
-        };
-        run.model_json(&placeholder)?;
         Ok(run)
     }
 
@@ -272,100 +262,5 @@ impl RunConfig {
             model: self.model.clone(),
             train,
         })
-    }
-
-    /// The model config: `[model]` plus what the dataset decides (sequence lengths, the
-    /// vocabulary, the trajectory statistics). Language is dropped for a dataset without it.
-    /// `steps` is the longest demonstration: the decoder generates that many steps, not the
-    /// dataset's storage cap `meta.max_traj_len` (reach demonstrations take 8 of its 100).
-    pub fn model_config(
-        &self,
-        meta: &DatasetMeta,
-        steps: usize,
-        mean: &[f32],
-        std: &[f32],
-    ) -> anyhow::Result<ModelConfig> {
-        self.completed_model(&DatasetFacts {
-            steps: steps.min(meta.max_traj_len),
-            mean,
-            std,
-            vocab: &meta.vocab,
-            max_sentence_len: meta.max_sentence_len,
-            image_size: meta.image_size,
-        })
-    }
-
-    /// `[model]` completed with `facts`, parsed and validated.
-    fn completed_model(&self, facts: &DatasetFacts) -> anyhow::Result<ModelConfig> {
-        let json = self.model_json(facts)?;
-        ModelConfig::from_json(&json).map_err(|e| anyhow::anyhow!("[model]: {e}"))
-    }
-
-    /// `[model]` completed with `facts`, as the model file's JSON, with its keys and types
-    /// checked: a key the model config does not know (`memory_token` for `memory_tokens`,
-    /// say) is an error naming it. Whether the sizes fit the dataset is `completed_model`'s.
-    fn model_json(&self, facts: &DatasetFacts) -> anyhow::Result<String> {
-        let mut m = self.model.clone();
-        m.insert("format_version".into(), FORMAT_VERSION.into());
-        if let Some(toml::Value::Table(t)) = m.get_mut("trajectory") {
-            t.insert("max_len".into(), (facts.steps as i64).into());
-            t.insert("dim".into(), (STEP_DIM as i64).into());
-            let floats = |v: &[f32]| v.iter().map(|&v| v as f64).collect::<Vec<_>>();
-            t.insert("mean".into(), floats(facts.mean).into());
-            t.insert("std".into(), floats(facts.std).into());
-        }
-        if facts.vocab.is_empty() {
-            m.remove("language");
-        } else if let Some(toml::Value::Table(t)) = m.get_mut("language") {
-            t.insert("vocab".into(), facts.vocab.to_vec().into());
-            t.insert("max_len".into(), (facts.max_sentence_len as i64).into());
-        }
-        if let Some(toml::Value::Table(t)) = m.get_mut("image") {
-            t.insert("size".into(), (facts.image_size as i64).into());
-        }
-        let input = serde_json::to_value(&m)?;
-        let parsed =
-            ModelConfig::deserialize(&input).map_err(|e| anyhow::anyhow!("[model]: {e}"))?;
-        let mut unknown = Vec::new();
-        unknown_keys(&input, &serde_json::to_value(&parsed)?, "", &mut unknown);
-        if !unknown.is_empty() {
-            bail!("[model]: unknown key {}", unknown.join(", "));
-        }
-        Ok(input.to_string())
-    }
-}
-
-/// The keys of `input` that `output`, the parsed config written back, does not have: the keys
-/// no field took, as `` `a.b` `` paths. (The sequence modalities' transformer sizes are
-/// flattened into their objects, which hides leftover keys from serde itself.)
-fn unknown_keys(
-    input: &serde_json::Value,
-    output: &serde_json::Value,
-    path: &str,
-    out: &mut Vec<String>,
-) {
-    use serde_json::Value;
-    let at = |key: &str| {
-        if path.is_empty() {
-            key.to_string()
-        } else {
-            format!("{path}.{key}")
-        }
-    };
-    match (input, output) {
-        (Value::Object(i), Value::Object(o)) => {
-            for (key, value) in i {
-                match o.get(key) {
-                    Some(written) => unknown_keys(value, written, &at(key), out),
-                    None => out.push(format!("`{}`", at(key))),
-                }
-            }
-        }
-        (Value::Array(i), Value::Array(o)) => {
-            for (k, (value, written)) in i.iter().zip(o).enumerate() {
-                unknown_keys(value, written, &at(&k.to_string()), out);
-            }
-        }
-        _ => {}
     }
 }

@@ -371,7 +371,8 @@ pub fn start(
         .map(|s| s.trajectory.len())
         .max()
         .unwrap_or(1);
-    let cfg = run.model_config(meta, steps.max(1), &mean, &std)?;
+    let facts = crate::config::DatasetFacts::of(meta, steps.max(1), &mean, &std);
+    let cfg = run.model.complete(&facts)?;
     let trainer = Trainer::new(&cfg, &run.train, device)?;
     let data = Tensors::new(samples, &trainer.model, device)?;
     Ok((trainer, data, train_idx, val_idx))

@@ -9,7 +9,7 @@ use std::collections::BTreeSet;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use mmvae_runtime::{tensor_specs, ModelConfig, CONFIG_KEY};
-use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::config::{DatasetFacts, RunConfig};
 use mmvae_trainer::data::Tensors;
 use mmvae_trainer::export::export;
 use mmvae_trainer::model::MultimodalVae;
@@ -63,8 +63,10 @@ fn the_peers_model_configs_are_those_of_their_run_configs() {
         let file = ModelConfig::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap();
         let t = file.trajectory.as_ref().unwrap();
         let run = RunConfig::from_file(std::path::Path::new(&format!("{root}/{toml}"))).unwrap();
+        let meta = common::meta(1, 64, 100);
         let mut model = run
-            .model_config(&common::meta(1, 64, 100), 100, &t.mean, &t.std)
+            .model
+            .complete(&DatasetFacts::of(&meta, 100, &t.mean, &t.std))
             .unwrap();
         // The files are read as the oldest format version that holds them.
         model.format_version.clone_from(&file.format_version);
@@ -72,12 +74,55 @@ fn the_peers_model_configs_are_those_of_their_run_configs() {
     }
 }
 
+/// Each shipped model's recipe, completed with the model file's own dataset facts, is the
+/// model file's config (but its format version), and every recipe's `[model]` written out
+/// reads back the same.
+#[test]
+fn the_shipped_recipes_complete_to_their_model_files_configs() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(root.join("models")).unwrap() {
+        let path = entry.unwrap().path();
+        let Some(name) = path.to_str().unwrap().strip_suffix(".train.toml") else {
+            continue;
+        };
+        let run = RunConfig::from_file(&path).unwrap();
+        let bytes = std::fs::read(format!("{name}.safetensors")).unwrap();
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        let file =
+            ModelConfig::from_json(&header.metadata().as_ref().unwrap()[CONFIG_KEY]).unwrap();
+        let (t, l) = (file.trajectory.as_ref().unwrap(), file.language.as_ref());
+        let facts = DatasetFacts {
+            steps: t.max_len,
+            mean: &t.mean,
+            std: &t.std,
+            vocab: l.map_or(&[], |l| &l.vocab),
+            max_sentence_len: l.map_or(0, |l| l.max_len),
+            image_size: file.image.as_ref().unwrap().size,
+        };
+        let mut model = run.model.complete(&facts).unwrap();
+        model.format_version.clone_from(&file.format_version);
+        assert_eq!(model, file, "{}", path.display());
+        checked += 1;
+        let text = toml::to_string(&run).unwrap();
+        assert_eq!(RunConfig::parse(&text).unwrap(), run, "{text}");
+    }
+    assert!(checked >= 6, "{checked} shipped models");
+    for recipe in ["paper", "cpu-small"] {
+        let run = common::recipe(recipe);
+        let text = toml::to_string(&run).unwrap();
+        assert_eq!(RunConfig::parse(&text).unwrap(), run, "{text}");
+    }
+}
+
 #[test]
 fn varmap_names_equal_tensor_specs_for_presets_and_fixture() {
     let stats = ([0.0; 4], [1.0; 4]);
     for name in ["paper", "cpu-small"] {
+        let meta = common::meta(1, 64, 100);
         let cfg = common::recipe(name)
-            .model_config(&common::meta(1, 64, 100), 100, &stats.0, &stats.1)
+            .model
+            .complete(&DatasetFacts::of(&meta, 100, &stats.0, &stats.1))
             .unwrap();
         check_names(&cfg);
     }
@@ -85,13 +130,10 @@ fn varmap_names_equal_tensor_specs_for_presets_and_fixture() {
         let run =
             mmvae_trainer::config::RunConfig::parse(&common::tiny_toml("mopoe", coord, head, ""))
                 .unwrap();
+        let meta = common::meta(1, common::SIZE, common::T);
         let cfg = run
-            .model_config(
-                &common::meta(1, common::SIZE, common::T),
-                common::T,
-                &stats.0,
-                &stats.1,
-            )
+            .model
+            .complete(&DatasetFacts::of(&meta, common::T, &stats.0, &stats.1))
             .unwrap();
         check_names(&cfg);
     }
@@ -166,7 +208,8 @@ fn a_file_with_a_foreign_tensor_is_refused_by_name() {
     let meta = common::meta(4, common::SIZE, common::T);
     let t = Trainer::new(
         &common::tiny_run("mvae")
-            .model_config(&meta, common::T, &[0.0; 4], &[1.0; 4])
+            .model
+            .complete(&DatasetFacts::of(&meta, common::T, &[0.0; 4], &[1.0; 4]))
             .unwrap(),
         &common::tiny_run("mvae").train,
         &Device::Cpu,

@@ -81,7 +81,7 @@ fn overfit(mut run: RunConfig) -> Vec<f64> {
         .collect();
     eprintln!(
         "{:?}: error (cm) every 10 epochs {cm:?}, last {:.2} cm after {} epochs",
-        run.model["mixing"],
+        run.model.mixing,
         errs[errs.len() - 1] * 100.0,
         errs.len()
     );

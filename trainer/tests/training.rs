@@ -177,27 +177,27 @@ fn misspelt_model_keys_are_named_with_the_file() {
         (
             "[model.trajectory]\n",
             "[model.trajectory]\nmemory_token = 4\n",
-            "`trajectory.memory_token`",
+            "`model.trajectory.memory_token`",
         ),
         (
             "latent_dim = 8",
             "latent_dim = 8\nlatent_dims = 8",
-            "`latent_dims`",
+            "`model.latent_dims`",
         ),
         (
             "enc_hidden = 32",
             "enc_hidden = 32\nenc_hiden = 32",
-            "`image.enc_hiden`",
+            "`model.image.enc_hiden`",
         ),
         (
             "[model.language]\n",
             "[model.language]\nhead = 2\n",
-            "`language.head`",
+            "`model.language.head`",
         ),
         (
             "enc_convs = [{ out = 8,",
             "enc_convs = [{ strides = 2, out = 8,",
-            "`image.enc_convs.0.strides`",
+            "`model.image.enc_convs[0].strides`",
         ),
     ] {
         std::fs::write(&path, good.replacen(from, to, 1)).unwrap();
@@ -207,6 +207,29 @@ fn misspelt_model_keys_are_named_with_the_file() {
         );
         assert!(err.contains(key) && err.contains("run.toml"), "{err}");
     }
+    // What the dataset decides is not a recipe's to write.
+    for (from, to, key) in [
+        (
+            "latent_dim = 8",
+            "latent_dim = 8\nformat_version = \"1.2\"",
+            "format_version",
+        ),
+        ("enc_hidden = 32", "enc_hidden = 32\nsize = 64", "size"),
+        (
+            "[model.trajectory]\n",
+            "[model.trajectory]\nmax_len = 8\n",
+            "max_len",
+        ),
+        (
+            "[model.language]\n",
+            "[model.language]\nvocab = [\"<pad>\"]\n",
+            "vocab",
+        ),
+    ] {
+        let err = mmvae_trainer::config::RunConfig::parse(&good.replacen(from, to, 1));
+        let err = format!("{:#}", err.unwrap_err());
+        assert!(err.contains(&format!("unknown field `{key}`")), "{err}");
+    }
     // The spelling the config knows trains with 4 memory tokens.
     let text = good.replacen(
         "[model.trajectory]\n",
@@ -214,10 +237,7 @@ fn misspelt_model_keys_are_named_with_the_file() {
         1,
     );
     let run = mmvae_trainer::config::RunConfig::parse(&text).unwrap();
-    assert_eq!(
-        run.model["trajectory"]["memory_tokens"].as_integer(),
-        Some(4)
-    );
+    assert_eq!(run.model.trajectory.unwrap().memory_tokens, 4);
 }
 
 #[test]
@@ -384,10 +404,7 @@ fn film_dropout_decides_whether_the_image_expert_reads_the_words() {
     // expert FiLMed by the words); at 1, that of the plain image expert beside the words'.
     let mut run = common::tiny_run("mvae");
     run.train.recon = mmvae_trainer::loss::Recon::Mse;
-    let Some(toml::Value::Table(image)) = run.model.get_mut("image") else {
-        panic!("the tiny config has an image table")
-    };
-    image.insert("film".into(), true.into());
+    run.model.image.as_mut().unwrap().film = true;
     let meta = common::meta(8, common::SIZE, common::T);
     let (t, data, _, _) = start(&run, &meta, &common::samples(8), &Device::Cpu).unwrap();
     let batch = data.batch(&(0..8).collect::<Vec<_>>()).unwrap();
