@@ -9,6 +9,7 @@ use mmvae_runtime::Mixing;
 use mmvae_sim::presets::{Layout, Preset};
 use mmvae_sim::scene::Task;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_trainer::config::{from_toml, TrainOverrides};
 use mmvae_trainer::loss::Recon;
 use serde::Deserialize;
 
@@ -29,7 +30,7 @@ pub struct Grid {
     pub budget: Budget,
     /// `[train]` keys that replace the base config's in every cell (none when absent).
     #[serde(default)]
-    pub train: toml::Table,
+    pub train: TrainOverrides,
 }
 
 /// What every cell gets: the same data, epochs and test scenes.
@@ -90,14 +91,13 @@ impl Grid {
     pub fn from_file(path: &Path) -> anyhow::Result<Self> {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let mut g: Grid =
-            toml::from_str(&text).with_context(|| format!("grid {}", path.display()))?;
+        let mut g: Grid = from_toml(&text).with_context(|| format!("grid {}", path.display()))?;
         let dir = path.parent().unwrap_or(Path::new("."));
         g.base = joined(dir, &g.base);
         g.out = joined(dir, &g.out);
         g.check()
             .with_context(|| format!("grid {}", path.display()))?;
-        // The base config and the grid's [train] keys are checked now, not at the first cell.
+        // The base config and the grid's [train] values are checked now, not at the first cell.
         mmvae_trainer::config::RunConfig::from_file(&g.base)
             .and_then(|base| base.with_train(&g.train))
             .with_context(|| format!("grid {}", path.display()))?;
@@ -462,7 +462,7 @@ mod tests {
                 eval_seed: 2,
                 arm: ArmDrive::Motors,
             },
-            train: toml::Table::new(),
+            train: TrainOverrides::default(),
         }
     }
 

@@ -11,7 +11,7 @@ use anyhow::bail;
 use mmvae_runtime::{Mixing, Model};
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::ArmDrive;
-use mmvae_trainer::config::RunConfig;
+use mmvae_trainer::config::{RunConfig, TrainOverrides};
 use mmvae_trainer::loss::Recon;
 
 use crate::catalog::Catalog;
@@ -385,7 +385,7 @@ fn table_grid(presets: Vec<Preset>, recon: Recon) -> Grid {
             eval_seed: 0,
             arm: ArmDrive::Motors,
         },
-        train: toml::Table::new(),
+        train: TrainOverrides::default(),
     }
 }
 

@@ -6,7 +6,9 @@ mod common;
 
 use std::process::Command;
 
+use mmvae_lab::experiment::Grid;
 use mmvae_sim::settings::ArmDrive;
+use mmvae_trainer::config::{RunConfig, TrainConfig};
 
 fn mmvae(args: &[&str]) -> (bool, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_mmvae"))
@@ -186,9 +188,47 @@ fn the_committed_grids_parse_and_name_real_presets() {
         let grid = mmvae_lab::experiment::Grid::from_file(&dir.join(file)).unwrap();
         assert_eq!(grid.cells().len(), cells, "{file}");
         assert_eq!(grid.budget.arm, arm, "{file}");
-        mmvae_trainer::config::RunConfig::from_file(&grid.base)
+    }
+}
+
+/// Every grid, run config and shipped model's recipe parses, and a grid's typed `[train]`
+/// overrides mean what its keys say: the base's `[train]` with those keys' values put in.
+#[test]
+fn every_shipped_config_parses_and_grid_overrides_replace_their_keys() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let files = |dir: &str, ending: &str| {
+        let mut v: Vec<_> = std::fs::read_dir(root.join(dir))
             .unwrap()
-            .with_train(&grid.train)
-            .unwrap();
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.to_string_lossy().ends_with(ending))
+            .collect();
+        v.sort();
+        v
+    };
+    let grids = files("lab/grids", ".toml");
+    let recipes = [
+        files("trainer/configs", ".toml"),
+        files("models", ".train.toml"),
+    ]
+    .concat();
+    assert!(
+        grids.len() >= 5 && recipes.len() >= 8,
+        "{grids:?} {recipes:?}"
+    );
+    for path in &recipes {
+        RunConfig::from_file(path).unwrap_or_else(|e| panic!("{e:#}"));
+    }
+    for path in &grids {
+        let grid = Grid::from_file(path).unwrap_or_else(|e| panic!("{e:#}"));
+        let base = RunConfig::from_file(&grid.base).unwrap();
+        let typed = base.with_train(&grid.train).unwrap().train;
+        let text = std::fs::read_to_string(path).unwrap();
+        let keys = text.parse::<toml::Table>().unwrap();
+        let mut merged = toml::Table::try_from(&base.train).unwrap();
+        if let Some(toml::Value::Table(train)) = keys.get("train") {
+            merged.extend(train.clone());
+        }
+        let by_key: TrainConfig = merged.try_into().unwrap();
+        assert_eq!(typed, by_key, "{}", path.display());
     }
 }

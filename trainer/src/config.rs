@@ -228,6 +228,101 @@ impl TrainConfig {
     }
 }
 
+/// `[train]` keys that replace a base config's (a grid's `[train]`): each one given replaces
+/// that key, each one absent keeps the base's.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainOverrides {
+    pub seed: Option<u64>,
+    pub epochs: Option<usize>,
+    pub batch_size: Option<usize>,
+    pub lr: Option<f64>,
+    pub lr_schedule: Option<LrSchedule>,
+    pub lr_warmup_epochs: Option<f64>,
+    pub weight_decay: Option<f64>,
+    pub amsgrad: Option<bool>,
+    pub val_fraction: Option<f64>,
+    pub recon: Option<Recon>,
+    pub beta: Option<f64>,
+    pub kl_warmup_epochs: Option<f64>,
+    pub mvae_subsets: Option<MvaeSubsets>,
+    pub mvae_cross: Option<bool>,
+    pub rescale_image: Option<bool>,
+    /// A ceiling in place of the base's (or of none); a TOML file cannot name "none".
+    pub logvar_ceiling: Option<f64>,
+    pub test_path_weight: Option<f64>,
+    pub caption_path_weight: Option<f64>,
+    pub target_position_weight: Option<f64>,
+    pub object_positions_weight: Option<f64>,
+    pub film_dropout: Option<f64>,
+    pub mmvae_objective: Option<MmvaeObjective>,
+    pub k: Option<usize>,
+    pub workers: Option<usize>,
+}
+
+impl TrainOverrides {
+    /// `base` with the given keys replaced, checked as a config file's `[train]` is. Both
+    /// structs are spelt out in full, so a key added to either without the other does not
+    /// compile.
+    pub fn apply(&self, base: &TrainConfig) -> anyhow::Result<TrainConfig> {
+        let TrainOverrides {
+            seed,
+            epochs,
+            batch_size,
+            lr,
+            lr_schedule,
+            lr_warmup_epochs,
+            weight_decay,
+            amsgrad,
+            val_fraction,
+            recon,
+            beta,
+            kl_warmup_epochs,
+            mvae_subsets,
+            mvae_cross,
+            rescale_image,
+            logvar_ceiling,
+            test_path_weight,
+            caption_path_weight,
+            target_position_weight,
+            object_positions_weight,
+            film_dropout,
+            mmvae_objective,
+            k,
+            workers,
+        } = *self;
+        let train = TrainConfig {
+            seed: seed.unwrap_or(base.seed),
+            epochs: epochs.unwrap_or(base.epochs),
+            batch_size: batch_size.unwrap_or(base.batch_size),
+            lr: lr.unwrap_or(base.lr),
+            lr_schedule: lr_schedule.unwrap_or(base.lr_schedule),
+            lr_warmup_epochs: lr_warmup_epochs.unwrap_or(base.lr_warmup_epochs),
+            weight_decay: weight_decay.unwrap_or(base.weight_decay),
+            amsgrad: amsgrad.unwrap_or(base.amsgrad),
+            val_fraction: val_fraction.unwrap_or(base.val_fraction),
+            recon: recon.unwrap_or(base.recon),
+            beta: beta.unwrap_or(base.beta),
+            kl_warmup_epochs: kl_warmup_epochs.unwrap_or(base.kl_warmup_epochs),
+            mvae_subsets: mvae_subsets.unwrap_or(base.mvae_subsets),
+            mvae_cross: mvae_cross.unwrap_or(base.mvae_cross),
+            rescale_image: rescale_image.unwrap_or(base.rescale_image),
+            logvar_ceiling: logvar_ceiling.or(base.logvar_ceiling),
+            test_path_weight: test_path_weight.unwrap_or(base.test_path_weight),
+            caption_path_weight: caption_path_weight.unwrap_or(base.caption_path_weight),
+            target_position_weight: target_position_weight.unwrap_or(base.target_position_weight),
+            object_positions_weight: object_positions_weight
+                .unwrap_or(base.object_positions_weight),
+            film_dropout: film_dropout.unwrap_or(base.film_dropout),
+            mmvae_objective: mmvae_objective.unwrap_or(base.mmvae_objective),
+            k: k.unwrap_or(base.k),
+            workers: workers.unwrap_or(base.workers),
+        };
+        train.validate().context("[train] overrides")?;
+        Ok(train)
+    }
+}
+
 /// A whole config file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -251,16 +346,11 @@ impl RunConfig {
         Ok(run)
     }
 
-    /// This config with the given `[train]` keys replaced, checked as a config file's are
-    /// (an unknown key or a bad value is named).
-    pub fn with_train(&self, overrides: &toml::Table) -> anyhow::Result<Self> {
-        let mut train = toml::Table::try_from(&self.train)?;
-        train.extend(overrides.clone());
-        let train: TrainConfig = train.try_into().context("[train] overrides")?;
-        train.validate().context("[train] overrides")?;
+    /// This config with `overrides` applied to `[train]`.
+    pub fn with_train(&self, overrides: &TrainOverrides) -> anyhow::Result<Self> {
         Ok(Self {
             model: self.model.clone(),
-            train,
+            train: overrides.apply(&self.train)?,
         })
     }
 }

@@ -4,6 +4,7 @@
 mod common;
 
 use candle_core::Device;
+use mmvae_trainer::config::{from_toml, TrainConfig, TrainOverrides};
 use mmvae_trainer::model::Inputs;
 use mmvae_trainer::progress::Progress;
 use mmvae_trainer::train::{fit, start, Trainer, BEST, CHECKPOINT, LOSS_PNG, METRICS};
@@ -243,9 +244,11 @@ fn misspelt_model_keys_are_named_with_the_file() {
 #[test]
 fn train_overrides_replace_the_named_keys_and_bad_ones_are_named() {
     let run = common::tiny_run("mvae");
-    let mut overrides = toml::Table::new();
-    overrides.insert("test_path_weight".into(), 4.0.into());
-    overrides.insert("logvar_ceiling".into(), (-1.0).into());
+    let overrides = TrainOverrides {
+        test_path_weight: Some(4.0),
+        logvar_ceiling: Some(-1.0),
+        ..TrainOverrides::default()
+    };
     let changed = run.with_train(&overrides).unwrap();
     assert_eq!(changed.train.test_path_weight, 4.0);
     assert_eq!(changed.train.logvar_ceiling, Some(-1.0));
@@ -253,16 +256,47 @@ fn train_overrides_replace_the_named_keys_and_bad_ones_are_named() {
     (rest.test_path_weight, rest.logvar_ceiling) =
         (run.train.test_path_weight, run.train.logvar_ceiling);
     assert_eq!(rest, run.train, "only the named keys change");
-    let bad = |key: &str, value: toml::Value| {
-        let t = toml::Table::from_iter([(key.to_string(), value)]);
-        format!("{:#}", run.with_train(&t).unwrap_err())
+    let bad = |text: &str| {
+        let e = from_toml::<TrainOverrides>(text).and_then(|o| run.with_train(&o));
+        format!("{:#}", e.unwrap_err())
     };
-    let e = bad("test_path_wieght", 4.0.into());
-    assert!(e.contains("test_path_wieght"), "{e}");
-    let e = bad("test_path_weight", (-4.0).into());
+    let e = bad("test_path_wieght = 4.0");
+    assert!(e.contains("unknown field `test_path_wieght`"), "{e}");
+    let e = bad("test_path_weight = -4.0");
     assert!(e.contains("test_path_weight"), "{e}");
-    let e = bad("epochs", "many".into());
-    assert!(e.contains("epochs"), "{e}");
+    let e = bad("epochs = \"many\"");
+    assert!(e.contains("`epochs`"), "{e}");
+}
+
+/// Every `[train]` key is an override under its own name that replaces that key alone: each
+/// value below differs from tiny_toml's, so a key that moved nothing or moved another shows.
+#[test]
+fn every_train_key_overrides_itself_alone() {
+    let every_key = "seed = 9\nepochs = 7\nbatch_size = 5\nlr = 0.5\nlr_schedule = \"cosine\"\n\
+        lr_warmup_epochs = 1.5\nweight_decay = 0.25\namsgrad = false\nval_fraction = 0.3\n\
+        recon = \"mse\"\nbeta = 0.75\nkl_warmup_epochs = 2.5\nmvae_subsets = \"all\"\n\
+        mvae_cross = true\nrescale_image = true\nlogvar_ceiling = 1.5\ntest_path_weight = 2.0\n\
+        caption_path_weight = 3.0\ntarget_position_weight = 4.0\nobject_positions_weight = 5.0\n\
+        film_dropout = 0.25\nmmvae_objective = \"iwae\"\nk = 3\nworkers = 2\n";
+    let want: TrainConfig = from_toml(every_key).unwrap();
+    let base = common::tiny_run("mvae").train;
+    let table = |t: &TrainConfig| toml::Table::try_from(t).unwrap();
+    let (want_keys, base_keys) = (table(&want), table(&base));
+    assert_eq!(
+        want_keys.len(),
+        every_key.lines().count(),
+        "a key is missing here"
+    );
+    for (key, value) in &want_keys {
+        assert_ne!(base_keys.get(key), Some(value), "{key} would not show");
+        let one: TrainOverrides = from_toml(&format!("{key} = {value}")).unwrap();
+        let mut expected = base_keys.clone();
+        expected.insert(key.clone(), value.clone());
+        assert_eq!(table(&one.apply(&base).unwrap()), expected, "{key}");
+    }
+    let all: TrainOverrides = from_toml(every_key).unwrap();
+    assert_eq!(all.apply(&base).unwrap(), want);
+    assert_eq!(TrainOverrides::default().apply(&want).unwrap(), want);
 }
 
 #[test]
