@@ -325,18 +325,56 @@ struct BiasAct<'a, T> {
     act: Activation,
 }
 
+/// One activation as a type, not a closure: a closure is compiled on its own, outside the
+/// `wide` copy, and the fused multiply-adds of the kernels' exp then become library calls.
+trait Act<T> {
+    fn f(x: T) -> T;
+}
+
+struct IdentityAct;
+impl<T> Act<T> for IdentityAct {
+    #[inline(always)]
+    fn f(x: T) -> T {
+        x
+    }
+}
+
+struct ReluAct;
+impl<T: Real> Act<T> for ReluAct {
+    #[inline(always)]
+    fn f(x: T) -> T {
+        if x < T::zero() {
+            T::zero()
+        } else {
+            x
+        }
+    }
+}
+
+struct SigmoidAct;
+impl<T: Real> Act<T> for SigmoidAct {
+    #[inline(always)]
+    fn f(x: T) -> T {
+        T::one() / (T::one() + (T::zero() - x).exp())
+    }
+}
+
 impl<T: Real> BiasAct<'_, T> {
     /// One loop per activation, so that none branches on it per value.
     #[inline(always)]
-    fn each(self, f: impl Fn(T) -> T) {
+    fn each<A: Act<T>>(self) {
         let n = self.bias.len();
         if n == 0 {
-            self.v.iter_mut().for_each(|x| *x = f(*x));
+            for x in self.v.iter_mut() {
+                *x = A::f(*x);
+            }
             return;
         }
         let cells = self.v.len() / n;
         for (plane, &b) in self.v.chunks_exact_mut(cells).zip(self.bias.iter().cycle()) {
-            plane.iter_mut().for_each(|x| *x = f(*x + b));
+            for x in plane.iter_mut() {
+                *x = A::f(*x + b);
+            }
         }
     }
 }
@@ -346,11 +384,10 @@ impl<T: Real> WithSimd for BiasAct<'_, T> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, _: S) {
-        let (zero, one) = (T::zero(), T::one());
         match self.act {
-            Activation::Identity => self.each(|x| x),
-            Activation::Relu => self.each(|x| if x < zero { zero } else { x }),
-            Activation::Sigmoid => self.each(|x| one / (one + (zero - x).exp())),
+            Activation::Identity => self.each::<IdentityAct>(),
+            Activation::Relu => self.each::<ReluAct>(),
+            Activation::Sigmoid => self.each::<SigmoidAct>(),
         }
     }
 }

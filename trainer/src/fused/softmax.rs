@@ -3,7 +3,9 @@
 
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, WithDType, D};
 
-use super::{dtype_dispatch, float_dispatch, input, output, with_data, Real};
+use mmvae_kernels::{Simd, WithSimd};
+
+use super::{dtype_dispatch, float_dispatch, input, output, wide, with_data, Real};
 
 struct SoftmaxOp {
     scale: f64,
@@ -76,7 +78,22 @@ impl SoftmaxOp {
         }
     }
 
+    /// `forward_here` compiled for the widest vectors (`wide`): its exp's fused multiply-adds
+    /// are instructions there, calls on the baseline instruction set.
     fn forward<T: Real>(&self, x: &[T], keys: usize) -> Vec<T> {
+        struct K<'a, T>(&'a SoftmaxOp, &'a [T], usize);
+        impl<T: Real> WithSimd for K<'_, T> {
+            type Output = Vec<T>;
+            #[inline(always)]
+            fn with_simd<S: Simd>(self, _: S) -> Vec<T> {
+                self.0.forward_here(self.1, self.2)
+            }
+        }
+        wide(K(self, x, keys))
+    }
+
+    #[inline(always)]
+    fn forward_here<T: Real>(&self, x: &[T], keys: usize) -> Vec<T> {
         let valid = self.valid(x.len() / keys, keys);
         let mut y = Vec::with_capacity(x.len());
         for (r, row) in x.chunks_exact(keys).enumerate() {
