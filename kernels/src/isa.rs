@@ -51,15 +51,7 @@ impl Isa {
         [Some(Isa::Scalar), wide[0], wide[1]]
     }
 
-    /// The instruction set of this name (`scalar`, `avx2`, `avx512`, `neon`) if the CPU has it.
-    pub fn by_name(name: &str) -> Option<Isa> {
-        Isa::available()
-            .into_iter()
-            .flatten()
-            .find(|isa| isa.name() == name)
-    }
-
-    /// The name [`Isa::by_name`] takes.
+    /// Its name: `scalar`, `avx2`, `avx512`, `neon`.
     pub fn name(self) -> &'static str {
         match self {
             Isa::Scalar => "scalar",
@@ -70,19 +62,6 @@ impl Isa {
             #[cfg(target_arch = "aarch64")]
             Isa::Neon(_) => "neon",
         }
-    }
-
-    /// f32 values in one vector register.
-    pub fn lanes(self) -> usize {
-        struct Lanes;
-        impl WithSimd for Lanes {
-            type Output = usize;
-            #[inline(always)]
-            fn with_simd<S: Simd>(self, _: S) -> usize {
-                S::F32_LANES
-            }
-        }
-        self.run(Lanes)
     }
 
     /// Runs `op` compiled for this instruction set.

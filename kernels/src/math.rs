@@ -141,9 +141,3 @@ pub fn gelu(u: f32) -> f32 {
 pub fn gelu_grad(u: f32) -> f32 {
     gelu_grad_v(Scalar::new(), u)
 }
-
-/// `a · b + c` rounded once (the instruction where the build or the std library has it).
-#[inline(always)]
-pub fn fma(a: f32, b: f32, c: f32) -> f32 {
-    Scalar::new().mul_add_f32s(a, b, c)
-}

@@ -91,9 +91,3 @@ pub fn sum_of_f64<T: Copy>(a: &[T], b: &[T], f: impl Fn(T, T) -> f64) -> f64 {
     }
     lanes[0]
 }
-
-/// Σ v in f64 ([`sum_of_f64`]).
-#[inline(always)]
-pub fn sum_f64<T: Copy + Into<f64>>(v: &[T]) -> f64 {
-    sum_of_f64(v, v, |x, _| x.into())
-}

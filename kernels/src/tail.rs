@@ -9,8 +9,7 @@ const MAX_LANES: usize = 16;
 
 /// `src` (at most one vector's worth) as one vector, zero-padded.
 #[inline(always)]
-pub fn load<S: Simd>(s: S, src: &[f32]) -> S::f32s {
-    let _ = s;
+pub fn load<S: Simd>(_: S, src: &[f32]) -> S::f32s {
     let mut buf = [0.0f32; MAX_LANES];
     for (b, &v) in buf.iter_mut().zip(src) {
         *b = v;
@@ -21,8 +20,7 @@ pub fn load<S: Simd>(s: S, src: &[f32]) -> S::f32s {
 /// The first `dst.len()` values of `v` into `dst` (at most one vector's worth), from lane
 /// `from` on.
 #[inline(always)]
-pub fn store<S: Simd>(s: S, dst: &mut [f32], v: S::f32s, from: usize) {
-    let _ = s;
+pub fn store<S: Simd>(_: S, dst: &mut [f32], v: S::f32s, from: usize) {
     let mut buf = [0.0f32; MAX_LANES];
     S::as_mut_simd_f32s(&mut buf[..S::F32_LANES]).0[0] = v;
     for (d, &b) in dst.iter_mut().zip(&buf[from..S::F32_LANES]) {

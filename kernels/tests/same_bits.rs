@@ -7,7 +7,7 @@ use mmvae_kernels::activations::{
 };
 use mmvae_kernels::gemm::{gemm, Accum, Strided};
 use mmvae_kernels::math::{erf, exp, gelu, gelu_grad};
-use mmvae_kernels::reduce::{max, sum, sum_f64};
+use mmvae_kernels::reduce::{max, sum, sum_of_f64};
 use mmvae_kernels::Isa;
 
 /// Values over every branch-free range of the kernels: both clamps of erf and exp, signs, a few
@@ -210,7 +210,7 @@ fn sums_add_lanes_pairwise_then_the_tail() {
     let y: [f32; 37] = core::array::from_fn(|i| i as f32);
     assert_eq!(sum(&y), 666.0);
     assert_eq!(sum(&[]), 0.0);
-    assert_eq!(sum_f64(&y), 666.0);
+    assert_eq!(sum_of_f64(&y, &y, |v, _| f64::from(v)), 666.0);
     let mut z: [f32; 37] = core::array::from_fn(|i| -(i as f32));
     assert_eq!(max(&z), 0.0);
     z[36] = 6.0;
