@@ -66,12 +66,22 @@ impl Unary for Gelu {
     }
 }
 
-/// `e^(v - top)`.
-struct ExpBelow(f32);
-impl Unary for ExpBelow {
+/// `scale · v`.
+struct Scaled(f32);
+impl Unary for Scaled {
     #[inline(always)]
     fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
-        exp_v(s, s.sub_f32s(v, s.splat_f32s(self.0)))
+        s.mul_f32s(v, s.splat_f32s(self.0))
+    }
+}
+
+/// `e^(scale · v - top)`, the product rounded first (no fused multiply-add).
+struct ExpScaledBelow(f32, f32);
+impl Unary for ExpScaledBelow {
+    #[inline(always)]
+    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
+        let scaled = s.mul_f32s(v, s.splat_f32s(self.0));
+        exp_v(s, s.sub_f32s(scaled, s.splat_f32s(self.1)))
     }
 }
 
@@ -146,22 +156,36 @@ pub fn gelu_backward(isa: Isa, dx: &mut [f32], x: &[f32], dy: &[f32]) {
     isa.run(K(dx, x, dy))
 }
 
-/// `x = softmax(x)`: max-subtracted, so one value gives exactly 1.
-pub fn softmax_in_place(isa: Isa, x: &mut [f32]) {
-    struct K<'a>(&'a mut [f32]);
+/// Each row of `cols` values: `x = softmax(scale · x)`, max-subtracted, so a row of one value
+/// gives exactly 1. `scale · x` is rounded before the subtraction, as when scaled in a pass of
+/// its own; the max is taken before scaling, the same value for `scale > 0` (rounding is
+/// monotonic), and any other scale gets that pass.
+pub fn softmax_rows(isa: Isa, x: &mut [f32], cols: usize, scale: f32) {
+    struct K<'a>(&'a mut [f32], usize, f32);
     impl WithSimd for K<'_> {
         type Output = ();
         #[inline(always)]
         fn with_simd<S: Simd>(self, s: S) {
-            let x = self.0;
-            map_in_place(s, x, &ExpBelow(max_v(s, x)));
-            let inv = 1.0 / sum_v(s, x);
-            for v in x.iter_mut() {
-                *v *= inv;
+            let K(x, cols, scale) = self;
+            for row in x.chunks_exact_mut(cols) {
+                let scale = if scale > 0.0 {
+                    scale
+                } else {
+                    map_in_place(s, row, &Scaled(scale));
+                    1.0
+                };
+                let top = max_v(s, row) * scale;
+                map_in_place(s, row, &ExpScaledBelow(scale, top));
+                let inv = 1.0 / sum_v(s, row);
+                for v in row.iter_mut() {
+                    *v *= inv;
+                }
             }
         }
     }
-    isa.run(K(x))
+    if cols > 0 {
+        isa.run(K(x, cols, scale))
+    }
 }
 
 /// LayerNorm eps of every transformer layer (torch's default).

@@ -30,6 +30,65 @@ pub struct Strided<'a> {
     pub ld: usize,
 }
 
+/// `b` read out of one buffer at precomputed row offsets: row p of b, column j, is
+/// `data[taps[p] + (j / row_len) · pitch + j % row_len]`. A convolution's patch matrix is this
+/// over the stride phases of its zero-padded input (an im2col that is never written): column
+/// j is output pixel j, `row_len` the output side, `pitch` the phase side, and `taps[p]` where
+/// patch value p of output pixel 0 sits.
+#[derive(Debug, Clone, Copy)]
+pub struct Gathered<'a> {
+    pub data: &'a [f32],
+    pub taps: &'a [u32],
+    pub row_len: usize,
+    pub pitch: usize,
+}
+
+/// Where row p of a `b` operand starts (its column 0, or the current output row's).
+trait Rows {
+    fn data(&self) -> &[f32];
+    fn start(&self, p: usize) -> usize;
+    /// Row strides equal to `span` from column 0: the rows are consecutive vectors.
+    fn packed(&self, span: usize) -> bool;
+}
+
+impl Rows for Strided<'_> {
+    #[inline(always)]
+    fn data(&self) -> &[f32] {
+        self.data
+    }
+    #[inline(always)]
+    fn start(&self, p: usize) -> usize {
+        p * self.ld
+    }
+    #[inline(always)]
+    fn packed(&self, span: usize) -> bool {
+        self.ld == span
+    }
+}
+
+/// One output row of a [`Gathered`] operand: its taps shifted by the row's `base`.
+#[derive(Clone, Copy)]
+struct Tapped<'a> {
+    data: &'a [f32],
+    taps: &'a [u32],
+    base: usize,
+}
+
+impl Rows for Tapped<'_> {
+    #[inline(always)]
+    fn data(&self) -> &[f32] {
+        self.data
+    }
+    #[inline(always)]
+    fn start(&self, p: usize) -> usize {
+        self.taps[p] as usize + self.base
+    }
+    #[inline(always)]
+    fn packed(&self, _: usize) -> bool {
+        false
+    }
+}
+
 /// The longest k-slice: 256 rows of a 16-column panel are 16 KiB, half an L1 data cache.
 const KC: usize = 256;
 /// Floats of the copy of one slice of a column panel (on the stack: 16 KiB).
@@ -74,6 +133,41 @@ pub fn gemm(
     })
 }
 
+/// `out (m, n) [Accum] a (m, k) @ b (k, n)` with `b` [`Gathered`]: the same chains as
+/// [`gemm`] of the matrix `b` stands for, so the same bits. `n` is a whole number of rows of
+/// `b.row_len` columns; each slice must hold its matrix (checked: a short one panics).
+pub fn gemm_gathered(
+    isa: Isa,
+    out: &mut [f32],
+    ld_out: usize,
+    a: Strided<'_>,
+    b: Gathered<'_>,
+    accum: Accum,
+    (m, k, n): (usize, usize, usize),
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    let rows = n / b.row_len.max(1);
+    let reach = b.taps[..k].iter().map(|&t| t as usize).max().unwrap_or(0);
+    assert!(
+        b.row_len > 0
+            && n == rows * b.row_len
+            && out.len() >= (m - 1) * ld_out + n
+            && (k == 0 || a.data.len() >= (m - 1) * a.ld + k)
+            && (k == 0 || b.data.len() >= reach + (rows - 1) * b.pitch + b.row_len),
+        "gemm_gathered: an operand is shorter than its dims"
+    );
+    isa.run(GatheredProduct {
+        out,
+        ld_out,
+        a,
+        b,
+        accum,
+        mkn: (m, k, n),
+    })
+}
+
 struct Product<'a> {
     out: &'a mut [f32],
     ld_out: usize,
@@ -105,9 +199,8 @@ impl Product<'_> {
     #[inline(always)]
     fn slices<S: Simd>(self, s: S, mut pack: Option<&mut [f32; PACK]>) {
         let (m, k, n) = self.mkn;
-        let lanes = S::F32_LANES;
         let Product { out, ld_out, .. } = self;
-        let kc_max = KC.min(PACK / (NR * lanes));
+        let kc_max = KC.min(PACK / (NR * S::F32_LANES));
         let mut p0 = 0;
         loop {
             let kc = kc_max.min(k - p0);
@@ -124,34 +217,46 @@ impl Product<'_> {
                 accum: if p0 == 0 { self.accum } else { Accum::Add },
                 mkn: (m, kc, n),
             };
-            // column panels: NR vectors, then single vectors, then the last columns: the
-            // vector that ends at n (its first lanes recompute columns already done, the same
-            // chains, and are not stored), or below one vector's width, a zero-padded copy
-            let mut j = 0;
-            while j + NR * lanes <= n {
-                match pack.as_deref_mut() {
-                    Some(buf) => {
-                        let packed = op.pack(buf, j, NR * lanes);
-                        op.panel::<S, NR, WHOLE>(s, out, (j, packed, 0), NR * lanes);
-                    }
-                    None => op.panel::<S, NR, WHOLE>(s, out, (j, op.b, j), NR * lanes),
-                }
-                j += NR * lanes;
-            }
-            while j + lanes <= n {
-                op.panel::<S, 1, WHOLE>(s, out, (j, op.b, j), lanes);
-                j += lanes;
-            }
-            if j < n && n >= lanes {
-                let j0 = n - lanes;
-                op.panel::<S, 1, OVERLAP>(s, out, (j0, op.b, j0), n - j);
-            } else if j < n {
-                op.panel::<S, 1, PADDED>(s, out, (0, op.b, 0), n);
-            }
+            op.columns(s, out, pack.as_deref_mut());
             p0 += kc;
             if p0 >= k {
                 break;
             }
+        }
+    }
+}
+
+struct GatheredProduct<'a> {
+    out: &'a mut [f32],
+    ld_out: usize,
+    a: Strided<'a>,
+    b: Gathered<'a>,
+    accum: Accum,
+    mkn: (usize, usize, usize),
+}
+
+impl WithSimd for GatheredProduct<'_> {
+    type Output = ();
+
+    /// Output row by output row of `b`: its rows of taps are contiguous runs, read in place
+    /// (no copy: each run is a few cache lines, and the runs of one panel fit L1).
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, s: S) {
+        let (m, k, n) = self.mkn;
+        let g = self.b;
+        for (r, j0) in (0..n).step_by(g.row_len).enumerate() {
+            let op = Operands {
+                ld_out: self.ld_out,
+                a: self.a,
+                b: Tapped {
+                    data: g.data,
+                    taps: &g.taps[..k],
+                    base: r * g.pitch,
+                },
+                accum: self.accum,
+                mkn: (m, k, g.row_len),
+            };
+            op.columns(s, &mut self.out[j0..], None);
         }
     }
 }
@@ -163,23 +268,54 @@ const OVERLAP: u8 = 1;
 const PADDED: u8 = 2;
 
 /// What every block of one product reads.
-struct Operands<'a> {
+struct Operands<'a, B> {
     ld_out: usize,
     a: Strided<'a>,
-    b: Strided<'a>,
+    b: B,
     accum: Accum,
     mkn: (usize, usize, usize),
 }
 
-impl<'a> Operands<'a> {
+impl<B: Rows> Operands<'_, B> {
+    /// Every column panel: NR vectors (from a contiguous copy in `pack`, when given), then
+    /// single vectors, then the last columns: the vector that ends at n (its first lanes
+    /// recompute columns already done, the same chains, and are not stored), or below one
+    /// vector's width, a zero-padded copy.
+    #[inline(always)]
+    fn columns<S: Simd>(&self, s: S, out: &mut [f32], mut pack: Option<&mut [f32; PACK]>) {
+        let (n, lanes) = (self.mkn.2, S::F32_LANES);
+        let mut j = 0;
+        while j + NR * lanes <= n {
+            match pack.as_deref_mut() {
+                Some(buf) => {
+                    let packed = self.pack(buf, j, NR * lanes);
+                    self.panel::<S, NR, WHOLE, _>(s, out, (j, &packed, 0), NR * lanes);
+                }
+                None => self.panel::<S, NR, WHOLE, _>(s, out, (j, &self.b, j), NR * lanes),
+            }
+            j += NR * lanes;
+        }
+        while j + lanes <= n {
+            self.panel::<S, 1, WHOLE, _>(s, out, (j, &self.b, j), lanes);
+            j += lanes;
+        }
+        if j < n && n >= lanes {
+            let j0 = n - lanes;
+            self.panel::<S, 1, OVERLAP, _>(s, out, (j0, &self.b, j0), n - j);
+        } else if j < n {
+            self.panel::<S, 1, PADDED, _>(s, out, (0, &self.b, 0), n);
+        }
+    }
+
     /// The slice's rows of b's columns `j0 .. j0 + span`, copied contiguous into `buf`: the
     /// rows of a wide b are a page apart, and the same cache set would hold them all.
     #[inline(always)]
     fn pack<'b>(&self, buf: &'b mut [f32], j0: usize, span: usize) -> Strided<'b> {
         let k = self.mkn.1;
+        let data = self.b.data();
         for (p, dst) in buf[..k * span].chunks_exact_mut(span).enumerate() {
-            let start = p * self.b.ld + j0;
-            dst.copy_from_slice(&self.b.data[start..start + span]);
+            let start = self.b.start(p) + j0;
+            dst.copy_from_slice(&data[start..start + span]);
         }
         Strided {
             data: &buf[..k * span],
@@ -190,62 +326,62 @@ impl<'a> Operands<'a> {
     /// The columns of one panel (see the modes above) from `j0` of `out` and `bj0` of `b`,
     /// every row block.
     #[inline(always)]
-    fn panel<S: Simd, const C: usize, const MODE: u8>(
+    fn panel<S: Simd, const C: usize, const MODE: u8, R: Rows>(
         &self,
         s: S,
         out: &mut [f32],
-        (j0, b, bj0): (usize, Strided<'_>, usize),
+        cols: (usize, &R, usize),
         width: usize,
     ) {
         let m = self.mkn.0;
-        let cols = (j0, b, bj0);
         let mut i = 0;
         while i + MR <= m {
-            self.block::<S, MR, C, MODE>(s, out, i, cols, width);
+            self.block::<S, MR, C, MODE, R>(s, out, i, cols, width);
             i += MR;
         }
         match m - i {
-            5 => self.block::<S, 5, C, MODE>(s, out, i, cols, width),
-            4 => self.block::<S, 4, C, MODE>(s, out, i, cols, width),
-            3 => self.block::<S, 3, C, MODE>(s, out, i, cols, width),
-            2 => self.block::<S, 2, C, MODE>(s, out, i, cols, width),
-            1 => self.block::<S, 1, C, MODE>(s, out, i, cols, width),
+            5 => self.block::<S, 5, C, MODE, R>(s, out, i, cols, width),
+            4 => self.block::<S, 4, C, MODE, R>(s, out, i, cols, width),
+            3 => self.block::<S, 3, C, MODE, R>(s, out, i, cols, width),
+            2 => self.block::<S, 2, C, MODE, R>(s, out, i, cols, width),
+            1 => self.block::<S, 1, C, MODE, R>(s, out, i, cols, width),
             _ => {}
         }
     }
 
-    /// The block of `R` rows from `i0` and the panel's columns from `j0`. Plain indexing over
+    /// The block of `RB` rows from `i0` and the panel's columns from `j0`. Plain indexing over
     /// constant bounds, so that the accumulators stay in registers.
     #[inline(always)]
-    fn block<S: Simd, const R: usize, const C: usize, const MODE: u8>(
+    fn block<S: Simd, const RB: usize, const C: usize, const MODE: u8, R: Rows>(
         &self,
         s: S,
         out: &mut [f32],
         i0: usize,
-        (j0, b, bj0): (usize, Strided<'_>, usize),
+        (j0, b, bj0): (usize, &R, usize),
         width: usize,
     ) {
         let (k, ld_out, lanes) = (self.mkn.1, self.ld_out, S::F32_LANES);
         // the columns read: whole vectors, or the padded ones
         let span = if MODE == PADDED { width } else { C * lanes };
         let zero = s.splat_f32s(0.0);
-        let mut acc = [[zero; C]; R];
+        let mut acc = [[zero; C]; RB];
         if self.accum == Accum::Add {
             for (r, acc_r) in acc.iter_mut().enumerate() {
                 let start = (i0 + r) * ld_out + j0;
                 *acc_r = load::<S, C, MODE>(s, &out[start..start + span]);
             }
         }
-        let mut a_rows: [&[f32]; R] = [&[]; R];
+        let mut a_rows: [&[f32]; RB] = [&[]; RB];
         for (r, a_row) in a_rows.iter_mut().enumerate() {
             let start = (i0 + r) * self.a.ld;
             *a_row = &self.a.data[start..start + k];
         }
-        if MODE == WHOLE && b.ld == span && bj0 == 0 {
+        let data = b.data();
+        if MODE == WHOLE && bj0 == 0 && b.packed(span) {
             // a packed panel: its rows are consecutive vectors, read without index checks
-            let (rows, _) = S::as_simd_f32s(&b.data[..k * span]);
+            let (rows, _) = S::as_simd_f32s(&data[..k * span]);
             for (p, bv) in rows.chunks_exact(C).enumerate() {
-                for r in 0..R {
+                for r in 0..RB {
                     let av = s.splat_f32s(a_rows[r][p]);
                     for c in 0..C {
                         acc[r][c] = s.mul_add_f32s(av, bv[c], acc[r][c]);
@@ -254,9 +390,9 @@ impl<'a> Operands<'a> {
             }
         } else {
             for p in 0..k {
-                let start = p * b.ld + bj0;
-                let bv = load::<S, C, MODE>(s, &b.data[start..start + span]);
-                for r in 0..R {
+                let start = b.start(p) + bj0;
+                let bv = load::<S, C, MODE>(s, &data[start..start + span]);
+                for r in 0..RB {
                     let av = s.splat_f32s(a_rows[r][p]);
                     for c in 0..C {
                         acc[r][c] = s.mul_add_f32s(av, bv[c], acc[r][c]);

@@ -3,7 +3,7 @@
 //! values of exp, erf and GELU).
 
 use mmvae_kernels::activations::{
-    bias_gelu_in_place, gelu_backward, layer_norm, relu_in_place, softmax_in_place,
+    bias_gelu_in_place, gelu_backward, layer_norm, relu_in_place, softmax_rows,
 };
 use mmvae_kernels::gemm::{gemm, Accum, Strided};
 use mmvae_kernels::math::{erf, exp, gelu, gelu_grad};
@@ -60,7 +60,10 @@ fn activations_give_the_scalar_bits_on_every_instruction_set() {
         check_in_place("gelu", &x, |isa, v| bias_gelu_in_place(isa, v, &[]));
         let bias = varied(n, 0.5);
         check_in_place("bias_gelu", &x, |isa, v| bias_gelu_in_place(isa, v, &bias));
-        check_in_place("softmax", &x[..n], softmax_in_place);
+        check_in_place("softmax", &x[..n], |isa, v| softmax_rows(isa, v, n, 1.0));
+        check_in_place("scaled softmax rows", &x, |isa, v| {
+            softmax_rows(isa, v, n, 0.3)
+        });
         let dy = varied(n * 3, 2.0);
         check_in_place("gelu_backward", &x, |isa, dx| {
             gelu_backward(isa, dx, &x, &dy)
@@ -185,12 +188,26 @@ fn gelu_and_its_derivative_follow_the_normal_cdf() {
 }
 
 #[test]
+fn a_scaled_softmax_is_the_softmax_of_the_rounded_products() {
+    let x = varied(7 * 37, 1.5);
+    for scale in [0.25f32, 0.3, 1.0, 3.7, -0.5, 0.0] {
+        let mut want: Vec<f32> = x.iter().map(|&v| v * scale).collect();
+        softmax_rows(Isa::Scalar, &mut want, 37, 1.0);
+        for isa in Isa::available().into_iter().flatten() {
+            let mut got = x.clone();
+            softmax_rows(isa, &mut got, 37, scale);
+            same_bits(&format!("softmax_rows scale {scale}"), isa, &got, &want);
+        }
+    }
+}
+
+#[test]
 fn softmax_of_one_value_is_exactly_one() {
     let mut x = [123.0f32];
-    softmax_in_place(Isa::detect(), &mut x);
+    softmax_rows(Isa::detect(), &mut x, 1, 1.0);
     assert_eq!(x, [1.0]);
     let mut y = [1.0f32, 2.0, 3.0];
-    softmax_in_place(Isa::detect(), &mut y);
+    softmax_rows(Isa::detect(), &mut y, 3, 1.0);
     let total: f64 = [1.0f64, 2.0, 3.0].iter().map(|v| v.exp()).sum();
     for (got, v) in y.iter().zip([1.0f64, 2.0, 3.0]) {
         assert!((f64::from(*got) - v.exp() / total).abs() < 1e-7);

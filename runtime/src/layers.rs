@@ -9,7 +9,7 @@ use alloc::string::String;
 use alloc::vec::Vec;
 
 use crate::config::{ImageConfig, ImageHead};
-use crate::kernels::conv::ConvDims;
+use crate::kernels::conv::{conv2d_taps, ConvDims};
 use crate::Error;
 
 /// Checked tensors by name, handed out once each.
@@ -217,6 +217,7 @@ pub struct Conv {
     pub weight: Vec<f32>, // (out, in, k, k)
     pub bias: Vec<f32>,   // (out,)
     pub dims: ConvDims,
+    pub taps: Vec<u32>, // conv2d_taps(dims)
 }
 
 /// The CNN image encoder: convolutions, head, `fc` + ReLU, posterior heads.
@@ -248,6 +249,7 @@ impl ImageEncoder {
                 weight: t.take(&format!("img_enc.convs.{i}.weight"))?,
                 bias: t.take(&format!("img_enc.convs.{i}.bias"))?,
                 dims,
+                taps: conv2d_taps(&dims),
             });
             (channels, side) = (spec.out, dims.out_side());
         }

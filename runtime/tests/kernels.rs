@@ -2,9 +2,9 @@
 
 //! Each runs on every instruction set this CPU has (`isas`).
 
-use mmvae_runtime::kernels::activations::{bias_gelu_in_place, layer_norm, softmax_in_place};
+use mmvae_runtime::kernels::activations::{bias_gelu_in_place, layer_norm, softmax_rows};
 use mmvae_runtime::kernels::attention::{attention, attention_scratch};
-use mmvae_runtime::kernels::conv::{conv2d, conv2d_scratch, ConvDims};
+use mmvae_runtime::kernels::conv::{conv2d, conv2d_scratch, conv2d_taps, ConvDims};
 use mmvae_runtime::kernels::gemm::{gemm, Accum, Strided};
 use mmvae_runtime::kernels::linear::linear;
 use mmvae_runtime::kernels::positional::positional_encoding;
@@ -138,10 +138,10 @@ fn bias_gelu_is_u_times_the_normal_cdf_of_u_plus_bias() {
 #[test]
 fn softmax_of_one_value_is_exactly_one() {
     let mut x = [123.0f32, 9.0];
-    softmax_in_place(Isa::detect(), &mut x[..1]);
+    softmax_rows(Isa::detect(), &mut x[..1], 1, 1.0);
     assert_eq!(x, [1.0, 9.0]);
     let mut y = [1.0f32, 2.0, 3.0];
-    softmax_in_place(Isa::detect(), &mut y);
+    softmax_rows(Isa::detect(), &mut y, 3, 1.0);
     let e: Vec<f32> = [1.0f64, 2.0, 3.0]
         .iter()
         .map(|v| v.exp() / (1f64.exp() + 2f64.exp() + 3f64.exp()))
@@ -241,9 +241,46 @@ fn check_conv(dims: ConvDims) {
     let x = random(c * side * side, 12);
     let w = random(o * c * k * k, 13);
     let b = random(o, 14);
-    let mut out = vec![0.0; o * os * os];
     let mut scratch = vec![0.0; conv2d_scratch(&dims)];
-    conv2d(&mut out, &x, &w, &b, Isa::detect(), &mut scratch, &dims);
+    let taps = conv2d_taps(&dims);
+    // every value is its bias, then fma(w, x, acc) over (in, ki, kj) in order, zeros included
+    let mut chain = vec![0.0f32; o * os * os];
+    for oc in 0..o {
+        for oy in 0..os {
+            for ox in 0..os {
+                let mut acc = b[oc];
+                for ci in 0..c {
+                    for ki in 0..k {
+                        for kj in 0..k {
+                            let (y, xx) = (
+                                (oy * st + ki).wrapping_sub(p),
+                                (ox * st + kj).wrapping_sub(p),
+                            );
+                            let v = if y < side && xx < side {
+                                x[(ci * side + y) * side + xx]
+                            } else {
+                                0.0
+                            };
+                            acc = w[((oc * c + ci) * k + ki) * k + kj].mul_add(v, acc);
+                        }
+                    }
+                }
+                chain[(oc * os + oy) * os + ox] = acc;
+            }
+        }
+    }
+    let mut out = vec![0.0; o * os * os];
+    for isa in Isa::available().into_iter().flatten() {
+        out.fill(f32::NAN);
+        conv2d(&mut out, &x, &w, &b, &taps, isa, &mut scratch, &dims);
+        let differs = (0..out.len()).find(|&i| out[i].to_bits() != chain[i].to_bits());
+        assert_eq!(
+            differs,
+            None,
+            "conv2d {dims:?} on {} is not the chain",
+            isa.name()
+        );
+    }
     let mut reference = vec![0.0; o * os * os];
     for oc in 0..o {
         for oy in 0..os {
@@ -273,7 +310,7 @@ fn check_conv(dims: ConvDims) {
 }
 
 #[test]
-fn conv2d_matches_a_direct_convolution() {
+fn conv2d_is_the_fma_chain_of_a_direct_convolution_on_every_instruction_set() {
     let d = |channels, side, out, kernel, stride, padding| ConvDims {
         channels,
         side,
@@ -286,6 +323,13 @@ fn conv2d_matches_a_direct_convolution() {
     check_conv(d(2, 8, 3, 3, 1, 0));
     check_conv(d(2, 7, 3, 3, 3, 2));
     check_conv(d(1, 5, 2, 5, 1, 4));
+    // the shipped models' layers, and output sides around the vector widths
+    check_conv(d(5, 64, 16, 4, 2, 1));
+    check_conv(d(16, 32, 32, 4, 2, 1));
+    check_conv(d(32, 16, 32, 3, 1, 1));
+    check_conv(d(32, 8, 32, 4, 2, 1));
+    check_conv(d(3, 24, 7, 4, 2, 1));
+    check_conv(d(2, 40, 5, 3, 2, 1));
 }
 
 #[test]

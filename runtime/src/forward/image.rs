@@ -90,6 +90,7 @@ pub fn encode(
             src,
             &conv.weight,
             &conv.bias,
+            &conv.taps,
             isa,
             &mut b.scratch,
             &conv.dims,

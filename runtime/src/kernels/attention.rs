@@ -3,7 +3,7 @@
 //! Heads are contiguous slices of the width `d`. Keys past `tk` are masked: a key-padding mask
 //! adds -inf to their scores, which makes their softmax weight exactly 0, so they are skipped.
 
-use super::activations::softmax_in_place;
+use super::activations::softmax_rows;
 use super::gemm::{gemm, Accum, Strided};
 use super::Isa;
 
@@ -48,12 +48,7 @@ pub fn attention(
             ld: tk,
         };
         gemm(isa, scores, tk, q_h, k_t, Accum::Replace, (tq, dh, tk));
-        for row in scores.chunks_exact_mut(tk) {
-            for x in row.iter_mut() {
-                *x *= scale;
-            }
-            softmax_in_place(isa, row);
-        }
+        softmax_rows(isa, scores, tk, scale);
         // out_h (tq, dh) = scores (tq, tk) @ V_h (tk, dh)
         let s = Strided {
             data: scores,

@@ -1,6 +1,9 @@
-//! 2-D convolution as im2col followed by one matrix product (weights `[out, in, k, k]`).
+//! 2-D convolution as one matrix product over the patch matrix of im2col, read in place
+//! (weights `[out, in, k, k]`).
 
-use super::gemm::{gemm, Accum, Strided};
+use alloc::vec::Vec;
+
+use super::gemm::{gemm_gathered, Accum, Gathered, Strided};
 use super::Isa;
 use mmvae_kernels::{Simd, WithSimd};
 
@@ -32,26 +35,29 @@ fn phase_side(dims: &ConvDims) -> usize {
     (dims.side + 2 * dims.padding).div_ceil(dims.stride)
 }
 
-/// Workspace of [`conv2d`]: the im2col matrix `(channels · k · k, out_side²)`, then the
-/// zero-padded input split into its stride phases `(channels, stride, stride, ps, ps)`.
+/// Workspace of [`conv2d`]: the zero-padded input split into its stride phases
+/// `(channels, stride, stride, ps, ps)`.
 pub fn conv2d_scratch(dims: &ConvDims) -> usize {
     let (s, ps) = (dims.stride, phase_side(dims));
-    dims.patch() * dims.out_side() * dims.out_side() + dims.channels * s * s * ps * ps
+    dims.channels * s * s * ps * ps
 }
 
-/// `dst = src` as 16-value block moves and a short tail: im2col rows are 4-32 values, where the
-/// `memcpy` call that `copy_from_slice` becomes costs more than the copy.
-#[inline(always)]
-fn copy_row(dst: &mut [f32], src: &[f32]) {
-    let mut d = dst.chunks_exact_mut(16);
-    let mut s = src.chunks_exact(16);
-    for (a, b) in (&mut d).zip(&mut s) {
-        let b: &[f32; 16] = b.try_into().unwrap_or(&[0.0; 16]);
-        a.copy_from_slice(b);
+/// Where each patch value of output pixel (0, 0) sits in the phases of [`conv2d_scratch`], in
+/// the order of the weights' `(in, k, k)`: padded `(ki, kj)` is phase `(ki % s, kj % s)` at
+/// `(ki / s, kj / s)`, and output `(oy, ox)` reads `oy · ps + ox` further on. Made once per
+/// layer, at load.
+pub fn conv2d_taps(dims: &ConvDims) -> Vec<u32> {
+    let (k, s, ps) = (dims.kernel, dims.stride, phase_side(dims));
+    let mut taps = Vec::with_capacity(dims.patch());
+    for ci in 0..dims.channels {
+        for ki in 0..k {
+            for kj in 0..k {
+                let plane = ((ci * s + ki % s) * s + kj % s) * ps * ps;
+                taps.push((plane + (ki / s) * ps + kj / s) as u32);
+            }
+        }
     }
-    for (a, &b) in d.into_remainder().iter_mut().zip(s.remainder()) {
-        *a = b;
-    }
+    taps
 }
 
 /// `dst[j] = src[S·j]` for as many j as `src` holds; `S` a constant, so the loads vectorise.
@@ -109,66 +115,44 @@ fn split_phases(phases: &mut [f32], x: &[f32], dims: &ConvDims) {
     }
 }
 
-#[inline(always)]
-fn im2col_body(col: &mut [f32], phases: &mut [f32], x: &[f32], dims: &ConvDims) {
-    let (k, s, os, ps) = (dims.kernel, dims.stride, dims.out_side(), phase_side(dims));
-    split_phases(phases, x, dims);
-    let pixels = os * os;
-    let mut rows = col[..dims.patch() * pixels].chunks_exact_mut(pixels);
-    for planes in phases.chunks_exact(s * s * ps * ps).take(dims.channels) {
-        for ki in 0..k {
-            for kj in 0..k {
-                let Some(row) = rows.next() else { return };
-                // output (oy, ox) reads padded (oy·s + ki, ox·s + kj): phase (ki % s, kj % s),
-                // at (oy + ki / s, ox + kj / s), so each output row is one contiguous run
-                let plane = &planes[((ki % s) * s + kj % s) * ps * ps..][..ps * ps];
-                for (oy, r) in row.chunks_exact_mut(os).enumerate() {
-                    let start = (oy + ki / s) * ps + kj / s;
-                    copy_row(r, &plane[start..start + os]);
-                }
-            }
-        }
-    }
-}
-
-/// `col (c·k·k, ho·wo)`: each column is the zero-padded input patch under one output pixel;
-/// `phases (c, s, s, ps, ps)` is workspace (see `conv2d_scratch`). Copies only, compiled for the
-/// instruction set's vectors.
-pub fn im2col(isa: Isa, col: &mut [f32], phases: &mut [f32], x: &[f32], dims: &ConvDims) {
-    struct K<'a>(&'a mut [f32], &'a mut [f32], &'a [f32], &'a ConvDims);
-    impl WithSimd for K<'_> {
-        type Output = ();
-        #[inline(always)]
-        fn with_simd<S: Simd>(self, _: S) {
-            im2col_body(self.0, self.1, self.2, self.3)
-        }
-    }
-    isa.run(K(col, phases, x, dims))
-}
-
-/// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`.
+/// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`, the patch matrix
+/// read in place out of the input's stride phases (`taps` of [`conv2d_taps`]): each value is
+/// the chain of [`gemm`](super::gemm::gemm) from its bias over `(in, ki, kj)` in order, padding zeros included.
+#[allow(clippy::too_many_arguments)]
 pub fn conv2d(
     out: &mut [f32],
     x: &[f32],
     w: &[f32],
     bias: &[f32],
+    taps: &[u32],
     isa: Isa,
     scratch: &mut [f32],
     dims: &ConvDims,
 ) {
     let os = dims.out_side();
     let (patch, pixels) = (dims.patch(), os * os);
-    let (col, phases) = scratch.split_at_mut(patch * pixels);
-    im2col(isa, col, phases, x, dims);
+    let phases = &mut scratch[..conv2d_scratch(dims)];
+    // copies only, compiled for the instruction set's vectors
+    struct Split<'a>(&'a mut [f32], &'a [f32], &'a ConvDims);
+    impl WithSimd for Split<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, _: S) {
+            split_phases(self.0, self.1, self.2)
+        }
+    }
+    isa.run(Split(phases, x, dims));
     for (row, &b) in out[..dims.out * pixels].chunks_exact_mut(pixels).zip(bias) {
         row.fill(b);
     }
     let w = Strided { data: w, ld: patch };
-    let col = Strided {
-        data: col,
-        ld: pixels,
+    let col = Gathered {
+        data: phases,
+        taps,
+        row_len: os,
+        pitch: phase_side(dims),
     };
-    gemm(
+    gemm_gathered(
         isa,
         out,
         pixels,

@@ -1,6 +1,6 @@
 //! Image-plane helpers: pixel decoding, CoordConv channels, and the spatial-softmax head.
 
-use super::activations::softmax_in_place;
+use super::activations::softmax_rows;
 use super::Isa;
 
 /// Coordinate of pixel `i` of `side`, linear from -1 (first) to 1 (last), as `linspace(-1, 1)`.
@@ -43,8 +43,8 @@ pub fn coord_channels(out: &mut [f32], side: usize) {
 /// `maps (channels, side, side)` is turned into those softmax maps in place.
 pub fn spatial_softmax(isa: Isa, out: &mut [f32], maps: &mut [f32], channels: usize, side: usize) {
     let n = side * side;
-    for (c, map) in maps[..channels * n].chunks_exact_mut(n).enumerate() {
-        softmax_in_place(isa, map);
+    softmax_rows(isa, &mut maps[..channels * n], n, 1.0);
+    for (c, map) in maps[..channels * n].chunks_exact(n).enumerate() {
         // E[x] = Σ_col x(col) · (column sum), E[y] = Σ_row y(row) · (row sum): one coordinate
         // (a division) per column and per row, not two per pixel
         let (mut ex, mut ey) = (0.0, 0.0);
