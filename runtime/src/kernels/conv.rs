@@ -3,7 +3,7 @@
 
 use alloc::vec::Vec;
 
-use super::gemm::{gemm_gathered, Accum, Gathered, Strided};
+use super::gemm::{gemm, gemm_gathered, Accum, Gathered, Strided};
 use super::Isa;
 use mmvae_kernels::{Simd, WithSimd};
 
@@ -35,11 +35,30 @@ fn phase_side(dims: &ConvDims) -> usize {
     (dims.side + 2 * dims.padding).div_ceil(dims.stride)
 }
 
-/// Workspace of [`conv2d`]: the zero-padded input split into its stride phases
-/// `(channels, stride, stride, ps, ps)`.
-pub fn conv2d_scratch(dims: &ConvDims) -> usize {
+/// The shortest output row read in place whole vectors at a time on every instruction set
+/// (AVX-512's 16 floats): shorter or ragged rows are gathered into an im2col matrix first,
+/// where the product's blocks can span rows.
+const IN_PLACE_ROW: usize = 16;
+
+fn in_place(dims: &ConvDims) -> bool {
+    dims.out_side().is_multiple_of(IN_PLACE_ROW)
+}
+
+fn phases_len(dims: &ConvDims) -> usize {
     let (s, ps) = (dims.stride, phase_side(dims));
     dims.channels * s * s * ps * ps
+}
+
+/// Workspace of [`conv2d`]: the zero-padded input split into its stride phases
+/// `(channels, stride, stride, ps, ps)`, then, for output sides that are not a multiple of 16,
+/// the im2col matrix `(channels · k · k, out_side²)`.
+pub fn conv2d_scratch(dims: &ConvDims) -> usize {
+    let col = if in_place(dims) {
+        0
+    } else {
+        dims.patch() * dims.out_side() * dims.out_side()
+    };
+    phases_len(dims) + col
 }
 
 /// Where each patch value of output pixel (0, 0) sits in the phases of [`conv2d_scratch`], in
@@ -116,8 +135,9 @@ fn split_phases(phases: &mut [f32], x: &[f32], dims: &ConvDims) {
 }
 
 /// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`, the patch matrix
-/// read in place out of the input's stride phases (`taps` of [`conv2d_taps`]): each value is
-/// the chain of [`gemm`](super::gemm::gemm) from its bias over `(in, ki, kj)` in order, padding zeros included.
+/// read out of the input's stride phases (`taps` of [`conv2d_taps`]), in place where the
+/// output side allows: each value is the chain of [`gemm`] from its bias over `(in, ki, kj)`
+/// in order, padding zeros included.
 #[allow(clippy::too_many_arguments)]
 pub fn conv2d(
     out: &mut [f32],
@@ -131,34 +151,81 @@ pub fn conv2d(
 ) {
     let os = dims.out_side();
     let (patch, pixels) = (dims.patch(), os * os);
-    let phases = &mut scratch[..conv2d_scratch(dims)];
-    // copies only, compiled for the instruction set's vectors
-    struct Split<'a>(&'a mut [f32], &'a [f32], &'a ConvDims);
-    impl WithSimd for Split<'_> {
-        type Output = ();
-        #[inline(always)]
-        fn with_simd<S: Simd>(self, _: S) {
-            split_phases(self.0, self.1, self.2)
-        }
-    }
-    isa.run(Split(phases, x, dims));
+    let (phases, matrix) = scratch[..conv2d_scratch(dims)].split_at_mut(phases_len(dims));
+    isa.run(Im2col {
+        phases,
+        matrix,
+        x,
+        taps,
+        dims,
+    });
     for (row, &b) in out[..dims.out * pixels].chunks_exact_mut(pixels).zip(bias) {
         row.fill(b);
     }
-    let w = Strided { data: w, ld: patch };
-    let col = Gathered {
-        data: phases,
-        taps,
-        row_len: os,
-        pitch: phase_side(dims),
-    };
-    gemm_gathered(
-        isa,
-        out,
-        pixels,
-        w,
-        col,
-        Accum::Add,
-        (dims.out, patch, pixels),
-    );
+    let (w, mkn) = (Strided { data: w, ld: patch }, (dims.out, patch, pixels));
+    if in_place(dims) {
+        let col = Gathered {
+            data: phases,
+            taps,
+            row_len: os,
+            pitch: phase_side(dims),
+        };
+        gemm_gathered(isa, out, pixels, w, col, Accum::Add, mkn);
+    } else {
+        let col = Strided {
+            data: matrix,
+            ld: pixels,
+        };
+        gemm(isa, out, pixels, w, col, Accum::Add, mkn);
+    }
+}
+
+/// `dst = src` as 8-value block moves and a short tail: the rows here are under 16 values, where
+/// the `memcpy` call that `copy_from_slice` becomes costs more than the copy.
+#[inline(always)]
+fn copy_short(dst: &mut [f32], src: &[f32]) {
+    let mut d = dst.chunks_exact_mut(8);
+    let mut s = src.chunks_exact(8);
+    for (a, b) in (&mut d).zip(&mut s) {
+        let b: &[f32; 8] = b.try_into().unwrap_or(&[0.0; 8]);
+        a.copy_from_slice(b);
+    }
+    for (a, &b) in d.into_remainder().iter_mut().zip(s.remainder()) {
+        *a = b;
+    }
+}
+
+/// The stride phases of `x`, then (for a layer not [`in_place`]) the im2col matrix out of
+/// them: copies only, compiled for the instruction set's vectors.
+struct Im2col<'a> {
+    phases: &'a mut [f32],
+    matrix: &'a mut [f32],
+    x: &'a [f32],
+    taps: &'a [u32],
+    dims: &'a ConvDims,
+}
+
+impl WithSimd for Im2col<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, _: S) {
+        let Im2col {
+            phases,
+            matrix,
+            x,
+            taps,
+            dims,
+        } = self;
+        split_phases(phases, x, dims);
+        if in_place(dims) {
+            return;
+        }
+        let (os, ps) = (dims.out_side(), phase_side(dims));
+        for (row, &tap) in matrix.chunks_exact_mut(os * os).zip(taps) {
+            for (oy, run) in row.chunks_exact_mut(os).enumerate() {
+                let start = tap as usize + oy * ps;
+                copy_short(run, &phases[start..start + os]);
+            }
+        }
+    }
 }
