@@ -9,7 +9,7 @@ use alloc::vec::Vec;
 
 use crate::config::{Modality, ModelConfig};
 use crate::forward::image::{self, ImageBuffers};
-use crate::forward::transformer::TransformerBuffers;
+use crate::forward::transformer::{decoder_queries, TransformerBuffers};
 use crate::forward::{language, trajectory};
 use crate::kernels::positional::positional_encoding;
 use crate::kernels::Isa;
@@ -73,6 +73,8 @@ pub struct Session {
     image: Option<ImageBuffers>,
     pe_traj: Vec<f32>,                    // (T, d): trajectory positions
     pe_lang: Vec<f32>,                    // (L, dl): language positions
+    queries_traj: Vec<f32>,               // (T, d): decoder_queries of pe_traj
+    queries_lang: Vec<f32>,               // (L, dl): decoder_queries of pe_lang
     traj_norm: Vec<f32>,                  // (T, n): the normalised input trajectory
     logits: Vec<f32>,                     // (L, V)
     expert_mu: Vec<f32>,                  // (3, Z): one slot per modality, in their fixed order
@@ -224,6 +226,8 @@ impl Session {
             },
             pe_traj: t.map_or(Vec::new(), |c| pe(c.max_len, c.size.d_model)),
             pe_lang: l.map_or(Vec::new(), |c| pe(c.max_len, c.size.d_model)),
+            queries_traj: t.map_or(Vec::new(), |c| vec![0.0; c.max_len * c.size.d_model]),
+            queries_lang: l.map_or(Vec::new(), |c| vec![0.0; c.max_len * c.size.d_model]),
             traj_norm: vec![0.0; t.map_or(0, |c| c.max_len * c.dim)],
             logits: vec![0.0; l.map_or(0, |c| c.max_len * c.vocab.len())],
             expert_mu: vec![0.0; MAX_EXPERTS * z],
@@ -235,6 +239,26 @@ impl Session {
             z: vec![0.0; z],
             z_var: vec![0.0; z],
         };
+        if let (Some(c), Some(w)) = (t, &model.trajectory) {
+            let rows = c.max_len;
+            decoder_queries(
+                &mut s.seq,
+                &w.decoder,
+                &s.pe_traj,
+                rows,
+                &mut s.queries_traj,
+            );
+        }
+        if let (Some(c), Some(w)) = (l, &model.language) {
+            let rows = c.max_len;
+            decoder_queries(
+                &mut s.seq,
+                &w.decoder,
+                &s.pe_lang,
+                rows,
+                &mut s.queries_lang,
+            );
+        }
         s.warm_up(model)?;
         Ok(s)
     }
@@ -266,14 +290,14 @@ impl Session {
         let cfg = model.config();
         if let (Some(c), Some(w)) = (&cfg.trajectory, &model.trajectory) {
             let mut out = vec![0.0; c.max_len * c.dim];
-            trajectory::decode(&mut self.seq, w, c, &self.pe_traj, &self.z, &mut out);
+            trajectory::decode(&mut self.seq, w, c, &self.queries_traj, &self.z, &mut out);
         }
         if let (Some(c), Some(w)) = (&cfg.language, &model.language) {
             language::logits(
                 &mut self.seq,
                 w,
                 c,
-                &self.pe_lang,
+                &self.queries_lang,
                 &self.z,
                 &mut self.logits,
             );
@@ -284,6 +308,8 @@ impl Session {
     pub fn workspace_bytes(&self) -> usize {
         let floats = self.pe_traj.len()
             + self.pe_lang.len()
+            + self.queries_traj.len()
+            + self.queries_lang.len()
             + self.traj_norm.len()
             + self.logits.len()
             + self.expert_mu.len()
@@ -427,8 +453,8 @@ impl Session {
                     m + libm::sqrtf(v) * rng.normal()
                 };
             }
-            let (pe, z_c) = (&self.pe_lang, &self.candidate);
-            language::logits(&mut self.seq, w, c, pe, z_c, &mut self.logits);
+            let (queries, z_c) = (&self.queries_lang, &self.candidate);
+            language::logits(&mut self.seq, w, c, queries, z_c, &mut self.logits);
             let score = language::log_likelihood(c, &self.logits, ids, words);
             // The first candidate is taken whatever its score, so a NaN score never leaves the
             // previous call's latent in place.
@@ -490,7 +516,7 @@ impl Session {
             }
             None => self.latent(k, opts.sample_seed),
         }
-        trajectory::decode(&mut self.seq, w, c, &self.pe_traj, &self.z, out);
+        trajectory::decode(&mut self.seq, w, c, &self.queries_traj, &self.z, out);
         Ok(c.max_len)
     }
 
@@ -527,7 +553,7 @@ impl Session {
             &mut self.seq,
             w,
             c,
-            &self.pe_lang,
+            &self.queries_lang,
             &self.z,
             &mut self.logits,
         );

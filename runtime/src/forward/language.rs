@@ -1,5 +1,5 @@
 //! The language encoder (embed, + pe, encoder stack, mean over the words, mu / logvar) and
-//! decoder (queries = pe, memory = latent_proj(z), logits over the vocabulary: their argmax, or
+//! decoder (queries from pe, memory = latent_proj(z), logits over the vocabulary: their argmax, or
 //! the log-likelihood of given words).
 
 use super::transformer::{decode as decode_stack, encode as encode_stack, TransformerBuffers};
@@ -30,16 +30,18 @@ pub fn encode(
     encode_stack(b, &w.encoder, words, mu, logvar);
 }
 
-/// `logits (max_len, V)` = the decoder's score of every word at every position, from latent `z`.
+/// `logits (max_len, V)` = the decoder's score of every word at every position, from latent `z`;
+/// `queries` the decoder's ([`decoder_queries`](super::transformer::decoder_queries) of the
+/// positional encodings).
 pub fn logits(
     b: &mut TransformerBuffers,
     w: &LanguageWeights,
     cfg: &LanguageConfig,
-    pe: &[f32],
+    queries: &[f32],
     z: &[f32],
     logits: &mut [f32],
 ) {
-    decode_stack(b, &w.decoder, z, pe, cfg.max_len, logits);
+    decode_stack(b, &w.decoder, z, queries, cfg.max_len, logits);
 }
 
 /// Writes the caption that `logits` spell into `out[..n]` and returns `n`: the argmax id of

@@ -1,5 +1,5 @@
 //! The trajectory encoder (normalise, `input` per step, + pe, encoder stack, mean, mu / logvar)
-//! and decoder (queries = pe, memory = latent_proj(z), `output` per step, de-normalise).
+//! and decoder (queries from pe, memory = latent_proj(z), `output` per step, de-normalise).
 
 use super::transformer::{decode as decode_stack, encode as encode_stack, TransformerBuffers};
 use crate::config::TrajectoryConfig;
@@ -39,17 +39,19 @@ pub fn encode(
     encode_stack(b, &w.encoder, steps, mu, logvar);
 }
 
-/// `out (max_len, dim)` = the decoded trajectory of latent `z`, in world units.
+/// `out (max_len, dim)` = the decoded trajectory of latent `z`, in world units; `queries` the
+/// decoder's ([`decoder_queries`](super::transformer::decoder_queries) of the positional
+/// encodings).
 pub fn decode(
     b: &mut TransformerBuffers,
     w: &TrajectoryWeights,
     cfg: &TrajectoryConfig,
-    pe: &[f32],
+    queries: &[f32],
     z: &[f32],
     out: &mut [f32],
 ) {
     let n = cfg.dim;
-    decode_stack(b, &w.decoder, z, pe, cfg.max_len, out);
+    decode_stack(b, &w.decoder, z, queries, cfg.max_len, out);
     // de-normalise: x · std + mean
     for row in out[..cfg.max_len * n].chunks_exact_mut(n) {
         for (i, v) in row.iter_mut().enumerate() {

@@ -161,16 +161,14 @@ fn encoder_layer(b: &mut TransformerBuffers, l: &EncoderLayer, rows: usize, w: W
     add_and_norm(b, &l.norm2, rows, w.d);
 }
 
-fn decoder_layer(
+/// Decoder layer `l` after its self-attention block (`x` already `norm1(x + SA(x))`).
+fn decoder_layer_after_self_attention(
     b: &mut TransformerBuffers,
     l: &DecoderLayer,
     rows: usize,
     tokens: usize,
     w: Width,
 ) {
-    // x = norm1(x + SA(x))
-    self_attention(b, &l.self_attn, rows, w);
-    add_and_norm(b, &l.norm1, rows, w.d);
     // x = norm2(x + CA(x, mem))
     cross_attention(b, &l.cross_attn, rows, tokens, w);
     add_and_norm(b, &l.norm2, rows, w.d);
@@ -208,21 +206,45 @@ pub fn encode(
     apply(b.isa, logvar, &b.mem, &enc.logvar, 1);
 }
 
-/// `out (rows, n)` = the decoder's outputs for latent `z`, queries `pe (rows, d)`.
+/// `queries (rows, d)`: the decoder's first layer's input after its self-attention block,
+/// `norm1(pe + SA(pe))`, or `pe` itself for a decoder without layers. The queries are the
+/// positional encodings, so this does not depend on the latent: made once per session.
+pub fn decoder_queries(
+    b: &mut TransformerBuffers,
+    dec: &Decoder,
+    pe: &[f32],
+    rows: usize,
+    queries: &mut [f32],
+) {
+    let d = dec.width.d;
+    b.x[..rows * d].copy_from_slice(&pe[..rows * d]);
+    if let Some(l) = dec.layers.first() {
+        self_attention(b, &l.self_attn, rows, dec.width);
+        add_and_norm(b, &l.norm1, rows, d);
+    }
+    queries[..rows * d].copy_from_slice(&b.x[..rows * d]);
+}
+
+/// `out (rows, n)` = the decoder's outputs for latent `z`, from the [`decoder_queries`].
 pub fn decode(
     b: &mut TransformerBuffers,
     dec: &Decoder,
     z: &[f32],
-    pe: &[f32],
+    queries: &[f32],
     rows: usize,
     out: &mut [f32],
 ) {
     let d = dec.width.d;
-    // memory = latent_proj(z), read as `memory_tokens` rows of d; queries = positional encodings
+    // memory = latent_proj(z), read as `memory_tokens` rows of d
     apply(b.isa, &mut b.mem, z, &dec.latent_proj, 1);
-    b.x[..rows * d].copy_from_slice(&pe[..rows * d]);
-    for l in &dec.layers {
-        decoder_layer(b, l, rows, dec.memory_tokens, dec.width);
+    b.x[..rows * d].copy_from_slice(&queries[..rows * d]);
+    for (i, l) in dec.layers.iter().enumerate() {
+        if i > 0 {
+            // x = norm1(x + SA(x)); the first layer's is in the queries
+            self_attention(b, &l.self_attn, rows, dec.width);
+            add_and_norm(b, &l.norm1, rows, d);
+        }
+        decoder_layer_after_self_attention(b, l, rows, dec.memory_tokens, dec.width);
     }
     apply(b.isa, out, &b.x, &dec.output, rows);
 }
