@@ -93,6 +93,9 @@ impl Rows for Tapped<'_> {
 const KC: usize = 256;
 /// Floats of the copy of one slice of a column panel (on the stack: 16 KiB).
 const PACK: usize = 4096;
+/// The copy for a product whose k-slice fits 1024 floats of panel (k <= 64 on AVX2): the
+/// buffer is zeroed on every call, so a short k takes the short one.
+const SMALL_PACK: usize = 1024;
 /// Rows of a register block.
 const MR: usize = 6;
 /// Vectors of a register block across the columns: MR · NR accumulators, NR loads of `b` and
@@ -182,12 +185,14 @@ impl WithSimd for Product<'_> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, s: S) {
-        if self.mkn.0 > MR {
-            // b's panels are read by more than one row block: copied contiguous first
-            let mut pack = [0.0f32; PACK];
-            self.slices(s, Some(&mut pack));
-        } else {
+        // b's panels are read by more than one row block: copied contiguous first
+        let panel = self.mkn.1.min(KC) * NR * S::F32_LANES;
+        if self.mkn.0 <= MR {
             self.slices(s, None);
+        } else if panel <= SMALL_PACK {
+            self.slices(s, Some(&mut [0.0f32; SMALL_PACK]));
+        } else {
+            self.slices(s, Some(&mut [0.0f32; PACK]));
         }
     }
 }
@@ -197,10 +202,11 @@ impl Product<'_> {
     /// slice adds to what the one before stored (an f32 stored and reloaded is exact), so
     /// every chain keeps its order.
     #[inline(always)]
-    fn slices<S: Simd>(self, s: S, mut pack: Option<&mut [f32; PACK]>) {
+    fn slices<S: Simd>(self, s: S, mut pack: Option<&mut [f32]>) {
         let (m, k, n) = self.mkn;
         let Product { out, ld_out, .. } = self;
-        let kc_max = KC.min(PACK / (NR * S::F32_LANES));
+        let room = pack.as_deref().map_or(PACK, <[f32]>::len);
+        let kc_max = KC.min(room / (NR * S::F32_LANES));
         let mut p0 = 0;
         loop {
             let kc = kc_max.min(k - p0);
@@ -282,7 +288,7 @@ impl<B: Rows> Operands<'_, B> {
     /// recompute columns already done, the same chains, and are not stored), or below one
     /// vector's width, a zero-padded copy.
     #[inline(always)]
-    fn columns<S: Simd>(&self, s: S, out: &mut [f32], mut pack: Option<&mut [f32; PACK]>) {
+    fn columns<S: Simd>(&self, s: S, out: &mut [f32], mut pack: Option<&mut [f32]>) {
         let (n, lanes) = (self.mkn.2, S::F32_LANES);
         let mut j = 0;
         while j + NR * lanes <= n {
