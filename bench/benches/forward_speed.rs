@@ -113,11 +113,9 @@ impl Timing {
     }
 }
 
-/// FNV-1a over the f32 bits, and the plain sum, of an output.
+/// The checksum of the f32 bits (`mmvae_testkit::checksum`), and the plain sum, of an output.
 fn checksum(out: &[f32]) -> (u64, f64) {
-    let fnv = out.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, v| {
-        (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01b3)
-    });
+    let fnv = mmvae_testkit::checksum::of_f32(out);
     (fnv, out.iter().map(|&v| f64::from(v)).sum())
 }
 

@@ -73,9 +73,7 @@ fn main() {
         percentile(&lat, 0.99),
         lat[lat.len() - 1],
     );
-    let checksum = out.iter().fold(0u64, |h, v| {
-        (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01b3)
-    });
+    let checksum = mmvae_testkit::checksum::of_f32(&out);
     let sum: f64 = out.iter().map(|&v| f64::from(v)).sum();
     let flops = generate_flops(&cfg, words);
     let gflops = flops as f64 / p50 / 1e9;
