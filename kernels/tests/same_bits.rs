@@ -5,7 +5,7 @@
 use mmvae_kernels::activations::{
     bias_gelu_in_place, gelu_backward, layer_norm, relu_in_place, softmax_rows,
 };
-use mmvae_kernels::gemm::{gemm, Accum, Strided};
+use mmvae_kernels::gemm::{gemm, gemm_gathered, Accum, Gathered, Strided};
 use mmvae_kernels::math::{erf, exp, gelu, gelu_grad};
 use mmvae_kernels::reduce::{max, sum, sum_of_f64};
 use mmvae_kernels::Isa;
@@ -139,6 +139,65 @@ fn gemm_is_the_fma_chain_in_order_on_every_instruction_set() {
                 );
                 gemm(isa, &mut got, ld_o, sa, sb, accum, (m, k, n));
                 same_bits(&format!("gemm {m}x{k}x{n} add={add}"), isa, &got, &want);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_gathered_product_is_the_fma_chain_of_the_matrix_it_stands_for() {
+    // output rows of 3 to 40 columns: padded, overlapping and whole vectors, several panels
+    for &(m, k, row_len, rows) in &[
+        (7, 9, 3, 4),
+        (6, 20, 5, 3),
+        (13, 17, 12, 2),
+        (8, 30, 20, 3),
+        (3, 50, 32, 2),
+        (9, 4, 40, 1),
+    ] {
+        let (pitch, n) = (row_len + 3, row_len * rows);
+        // taps out of order and overlapping, as a convolution's are
+        let taps: Vec<u32> = (0..k)
+            .map(|p| ((p * 37) % (2 * k) + p % 3) as u32)
+            .collect();
+        let reach = *taps.iter().max().unwrap() as usize;
+        let data = varied(reach + rows * pitch, 4.0);
+        // the matrix b stands for, written out
+        let mut b = vec![0.0f32; k * n];
+        for p in 0..k {
+            for j in 0..n {
+                b[p * n + j] = data[taps[p] as usize + (j / row_len) * pitch + j % row_len];
+            }
+        }
+        let a = varied(m * k, 5.0);
+        let start = varied(m * n, 6.0);
+        for add in [false, true] {
+            let mut want = start.clone();
+            fma_chain(&mut want, n, (&a, k), (&b, n), add, (m, k, n));
+            let accum = if add { Accum::Add } else { Accum::Replace };
+            for isa in Isa::available().into_iter().flatten() {
+                let mut got = start.clone();
+                let g = Gathered {
+                    data: &data,
+                    taps: &taps,
+                    row_len,
+                    pitch,
+                };
+                gemm_gathered(
+                    isa,
+                    &mut got,
+                    n,
+                    Strided { data: &a, ld: k },
+                    g,
+                    accum,
+                    (m, k, n),
+                );
+                same_bits(
+                    &format!("gemm_gathered {m}x{k}x{row_len}x{rows} add={add}"),
+                    isa,
+                    &got,
+                    &want,
+                );
             }
         }
     }
