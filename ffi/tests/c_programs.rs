@@ -2,7 +2,11 @@
 //! freshly built libmmvae: every error path under ASan/UBSan (leaks included), the control-loop
 //! example bit for bit against the Rust runtime and through scene files to a verdict in the
 //! simulator, the C++ RAII wrapper, the static library, the 1 kHz follower (no allocation in
-//! its loop, a continuous path), and the inference calls under seccomp (no system call).
+//! its loop, a continuous path), and the inference calls under seccomp (no system call) and
+//! under an allocator counter (no allocation).
+//!
+//! `cargo test --target T` builds them with T's compilers (`CC_<t>`, `CXX_<t>`) and runs them
+//! through T's runner (`CARGO_TARGET_<T>_RUNNER`); .ci/cross-aarch64.sh does so under qemu.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -15,10 +19,13 @@ const CONFIG: &str = include_str!("fixture_config.json");
 
 const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 
-/// target/<profile>, where cargo put libmmvae.so and libmmvae.a for this test run.
+/// The target these tests were compiled for (ffi/build.rs).
+const TARGET: &str = env!("MMVAE_TARGET");
+
+/// target/[<triple>/]<profile>, where cargo put libmmvae.so and libmmvae.a for this test run.
 ///
 /// `cargo test` builds no cdylib or staticlib for integration tests, so the first caller builds
-/// them with the same cargo and profile (the dependencies are already built: seconds).
+/// them with the same cargo, profile and target (the dependencies are already built: seconds).
 fn lib_dir() -> PathBuf {
     static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     BUILT
@@ -30,6 +37,10 @@ fn lib_dir() -> PathBuf {
             if dir.ends_with("release") {
                 cargo.arg("--release");
             }
+            // Cargo puts a `--target` build's artifacts under target/<triple>/.
+            if dir.parent().is_some_and(|d| d.ends_with(TARGET)) {
+                cargo.args(["--target", TARGET]);
+            }
             assert!(
                 cargo.status().unwrap().success(),
                 "building libmmvae failed"
@@ -37,6 +48,55 @@ fn lib_dir() -> PathBuf {
             dir
         })
         .clone()
+}
+
+/// The C and C++ compilers for `TARGET`: `CC_<target>` / `CXX_<target>` (the cc crate's
+/// variables, the triple with `_` for `-`), else gcc and g++.
+fn cc() -> String {
+    compiler("CC", "gcc")
+}
+fn cxx() -> String {
+    compiler("CXX", "g++")
+}
+fn compiler(var: &str, default: &str) -> String {
+    std::env::var(format!("{var}_{}", TARGET.replace('-', "_"))).unwrap_or_else(|_| default.into())
+}
+
+/// The command that runs a program built for `TARGET`: cargo's `CARGO_TARGET_<TRIPLE>_RUNNER`
+/// (e.g. `qemu-aarch64 -L /usr/aarch64-linux-gnu`) when it is set, the program itself otherwise.
+fn runner() -> Option<Vec<String>> {
+    let var = format!(
+        "CARGO_TARGET_{}_RUNNER",
+        TARGET.to_uppercase().replace('-', "_")
+    );
+    let words: Vec<String> = std::env::var(var)
+        .ok()?
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    (!words.is_empty()).then_some(words)
+}
+
+/// Whether the runner is a qemu user-mode emulator, which refuses seccomp and ptrace (so no
+/// seccomp sandbox and no LeakSanitizer) but traces system calls with `-strace`.
+fn under_qemu() -> bool {
+    runner().is_some_and(|r| {
+        Path::new(&r[0])
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with("qemu-"))
+    })
+}
+
+/// `exe` as a command, through the runner when there is one (with `runner_options` after it).
+fn program(exe: &Path, runner_options: &[&str]) -> Command {
+    match runner() {
+        Some(r) => {
+            let mut cmd = Command::new(&r[0]);
+            cmd.args(&r[1..]).args(runner_options).arg(exe);
+            cmd
+        }
+        None => Command::new(exe),
+    }
 }
 
 /// A model file with small seeded random weights.
@@ -83,14 +143,20 @@ fn control_loop(dir: &Path, static_lib: bool) -> PathBuf {
         "control_loop"
     });
     let sources = ["examples/c/control_loop.c"];
-    compile("gcc", "-std=c11", &sources, &exe, &[], static_lib);
+    compile(&cc(), "-std=c11", &sources, &exe, &[], static_lib);
     exe
 }
 
 fn run(exe: &Path, args: &[&str]) -> String {
-    let out = Command::new(exe)
+    // LeakSanitizer stops the world through ptrace, which qemu-user does not emulate: leaks are
+    // the native run's to find.
+    let leaks = if under_qemu() { 0 } else { 1 };
+    let out = program(exe, &[])
         .args(args)
-        .env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=1")
+        .env(
+            "ASAN_OPTIONS",
+            format!("detect_leaks={leaks}:abort_on_error=1"),
+        )
         .env("UBSAN_OPTIONS", "halt_on_error=1:print_stacktrace=1")
         .output()
         .unwrap();
@@ -141,7 +207,7 @@ fn c_error_paths_pass_under_asan_and_ubsan() {
     .unwrap();
     let exe = f.dir.path().join("api_errors");
     compile(
-        "gcc",
+        &cc(),
         "-std=c11",
         &["ffi/tests/c/api_errors.c"],
         &exe,
@@ -204,7 +270,7 @@ fn cpp_raii_wrapper_example_runs() {
     let f = fixture();
     let exe = f.dir.path().join("generate_cpp");
     compile(
-        "g++",
+        &cxx(),
         "-std=c++17",
         &["examples/cpp/generate.cpp"],
         &exe,
@@ -217,7 +283,7 @@ fn cpp_raii_wrapper_example_runs() {
     );
     assert!(out.starts_with("10 steps"), "{out}");
     // A bad instruction surfaces as a C++ exception with the library's message.
-    let bad = Command::new(&exe)
+    let bad = program(&exe, &[])
         .args([f.model.to_str().unwrap(), "lift the banana"])
         .output()
         .unwrap();
@@ -290,7 +356,7 @@ fn scene_files_through_the_c_program_replay_to_success() {
 /// `ffi/tests/c/alloc_guard.c` built as an LD_PRELOAD shim watching the thread `thread`.
 fn alloc_guard(dir: &Path, thread: &str) -> PathBuf {
     let so = dir.join("alloc_guard.so");
-    let status = Command::new("gcc")
+    let status = Command::new(cc())
         .args([
             "-std=c11", "-shared", "-fPIC", "-O2", "-Wall", "-Wextra", "-Werror",
         ])
@@ -347,7 +413,7 @@ fn realtime_follow_commands_a_continuous_path_to_the_plans_end_without_allocatin
     let dir = tempfile::tempdir().unwrap();
     let exe = dir.path().join("realtime_follow");
     compile(
-        "g++",
+        &cxx(),
         "-std=c++17",
         &["examples/cpp/realtime_follow.cpp"],
         &exe,
@@ -378,11 +444,16 @@ fn realtime_follow_commands_a_continuous_path_to_the_plans_end_without_allocatin
         ]
         .map(String::from),
     );
-    let out = Command::new(&exe)
-        .args(&args)
-        .env("LD_PRELOAD", &guard)
-        .output()
-        .unwrap();
+    let mut follow = if under_qemu() {
+        // qemu-user's -E sets the guest's environment; LD_PRELOAD in its own would also reach
+        // the (x86-64) emulator.
+        program(&exe, &["-E", &format!("LD_PRELOAD={}", guard.display())])
+    } else {
+        let mut cmd = program(&exe, &[]);
+        cmd.env("LD_PRELOAD", &guard);
+        cmd
+    };
+    let out = follow.args(&args).output().unwrap();
     let (stdout, stderr) = (
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr),
@@ -433,25 +504,102 @@ fn realtime_follow_commands_a_continuous_path_to_the_plans_end_without_allocatin
     }
 }
 
+/// The allocator calls a C program sees, on a shipped model (ffi/src/alloc_test.rs counts the
+/// Rust allocator's on the test config; this counts glibc's, which libmmvae reaches through it).
+#[test]
+fn generate_caption_and_encode_call_no_allocator_function_from_c() {
+    let dir = tempfile::tempdir().unwrap();
+    let exe = dir.path().join("no_allocs");
+    compile(
+        &cc(),
+        "-std=c11",
+        &["ffi/tests/c/no_allocs.c", "ffi/tests/c/alloc_guard.c"],
+        &exe,
+        &["-DALLOC_GUARD_THREAD=\"hot-path\""],
+        false,
+    );
+    let model = format!("{ROOT}/models/tabletop.safetensors");
+    let counted = |args: &[&str]| {
+        let out = program(&exe, &[]).arg(&model).args(args).output().unwrap();
+        let (stdout, stderr) = (
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr),
+        );
+        assert!(out.status.success(), "stdout:\n{stdout}\nstderr:\n{stderr}");
+        assert!(stdout.contains("no-allocs: 30 calls"), "{stdout}");
+        let (inside, _, everywhere) = alloc_guard_report(&stderr);
+        assert!(
+            everywhere > 0,
+            "the guard saw no allocation at all: {stderr}"
+        );
+        inside
+    };
+    assert_eq!(counted(&["move left the soap"]), 0);
+    // The guard sees an allocation made there.
+    assert_eq!(counted(&["move left the soap", "--alloc-inside"]), 2);
+}
+
 #[test]
 fn generate_caption_and_encode_make_no_system_call() {
     let f = fixture();
     let exe = f.dir.path().join("no_syscalls");
     compile(
-        "gcc",
+        &cc(),
         "-std=c11",
         &["ffi/tests/c/no_syscalls.c"],
         &exe,
         &[],
         false,
     );
-    let out = run(&exe, &[f.model.to_str().unwrap()]);
+    let model = f.model.to_str().unwrap();
+    if under_qemu() {
+        // qemu-user refuses seccomp; its -strace logs every system call the program makes.
+        let traced = |args: &[&str]| {
+            let out = program(&exe, &["-strace"]).args(args).output().unwrap();
+            assert!(out.status.success(), "{out:?}");
+            let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+            (
+                stdout,
+                syscalls_between_marks(&String::from_utf8_lossy(&out.stderr)),
+            )
+        };
+        let (out, inside) = traced(&[model, "--traced"]);
+        assert!(out.contains("no-syscalls: 300 calls"), "{out}");
+        assert_eq!(
+            inside,
+            Vec::<String>::new(),
+            "system calls in the marked section"
+        );
+        // The tracer sees them: loading a model inside the section opens and reads a file.
+        let (_, inside) = traced(&[model, "--traced", "--load-after"]);
+        assert!(inside.iter().any(|c| c.starts_with("openat")), "{inside:?}");
+        return;
+    }
+    let out = run(&exe, &[model]);
     assert!(out.contains("no-syscalls: 300 calls"), "{out}");
     // The sandbox bites: loading a model (open, read, mmap) in strict mode is killed.
-    let killed = Command::new(&exe)
-        .args([f.model.to_str().unwrap(), "--load-after"])
+    let killed = program(&exe, &[])
+        .args([model, "--load-after"])
         .output()
         .unwrap();
     use std::os::unix::process::ExitStatusExt;
     assert_eq!(killed.status.signal(), Some(9), "{killed:?}");
+}
+
+/// The system calls that `qemu-* -strace` logged between no_syscalls.c's two getppid marks
+/// (lines `PID name(args) = result`).
+fn syscalls_between_marks(strace: &str) -> Vec<String> {
+    let calls: Vec<&str> = strace
+        .lines()
+        .filter_map(|l| l.split_once(' ').map(|(_, call)| call.trim_start()))
+        .filter(|call| call.contains('('))
+        .collect();
+    let marks: Vec<usize> = (0..calls.len())
+        .filter(|&i| calls[i].starts_with("getppid("))
+        .collect();
+    assert_eq!(marks.len(), 2, "expected two getppid marks in:\n{strace}");
+    calls[marks[0] + 1..marks[1]]
+        .iter()
+        .map(|c| c.to_string())
+        .collect()
 }

@@ -6,6 +6,7 @@
  *
  *   gcc -shared -fPIC -O2 -DALLOC_GUARD_THREAD='"rt-follow"' alloc_guard.c -o alloc_guard.so
  *   LD_PRELOAD=./alloc_guard.so program ...
+ * or compiled into the program (no_allocs.c), whose definitions interpose glibc's just as well.
  * glibc only: it forwards to glibc's __libc_* entry points. */
 #define _GNU_SOURCE
 #include <errno.h>

@@ -4,9 +4,12 @@
  * clock_nanosleep, ...) kills it with SIGKILL. It then calls each function 100 times, writes
  * "no-syscalls: N calls, checksum C" and exits through the raw exit system call.
  *
- * Usage: no_syscalls MODEL [--load-after]
+ * Usage: no_syscalls MODEL [--load-after] [--traced]
  *   --load-after: also load the model once in strict mode, which opens a file and must be
- *   killed: the check that the sandbox is in force. */
+ *   killed: the check that the sandbox is in force.
+ *   --traced: no sandbox (qemu-user refuses seccomp); the section that strict mode would cover
+ *   is marked by a getppid system call at each end instead, for a tracer (qemu-aarch64 -strace)
+ *   to count the system calls between them. With --load-after the load happens inside it. */
 #define _GNU_SOURCE
 #include <linux/seccomp.h>
 #include <stdio.h>
@@ -23,12 +26,25 @@ static void say(const char *text) { (void)!write(1, text, strlen(text)); }
 
 static void finish(int code) { syscall(SYS_exit, code); }
 
+/* One end of the traced section: a system call nothing else here makes. */
+static void mark(void) { (void)syscall(SYS_getppid); }
+
 int main(int argc, char **argv) {
     if (argc < 2) {
         fprintf(stderr, "usage: no_syscalls MODEL [--load-after]\n");
         return 2;
     }
-    int load_after = argc > 2 && strcmp(argv[2], "--load-after") == 0;
+    int load_after = 0, traced = 0;
+    for (int i = 2; i < argc; i++) {
+        if (strcmp(argv[i], "--load-after") == 0) {
+            load_after = 1;
+        } else if (strcmp(argv[i], "--traced") == 0) {
+            traced = 1;
+        } else {
+            fprintf(stderr, "no_syscalls: unknown option %s\n", argv[i]);
+            return 2;
+        }
+    }
     mmvae_model *model = NULL;
     mmvae_session *session = NULL;
     mmvae_model_info info;
@@ -58,7 +74,9 @@ int main(int argc, char **argv) {
     double checksum = 0.0;
     int calls = 0;
     for (int round = 0; round <= CALLS; round++) {
-        if (round == 1 && prctl(PR_SET_SECCOMP, SECCOMP_MODE_STRICT) != 0) {
+        if (round == 1 && traced) {
+            mark();
+        } else if (round == 1 && prctl(PR_SET_SECCOMP, SECCOMP_MODE_STRICT) != 0) {
             perror("prctl(PR_SET_SECCOMP)");
             return 1;
         }
@@ -77,10 +95,14 @@ int main(int argc, char **argv) {
         if (round == 1 && load_after) {
             mmvae_model *again = NULL;
             (void)mmvae_model_load_file(argv[1], &again);
-            say("no-syscalls: loading a model in strict mode was not stopped\n");
-            finish(1);
+            if (!traced) {
+                say("no-syscalls: loading a model in strict mode was not stopped\n");
+                finish(1);
+            }
+            mmvae_model_free(again);
         }
     }
+    if (traced) mark();
     char line[96];
     int len = snprintf(line, sizeof line, "no-syscalls: %d calls, checksum %.6g\n", calls - 3,
                        checksum);
