@@ -1,5 +1,6 @@
 //! The numeric kernels of mmvae, shared by training (`mmvae-trainer`'s fused ops) and inference
-//! (`mmvae-runtime`), so that both compute every activation with the same function.
+//! (`mmvae-runtime`), so that both compute every activation with the same function and index
+//! every convolution by the same geometry.
 //!
 //! `no_std`, no allocation. Every kernel takes the instruction set it runs on ([`Isa`], one
 //! dispatch built on pulp: AVX2 / AVX-512 on x86-64, NEON on AArch64, scalar anywhere) and gives
@@ -9,6 +10,7 @@
 #![forbid(unsafe_code)]
 
 pub mod activations;
+pub mod conv;
 pub mod gemm;
 pub mod isa;
 pub mod math;

@@ -4,32 +4,11 @@ use super::gemm::{gemm, Accum, Strided};
 use super::Isa;
 use mmvae_kernels::{Simd, WithSimd};
 
-/// Shape of one convolution: input `(channels, side, side)`, square kernel, stride, padding.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ConvDims {
-    pub channels: usize,
-    pub side: usize,
-    pub out: usize,
-    pub kernel: usize,
-    pub stride: usize,
-    pub padding: usize,
-}
+pub use mmvae_kernels::conv::ConvDims;
 
-impl ConvDims {
-    /// Side of the output map (the config guarantees the kernel fits).
-    pub fn out_side(&self) -> usize {
-        (self.side + 2 * self.padding - self.kernel) / self.stride + 1
-    }
-
-    /// Rows of the im2col matrix: one per (channel, kernel row, kernel column).
-    fn patch(&self) -> usize {
-        self.channels * self.kernel * self.kernel
-    }
-}
-
-/// Side of one stride phase of the zero-padded input: `ceil((side + 2p) / stride)`.
+/// Side of one stride phase of the zero-padded input (`ConvDims::padded_phase_side`).
 fn phase_side(dims: &ConvDims) -> usize {
-    (dims.side + 2 * dims.padding).div_ceil(dims.stride)
+    dims.padded_phase_side()
 }
 
 /// Workspace of [`conv2d`]: the im2col matrix `(channels · k · k, out_side²)`, then the
