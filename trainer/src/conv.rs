@@ -6,7 +6,9 @@ use candle_core::{Result, Tensor};
 use candle_nn::VarBuilder;
 use mmvae_runtime::ConvSpec;
 
-use crate::fused::conv::{conv2d, conv_transpose2d, Unfold};
+use mmvae_kernels::conv::ConvDims;
+
+use crate::fused::conv::{conv2d, conv_transpose2d};
 pub use crate::fused::Activation;
 
 /// A 2-D convolution, weight (out, in, k, k) and bias (out), named as candle-nn names them.
@@ -34,15 +36,15 @@ impl Conv {
             return act.composed(y.broadcast_add(&self.bias.reshape((1, s.out, 1, 1))?)?);
         }
         let (_, c, size, _) = x.dims4()?;
-        let g = Unfold {
+        let dims = ConvDims {
             channels: c,
-            size,
+            side: size,
+            out: s.out,
             kernel: s.kernel,
             stride: s.stride,
             padding: s.padding,
-            out: (size + 2 * s.padding - s.kernel) / s.stride + 1,
         };
-        conv2d(x, &self.weight, &self.bias, g, act)
+        conv2d(x, &self.weight, &self.bias, dims, act)
     }
 }
 
@@ -70,16 +72,9 @@ impl ConvTranspose {
             let y = x.conv_transpose2d(&self.weight, s.padding, 0, s.stride, 1)?;
             return act.composed(y.broadcast_add(&self.bias.reshape((1, s.out, 1, 1))?)?);
         }
-        let h = x.dim(2)?;
-        let g = Unfold {
-            channels: s.out,
-            size: (h - 1) * s.stride + s.kernel - 2 * s.padding,
-            kernel: s.kernel,
-            stride: s.stride,
-            padding: s.padding,
-            out: h,
-        };
-        conv_transpose2d(x, &self.weight, &self.bias, g, act)
+        let (_, c, h, _) = x.dims4()?;
+        let dims = ConvDims::of_transposed(c, h, s.out, s.kernel, s.stride, s.padding);
+        conv_transpose2d(x, &self.weight, &self.bias, dims, act)
     }
 }
 
