@@ -12,13 +12,9 @@ use std::sync::OnceLock;
 use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, WithDType};
 
 use super::{dtype_dispatch, float_dispatch, input, lane_sum_of, output, wide, with_data};
-use crate::loss::{gaussian_recon, Recon, LOG_SIGMA_FLOOR};
+use crate::loss::{gaussian_recon, log_sigma, log_sigma_slope, sigma_nll, Recon};
 use crate::parallel::Shard;
 use mmvae_kernels::{Simd, WithSimd};
-
-const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
-/// Added to the MSE inside the log, as `loss::gaussian_recon` does.
-const MSE_EPS: f64 = 1e-12;
 
 /// Per-row NLL (reps * b,) of predictions `mean` (reps * b, ..) against `target` (b, ..): row r
 /// is scored against target row r % b; with `Recon::Sigma`, the rows form `groups` consecutive
@@ -93,16 +89,9 @@ struct NllOp {
 struct Saved {
     /// Per row: the sum of squared errors.
     row_sq: Vec<f64>,
-    /// Per group (sigma only): log sigma, the MSE and the value count of the whole batch.
+    /// Per group (sigma only): log sigma, d log sigma / d MSE and the value count of the whole
+    /// batch.
     sigma: Vec<(f64, f64, f64)>,
-}
-
-fn softplus(x: f64) -> f64 {
-    x.max(0.0) + (-x.abs()).exp().ln_1p()
-}
-
-fn sigmoid(x: f64) -> f64 {
-    1.0 / (1.0 + (-x).exp())
 }
 
 impl NllOp {
@@ -143,22 +132,18 @@ impl NllOp {
                     local.push((g.len() * d) as f64);
                 }
                 let total = self.reduce(local)?;
-                let sigma: Vec<(f64, f64, f64)> = total
+                let sigma = total
                     .chunks_exact(2)
                     .map(|s| {
                         let mse = s[0] / s[1];
-                        let u = 0.5 * (mse + MSE_EPS).ln() - LOG_SIGMA_FLOOR;
-                        (LOG_SIGMA_FLOOR + softplus(u), mse, s[1])
+                        Ok((log_sigma(&mse)?, log_sigma_slope(mse)?, s[1]))
                     })
-                    .collect();
+                    .collect::<Result<Vec<(f64, f64, f64)>>>()?;
                 let out = row_sq
                     .iter()
                     .enumerate()
-                    .map(|(r, &q)| {
-                        let (ls, _, _) = sigma[r / per];
-                        T::from_f64(0.5 * q * (-2.0 * ls).exp() + d as f64 * (ls + HALF_LOG_2PI))
-                    })
-                    .collect();
+                    .map(|(r, q)| Ok(T::from_f64(sigma_nll(q, d as f64, &sigma[r / per].0)?)))
+                    .collect::<Result<_>>()?;
                 (out, sigma)
             }
         };
@@ -198,9 +183,7 @@ impl NllOp {
                     .enumerate()
                     .map(|(r, g)| {
                         let k = r / per;
-                        let (ls, mse, n) = saved.sigma[k];
-                        let u = 0.5 * (mse + MSE_EPS).ln() - LOG_SIGMA_FLOOR;
-                        let dls_dmse = sigmoid(u) * 0.5 / (mse + MSE_EPS);
+                        let (ls, dls_dmse, n) = saved.sigma[k];
                         0.5 * g.to_f64() * (-2.0 * ls).exp() + dls[k] * dls_dmse / n
                     })
                     .collect()
