@@ -603,6 +603,7 @@ impl<L: Layer> LayerOp<L> {
         for (xs, ys) in x.chunks_exact(per_in).zip(maps) {
             self.layer.forward(ys, (xs, w, bias), self.act, &mut work);
         }
+        // Left unfilled for speed (`fused::written` says what it saves).
         // SAFETY: the loop wrote every sample's map.
         unsafe { y.set_len(total) };
         y
@@ -642,6 +643,7 @@ impl<L: Layer> LayerOp<L> {
                 .backward((&mut dwt, dxs), (xs, w, dpre), &mut work);
         }
         if let Some(dx) = dx.as_mut() {
+            // Left unfilled for speed (`fused::written` says what it saves).
             // SAFETY: the loop wrote every sample's gradient.
             unsafe { dx.set_len(x.len()) };
         }

@@ -284,6 +284,7 @@ impl<T: WithDType> WithSimd for ScaledErrors<'_, T> {
                 o.write(T::from_f64(c * (t.to_f64() - m.to_f64())));
             }
         }
+        // Left unfilled for speed (`fused::written` says what it saves).
         // SAFETY: the loop wrote every whole row of `mean` in full.
         unsafe { out.set_len(mean.len() / d * d) };
         out

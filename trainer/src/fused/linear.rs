@@ -40,6 +40,7 @@ impl LinearOp {
             Accum::Add,
         );
         self.act.apply(out);
+        // Left unfilled for speed (`fused::written` says what it saves).
         // SAFETY: `with_bias` wrote all rows * outs values.
         unsafe { y.set_len(rows * outs) };
         y

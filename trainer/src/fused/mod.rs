@@ -41,25 +41,29 @@ struct Map2<'a, T, F> {
     f: F,
 }
 
-impl<T: Copy, F: Fn(T, T) -> T> WithSimd for Map2<'_, T, F> {
+impl<T: WithDType, F: Fn(T, T) -> T> WithSimd for Map2<'_, T, F> {
     type Output = Vec<T>;
 
-    /// Into a buffer it fills without zeroing it first.
+    /// Into a zeroed buffer: training's GELU (f32) is the kernels', so this runs in the f64
+    /// tests only, where a fill costs nothing that matters.
     #[inline(always)]
     fn with_simd<S: Simd>(self, _: S) -> Vec<T> {
-        let n = self.a.len().min(self.b.len());
-        let mut out = Vec::with_capacity(n);
+        let mut out = vec![T::zero(); self.a.len().min(self.b.len())];
         let pairs = self.a.iter().zip(self.b);
-        for (o, (&x, &y)) in out.spare_capacity_mut()[..n].iter_mut().zip(pairs) {
-            o.write((self.f)(x, y));
+        for (o, (&x, &y)) in out.iter_mut().zip(pairs) {
+            *o = (self.f)(x, y);
         }
-        // SAFETY: the loop wrote the first n values.
-        unsafe { out.set_len(n) };
         out
     }
 }
 
 /// `v` as the values written into it.
+///
+/// The layer ops write their fresh outputs and gradients (layer outputs, pre-activation and
+/// input gradients, the NLL's gradient, the products that overwrite) into uninitialised
+/// capacity, through this or `set_len`, each once every value is written: skipping those
+/// zero-fills is about 5 % of a paper MMVAE training step's CPU time, and within the noise of
+/// a cpu-small step (docs/performance.md, "Samples per second").
 ///
 /// # Safety
 /// Every value of `v` has been written.
@@ -525,6 +529,7 @@ pub(crate) fn matmul_vec<T: WithDType>(
     let len = dims.0 * dims.1;
     let mut v = Vec::with_capacity(len);
     matmul_fresh(&mut v.spare_capacity_mut()[..len], a, b, dims);
+    // Left unfilled for speed (`fused::written` says what it saves).
     // SAFETY: `matmul_fresh` wrote all m x n values.
     unsafe { v.set_len(len) };
     v
