@@ -7,33 +7,7 @@ use super::gemm::{gemm, gemm_gathered, Accum, Gathered, Strided};
 use super::Isa;
 use mmvae_kernels::{Simd, WithSimd};
 
-/// Shape of one convolution: input `(channels, side, side)`, square kernel, stride, padding.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct ConvDims {
-    pub channels: usize,
-    pub side: usize,
-    pub out: usize,
-    pub kernel: usize,
-    pub stride: usize,
-    pub padding: usize,
-}
-
-impl ConvDims {
-    /// Side of the output map (the config guarantees the kernel fits).
-    pub fn out_side(&self) -> usize {
-        (self.side + 2 * self.padding - self.kernel) / self.stride + 1
-    }
-
-    /// Rows of the im2col matrix: one per (channel, kernel row, kernel column).
-    fn patch(&self) -> usize {
-        self.channels * self.kernel * self.kernel
-    }
-}
-
-/// Side of one stride phase of the zero-padded input: `ceil((side + 2p) / stride)`.
-fn phase_side(dims: &ConvDims) -> usize {
-    (dims.side + 2 * dims.padding).div_ceil(dims.stride)
-}
+pub use mmvae_kernels::conv::ConvDims;
 
 /// The shortest output row read in place whole vectors at a time on every instruction set
 /// (AVX-512's 16 floats): shorter or ragged rows are gathered into an im2col matrix first,
@@ -45,7 +19,7 @@ fn in_place(dims: &ConvDims) -> bool {
 }
 
 fn phases_len(dims: &ConvDims) -> usize {
-    let (s, ps) = (dims.stride, phase_side(dims));
+    let (s, ps) = (dims.stride, dims.padded_phase_side());
     dims.channels * s * s * ps * ps
 }
 
@@ -66,7 +40,7 @@ pub fn conv2d_scratch(dims: &ConvDims) -> usize {
 /// `(ki / s, kj / s)`, and output `(oy, ox)` reads `oy · ps + ox` further on. Made once per
 /// layer, at load.
 pub fn conv2d_taps(dims: &ConvDims) -> Vec<u32> {
-    let (k, s, ps) = (dims.kernel, dims.stride, phase_side(dims));
+    let (k, s, ps) = (dims.kernel, dims.stride, dims.padded_phase_side());
     let mut taps = Vec::with_capacity(dims.patch());
     for ci in 0..dims.channels {
         for ki in 0..k {
@@ -111,7 +85,12 @@ fn every_nth(dst: &mut [f32], src: &[f32], s: usize) {
 /// is then a contiguous copy out of one phase.
 #[inline(always)]
 fn split_phases(phases: &mut [f32], x: &[f32], dims: &ConvDims) {
-    let (side, s, p, ps) = (dims.side, dims.stride, dims.padding, phase_side(dims));
+    let (side, s, p, ps) = (
+        dims.side,
+        dims.stride,
+        dims.padding,
+        dims.padded_phase_side(),
+    );
     let phases = &mut phases[..dims.channels * s * s * ps * ps];
     phases.fill(0.0);
     for (planes, src) in phases
@@ -168,7 +147,7 @@ pub fn conv2d(
             data: phases,
             taps,
             row_len: os,
-            pitch: phase_side(dims),
+            pitch: dims.padded_phase_side(),
         };
         gemm_gathered(isa, out, pixels, w, col, Accum::Add, mkn);
     } else {
@@ -220,7 +199,7 @@ impl WithSimd for Im2col<'_> {
         if in_place(dims) {
             return;
         }
-        let (os, ps) = (dims.out_side(), phase_side(dims));
+        let (os, ps) = (dims.out_side(), dims.padded_phase_side());
         for (row, &tap) in matrix.chunks_exact_mut(os * os).zip(taps) {
             for (oy, run) in row.chunks_exact_mut(os).enumerate() {
                 let start = tap as usize + oy * ps;
