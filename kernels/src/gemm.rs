@@ -161,7 +161,7 @@ pub fn gemm_gathered(
             && (k == 0 || b.data.len() >= reach + (rows - 1) * b.pitch + b.row_len),
         "gemm_gathered: an operand is shorter than its dims"
     );
-    isa.run(GatheredProduct {
+    isa.run(Product {
         out,
         ld_out,
         a,
@@ -171,16 +171,17 @@ pub fn gemm_gathered(
     })
 }
 
-struct Product<'a> {
+/// One product's operands, `b` [`Strided`] or [`Gathered`].
+struct Product<'a, B> {
     out: &'a mut [f32],
     ld_out: usize,
     a: Strided<'a>,
-    b: Strided<'a>,
+    b: B,
     accum: Accum,
     mkn: (usize, usize, usize),
 }
 
-impl WithSimd for Product<'_> {
+impl WithSimd for Product<'_, Strided<'_>> {
     type Output = ();
 
     #[inline(always)]
@@ -197,7 +198,7 @@ impl WithSimd for Product<'_> {
     }
 }
 
-impl Product<'_> {
+impl Product<'_, Strided<'_>> {
     /// k in slices: a slice of a column panel of b stays in L1 across the row blocks. Each
     /// slice adds to what the one before stored (an f32 stored and reloaded is exact), so
     /// every chain keeps its order.
@@ -232,16 +233,7 @@ impl Product<'_> {
     }
 }
 
-struct GatheredProduct<'a> {
-    out: &'a mut [f32],
-    ld_out: usize,
-    a: Strided<'a>,
-    b: Gathered<'a>,
-    accum: Accum,
-    mkn: (usize, usize, usize),
-}
-
-impl WithSimd for GatheredProduct<'_> {
+impl WithSimd for Product<'_, Gathered<'_>> {
     type Output = ();
 
     /// Output row by output row of `b`: its rows of taps are contiguous runs, read in place
