@@ -159,8 +159,9 @@ pub fn conv2d(
     }
 }
 
-/// `dst = src` as 8-value block moves and a short tail: the rows here are under 16 values, where
-/// the `memcpy` call that `copy_from_slice` becomes costs more than the copy.
+/// `dst = src` as 8-value block moves and a short tail: the rows here are one output row (4 to
+/// a few dozen values), where the `memcpy` call that `copy_from_slice` becomes costs more than
+/// the copy.
 #[inline(always)]
 fn copy_short(dst: &mut [f32], src: &[f32]) {
     let mut d = dst.chunks_exact_mut(8);
