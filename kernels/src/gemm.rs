@@ -102,6 +102,11 @@ const MR: usize = 6;
 /// one broadcast of `a` fit the 16 registers of AVX2 (the 6 x 16 block of BLIS's kernels).
 const NR: usize = 2;
 
+/// A slice of `len` values holds a `(rows, cols)` matrix whose rows start `ld` apart.
+fn fits(len: usize, rows: usize, ld: usize, cols: usize) -> bool {
+    rows == 0 || cols == 0 || len >= (rows - 1) * ld + cols
+}
+
 /// `out (m, n) [Accum] a (m, k) @ b (k, n)`, all row-major with their row strides (`ld_out` for
 /// `out`). Each slice must hold its matrix, `(rows - 1) · ld + cols` values at least (checked:
 /// a short one panics, so callers size them from the same dims).
@@ -117,9 +122,6 @@ pub fn gemm(
     if m == 0 || n == 0 {
         return;
     }
-    let fits = |len: usize, rows: usize, ld: usize, cols: usize| {
-        rows == 0 || cols == 0 || len >= (rows - 1) * ld + cols
-    };
     assert!(
         fits(out.len(), m, ld_out, n)
             && fits(a.data.len(), m, a.ld, k)
@@ -156,8 +158,8 @@ pub fn gemm_gathered(
     assert!(
         b.row_len > 0
             && n == rows * b.row_len
-            && out.len() >= (m - 1) * ld_out + n
-            && (k == 0 || a.data.len() >= (m - 1) * a.ld + k)
+            && fits(out.len(), m, ld_out, n)
+            && fits(a.data.len(), m, a.ld, k)
             && (k == 0 || b.data.len() >= reach + (rows - 1) * b.pitch + b.row_len),
         "gemm_gathered: an operand is shorter than its dims"
     );
