@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""Latency, batch 1, from Python: ONNX Runtime on the graphs of onnx_export.py, and our runtime
-through ctypes (the same harness, so the two carry the same Python call overhead).
+"""Latency, batch 1, from Python: ONNX Runtime on the graphs of `mmvae.onnx`, our runtime
+through ctypes (the same harness, so the two carry the same Python call overhead), and our
+runtime through the Python package (`mmvae.Model`, PyO3: what a Python user calls).
 
 p50 / p99 / max over CALLS timed calls after 100 warm-up calls, per model and path, and the
 p50 of each call's on-CPU time (`time.thread_time_ns`: with one thread both ONNX Runtime and our
@@ -21,7 +22,8 @@ import numpy as np
 import onnxruntime as ort
 from onnx import TensorProto, helper
 
-import onnx_export
+import mmvae
+from mmvae import onnx as onnx_export
 from mmvae_ctypes import Library, ModelInfo, Session
 
 WARMUP = 100
@@ -91,21 +93,24 @@ def bench_model(lib, path, args):
     image = rng.integers(0, 256, (img["size"], img["size"], img["channels"]), np.uint8) if img else None
     tokens = np.array([1, 2], np.int64) if cfg.get("language") else None
     feeds = {k: v for k, v in (("image", image), ("tokens", tokens)) if v is not None}
-    ours = Session(lib, path)
+    ours, package = Session(lib, path), mmvae.Model(path)
+    words = None if tokens is None else tokens.tolist()
     try:
         traj = ours.generate(image, tokens)
         runs = {
-            "generate": (onnx_export.build_generate, feeds, lambda: ours.generate(image, tokens)),
+            "generate": (onnx_export.build_generate, feeds, lambda: ours.generate(image, tokens),
+                         lambda: package.generate(image, words)),
             "caption": (onnx_export.build_caption,
                         {"trajectory": traj} | ({"image": image} if img else {}),
-                        lambda: ours.caption(traj, image)),
+                        lambda: ours.caption(traj, image), lambda: package.caption(traj, image)),
         }
         for p in args.paths:
-            build, f, call_ours = runs[p]
+            build, f, call_ours, call_package = runs[p]
             s = ort_session(build(cfg, tensors), args.threads)
             fns = {f"ort-{args.threads}t": lambda: s.run(None, f)}
             if args.threads == 1:  # our runtime is single-threaded by design
                 fns["ours-ctypes-1t"] = call_ours
+                fns["ours-python-1t"] = call_package
             for impl, stats in latencies(fns, args.calls).items():
                 report(impl, p, name, args.calls, stats, args.threads)
     finally:

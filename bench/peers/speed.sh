@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Latency side by side, batch 1, on random-weight models of the reach-fixed and paper configs:
 # our runtime through the C ABI (bench_c.c, pinned to core 1), then from Python: ONNX Runtime
-# with 1 thread (core 1) and 2 threads (cores 0-1), and our runtime through ctypes (core 1).
+# with 1 thread (core 1) and 2 threads (cores 0-1), and our runtime through ctypes and through
+# the Python package (core 1).
 # Prints each figure's line after the `uptime` it ran under (the machine is shared).
 #   bench/peers/speed.sh            CALLS=10000 by default; PEERS_VENV=DIR reuses a venv;
 #                                   TORCH_VENV=DIR (a venv with torch) adds PyTorch eager
@@ -22,6 +23,9 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
   "$venv/bin/pip" install --quiet --disable-pip-version-check -r "$here/requirements.txt"
 fi
+# The Python package (release wheel, as `pip install ./python` gives a user): speed.py times it.
+"$venv/bin/python" -c "import mmvae" 2>/dev/null ||
+  "$venv/bin/pip" install --quiet --disable-pip-version-check "$root/python"
 
 cargo build --quiet --release -p mmvae-ffi
 cargo build --quiet -p mmvae-runtime --example synth_model
@@ -49,6 +53,7 @@ for m in "${models[@]}"; do
   for path in generate caption; do
     echo "uptime: $(uptime)"
     echo "$(basename "$m" .safetensors): $(taskset -c 1 "$work/bench_c" "$m" "$calls" "$path")"
+    (cd "$here" && taskset -c 1 "$venv/bin/python" package_speed.py "$m" "$calls" "$path")
   done
 done
 cd "$here"

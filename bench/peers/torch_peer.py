@@ -13,8 +13,8 @@ import numpy as np
 import torch
 from torch import nn
 
-import onnx_export
-import parity
+from mmvae import onnx as onnx_export
+from mmvae import parity
 from mmvae_ctypes import Library, Session
 from speed import latencies, report
 

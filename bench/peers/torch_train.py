@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-import onnx_export
+from mmvae import onnx as onnx_export
 from torch_peer import ImageEncoder, conv, linear, transformer_layer, unit_chw
 
 CONFIGS = Path(__file__).resolve().parents[2] / "trainer" / "configs"

@@ -11,7 +11,8 @@ use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::ArmDrive;
 use serde::{Deserialize, Serialize};
 
-use crate::eval::{evaluate, Plan, DEFAULT_STEPS};
+use crate::eval::{evaluate, Plan};
+use mmvae_sim::success::DEFAULT_STEPS;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -9,21 +9,13 @@ use mmvae_sim::expert::demonstrate;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::scene::Scene;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
-use mmvae_sim::success::Verdict;
+use mmvae_sim::success::{Verdict, CURVE_THRESHOLDS};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-
-/// Steps executed per generated trajectory: the authors decode 100 and execute the first 70.
-pub const DEFAULT_STEPS: usize = 70;
 
 /// Seed of the instruction-scored draws: the same for every scene, so a scene's trajectory
 /// depends on the scene alone.
 const DRAW_SEED: u64 = 1;
-
-/// Reach-distance thresholds of the accuracy curve (paper Fig. 4), metres.
-pub const CURVE_THRESHOLDS: [f32; 11] = [
-    0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.10, 0.12, 0.15, 0.20,
-];
 
 /// What an evaluation runs: how many test scenes from which seed, how many steps of each
 /// generated trajectory are executed, and by which arm.

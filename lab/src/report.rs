@@ -560,7 +560,7 @@ mod tests {
             let plan = Plan {
                 trials: 500,
                 seed: 2026,
-                steps: crate::eval::DEFAULT_STEPS,
+                steps: mmvae_sim::success::DEFAULT_STEPS,
                 arm: ArmDrive::Kinematic,
                 scored_draws: 0,
             };

@@ -11,13 +11,14 @@ use mmvae_trainer::progress::{say, Progress};
 use mmvae_trainer::train::{checkpoint_epochs, CHECKPOINT};
 
 use crate::charts;
-use crate::eval::{Plan, Report, DEFAULT_STEPS};
+use crate::eval::{Plan, Report};
 use crate::experiment::{
     bar_chart, mixing_name, recon_name, sbatch_script, tables, Cell, Grid, Outcome, SlurmJob,
 };
 use crate::pipeline::{self, Start};
 use crate::plot;
 use crate::summary;
+use mmvae_sim::success::DEFAULT_STEPS;
 
 const EVAL_JSON: &str = "eval/eval.json";
 /// Beside tables.md: every cell beside the paper's as bars.

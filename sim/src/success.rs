@@ -5,6 +5,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::scene::Task;
 
+/// Steps executed per generated trajectory: the authors decode 100 and execute the first 70.
+pub const DEFAULT_STEPS: usize = 70;
+
+/// Reach-distance thresholds of the accuracy curve (paper Fig. 4), metres.
+pub const CURVE_THRESHOLDS: [f32; 11] = [
+    0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.10, 0.12, 0.15, 0.20,
+];
+
 /// What a check needs from an executed trajectory.
 #[derive(Debug, Clone, Default)]
 pub struct Rollout {

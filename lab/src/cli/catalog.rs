@@ -4,9 +4,10 @@
 use std::path::PathBuf;
 
 use mmvae_lab::catalog::record;
-use mmvae_lab::eval::{Plan, DEFAULT_STEPS};
+use mmvae_lab::eval::Plan;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::ArmDrive;
+use mmvae_sim::success::DEFAULT_STEPS;
 use mmvae_trainer::progress::say;
 
 #[derive(clap::Args)]

@@ -2,10 +2,11 @@
 
 use std::path::PathBuf;
 
-use mmvae_lab::eval::{Plan, DEFAULT_STEPS};
+use mmvae_lab::eval::Plan;
 use mmvae_lab::pipeline;
 use mmvae_sim::presets::Preset;
 use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_sim::success::DEFAULT_STEPS;
 use mmvae_trainer::progress;
 
 #[derive(clap::Args)]

@@ -3,10 +3,10 @@
 
 use std::path::PathBuf;
 
-use mmvae_lab::eval::DEFAULT_STEPS;
 use mmvae_sim::replay::replay_with;
 use mmvae_sim::scene_files::{read_scene_file, read_trajectory_csv};
 use mmvae_sim::settings::{ArmDrive, SimSettings};
+use mmvae_sim::success::DEFAULT_STEPS;
 
 #[derive(clap::Args)]
 pub struct ReplayArgs {

@@ -1,4 +1,3 @@
-#!/usr/bin/env python3
 """Build ONNX graphs (opset 17, standard operators only) of a model file's inference paths.
 
 `generate`: image (u8 HWC) + instruction tokens -> trajectory, and the joint's point estimate
@@ -7,9 +6,12 @@ The weights are read from the .safetensors file with numpy alone (no torch), and
 follow docs/model-format.md step by step, so ONNX Runtime is an implementation of that page
 written independently of runtime/src.
 
-Usage: onnx_export.py MODEL.safetensors OUT_DIR   (writes OUT_DIR/{generate,caption}.onnx)
+Usage: python -m mmvae.onnx MODEL.safetensors -o OUT_DIR [--check N]
+(writes OUT_DIR/generate.onnx and, for a model with language, OUT_DIR/caption.onnx; `--check N`
+compares ONNX Runtime with the runtime on N seeded inputs: `mmvae.parity`).
 """
 
+import argparse
 import json
 import math
 import struct
@@ -360,27 +362,55 @@ def build_caption(cfg, tensors):
     return g.model(inputs, outputs, "mmvae_caption")
 
 
-def build_all(path):
+def build_graphs(cfg, tensors):
     """{"generate": ModelProto, "caption": ModelProto} for the paths the model has."""
-    cfg, tensors = read_model(path)
     graphs = {}
     if cfg.get("trajectory"):
         graphs["generate"] = build_generate(cfg, tensors)
         if cfg.get("language"):
             graphs["caption"] = build_caption(cfg, tensors)
-    return cfg, graphs
+    return graphs
 
 
-def main(argv):
-    if len(argv) != 3:
-        sys.exit(__doc__.strip().splitlines()[-1])
-    out = Path(argv[2])
+def build_all(path):
+    """(config, build_graphs) of a model file."""
+    cfg, tensors = read_model(path)
+    return cfg, build_graphs(cfg, tensors)
+
+
+def export(path, out_dir):
+    """Write OUT_DIR/{generate,caption}.onnx of a model file; returns the paths written."""
+    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _, graphs = build_all(argv[1])
+    _, graphs = build_all(path)
+    written = []
     for name, m in graphs.items():
         onnx.save(m, out / f"{name}.onnx")
-        print(f"wrote {out / name}.onnx (opset {OPSET}, {len(m.graph.node)} nodes)")
+        written.append(out / f"{name}.onnx")
+    return written
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m mmvae.onnx",
+                                 description="ONNX graphs of a model file's inference paths")
+    ap.add_argument("model", help="model file (.safetensors)")
+    ap.add_argument("-o", "--out", required=True, help="folder for generate.onnx, caption.onnx")
+    ap.add_argument("--check", type=int, default=0, metavar="N",
+                    help="then compare ONNX Runtime with the runtime on N seeded inputs")
+    args = ap.parse_args(argv)
+    try:
+        for path in export(args.model, args.out):
+            print(f"wrote {path} (opset {OPSET})")
+    except (OSError, ValueError, KeyError) as e:
+        sys.exit(f"mmvae.onnx: {args.model}: {e}")
+    if args.check:
+        from . import parity
+
+        failures = parity.report(args.model, args.check, seed=7)
+        for f in failures:
+            print(f"mmvae.onnx: FAIL {f}", file=sys.stderr)
+        sys.exit(1 if failures else 0)
 
 
 if __name__ == "__main__":
-    main(sys.argv)
+    main()
