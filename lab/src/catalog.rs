@@ -139,8 +139,9 @@ impl Catalog {
 }
 
 /// Evaluate the model file `model` on each of `presets` under `plan` and enter it in the
-/// catalog at `path` (created if absent) with its run config `recipe`, in place of an entry
-/// for the same file; both files must lie in the catalog's folder. `on_preset` hears each
+/// catalog at `path` (created if absent) with its run config `recipe`: figures of a preset and
+/// arm the file's entry already has are replaced, others added (a model lists both arms' by two
+/// calls); both files must lie in the catalog's folder. `on_preset` hears each
 /// preset's figures as they come.
 pub fn record(
     path: &Path,
@@ -195,7 +196,20 @@ pub fn record(
         presets: figures,
     };
     match catalog.models.iter_mut().find(|m| m.file == entry.file) {
-        Some(m) => *m = entry.clone(),
+        // New figures replace those of the same preset and arm; the other arm's stay.
+        Some(m) => {
+            m.recipe = entry.recipe.clone();
+            for f in &entry.presets {
+                match m
+                    .presets
+                    .iter_mut()
+                    .find(|old| (old.preset, old.arm) == (f.preset, f.arm))
+                {
+                    Some(old) => *old = f.clone(),
+                    None => m.presets.push(f.clone()),
+                }
+            }
+        }
         None => catalog.models.push(entry.clone()),
     }
     catalog.write(path)?;

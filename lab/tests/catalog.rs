@@ -137,3 +137,42 @@ fn a_malformed_catalog_is_named() {
         assert!(err.contains(what), "{what}: {err}");
     }
 }
+
+#[test]
+fn figures_of_another_arm_are_added_and_those_of_the_same_arm_replaced() {
+    use mmvae_sim::presets::Preset;
+    use mmvae_sim::settings::ArmDrive;
+    use mmvae_sim::success::DEFAULT_STEPS;
+
+    let dir = tempfile::tempdir().unwrap();
+    for file in ["reach-fixed.safetensors", "reach-fixed.train.toml"] {
+        std::fs::copy(models_dir().join(file), dir.path().join(file)).unwrap();
+    }
+    let (path, model, recipe) = (
+        dir.path().join("models.json"),
+        dir.path().join("reach-fixed.safetensors"),
+        dir.path().join("reach-fixed.train.toml"),
+    );
+    let preset: Preset = "reach-fixed".parse().unwrap();
+    let plan = |arm, trials| Plan {
+        trials,
+        seed: 5,
+        steps: DEFAULT_STEPS,
+        arm,
+        scored_draws: 0,
+    };
+    let record = |arm, trials| {
+        let p = plan(arm, trials);
+        mmvae_lab::catalog::record(&path, &model, &recipe, &[preset], &p, |_| {}).unwrap();
+        Catalog::read(&path).unwrap().models
+    };
+    record(ArmDrive::Kinematic, 2);
+    let both = record(ArmDrive::Motors, 2);
+    assert_eq!(both.len(), 1);
+    let arms: Vec<ArmDrive> = both[0].presets.iter().map(|f| f.arm).collect();
+    assert_eq!(arms, [ArmDrive::Kinematic, ArmDrive::Motors]);
+    let again = record(ArmDrive::Kinematic, 3);
+    let trials: Vec<(ArmDrive, usize)> =
+        again[0].presets.iter().map(|f| (f.arm, f.trials)).collect();
+    assert_eq!(trials, [(ArmDrive::Kinematic, 3), (ArmDrive::Motors, 2)]);
+}
