@@ -192,13 +192,22 @@ fn catalog_section(catalog: &Catalog) -> anyhow::Result<String> {
 fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
     let mut served: Vec<(Cell, Outcome, &str)> = Vec::new();
     let mut legend = String::new();
-    for m in catalog.models.iter().filter(|m| m.presets.len() > 1) {
+    // The kinematic arm's figures: the drive of the published grid (the catalog above lists the
+    // motor-driven arm's beside them where measured).
+    let kinematic = |m: &'_ crate::catalog::ShippedModel| {
+        m.presets
+            .iter()
+            .filter(|f| f.arm == ArmDrive::Kinematic)
+            .cloned()
+            .collect::<Vec<_>>()
+    };
+    for m in catalog.models.iter().filter(|m| kinematic(m).len() > 1) {
         let mixing = Model::from_path(dir.join(&m.file))
             .map_err(|e| anyhow::anyhow!("models/{}: {e}", m.file))?
             .config()
             .mixing;
         let recon = RunConfig::from_file(&dir.join(&m.recipe))?.train.recon;
-        for f in &m.presets {
+        for f in &kinematic(m) {
             let cell = Cell {
                 preset: f.preset,
                 mixing,
@@ -231,11 +240,12 @@ fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
         return Ok(String::new());
     }
     let mut md = String::from(
-        "\n## One model per mixing for the whole tabletop, beside the paper\n\nEach row's \
-         figures are one model's, as the catalog above lists them: a model trained once on the \
-         demonstrations of every preset it serves. A 2- or 3-action preset's scenes take its \
-         tasks in turn, so a model of the single actions serves it. `-`: the model does not \
-         serve the preset, or the paper has no figure.\n",
+        "\n## One model per mixing for many presets, beside the paper\n\nEach row's \
+         figures are the catalog's models' on the kinematic arm, as the catalog above lists \
+         them: a model trained once on the demonstrations of every preset it serves (one for \
+         the tabletop presets, one per drawer task for its three variabilities). A 2- or \
+         3-action preset's scenes take its tasks in turn, so a model of the single actions \
+         serves it. `-`: no model serves the preset, or the paper has no figure.\n",
     );
     let outcome = |c: &Cell| {
         let (_, o, _) = served.iter().find(|(s, _, _)| s == c)?;
@@ -593,6 +603,11 @@ mod tests {
             ),
             model("b.safetensors", &[("lift-random", 0.5)]),
         ]);
+        let mut one = one;
+        let mut motors = one.models[0].presets[0].clone();
+        motors.arm = ArmDrive::Motors;
+        motors.accuracy_paper = 0.1;
+        one.models[0].presets.push(motors);
         let md = tabletop_section(&one, dir.path()).unwrap();
         // b serves one preset: not a tabletop model, so lift is `-`.
         assert!(

@@ -125,19 +125,20 @@ fn outputs(model: &Model, scene: &Scene, isa: Isa) -> Vec<(&'static str, u64)> {
         ..GenerateOptions::default()
     };
     let (_, sample) = generate(sampled, &mut out);
-    let (_, scored) = generate(scored, &mut out);
+    // Scored draws and captions need the language modality (the drawer models have none).
+    let scored = l.map(|_| generate(scored, &mut out).1);
     // last, so that `out` is the point estimate the caption reads
     let (steps, point) = generate(GenerateOptions::default(), &mut out);
-    let mut words = vec![0u32; tokens.len()];
-    session
-        .caption(model, &out, steps, &scene.image, &mut words)
-        .unwrap();
-    vec![
-        ("generate", point),
-        ("generate-sample", sample),
-        ("generate-scored", scored),
-        ("caption", checksum::of_words(words)),
-    ]
+    let mut all = vec![("generate", point), ("generate-sample", sample)];
+    if let Some(scored) = scored {
+        let mut words = vec![0u32; tokens.len()];
+        session
+            .caption(model, &out, steps, &scene.image, &mut words)
+            .unwrap();
+        all.push(("generate-scored", scored));
+        all.push(("caption", checksum::of_words(words)));
+    }
+    all
 }
 
 /// Every output of every model on every scene, on `isa`.
@@ -161,8 +162,8 @@ const HEADER: &str = "\
 # every CPU and instruction set, gives these bits (docs/model-format.md, \"Numerics\").
 # checksum: mmvae_testkit::checksum of the output's 32-bit words (f32 bits; token ids of the
 # caption), in hex. Outputs: generate (the point estimate's trajectory), generate-sample
-# (sample seed 1), generate-scored (8 scored draws, seed 1), caption (the words of the point
-# trajectory and the image).
+# (sample seed 1), and for models with language generate-scored (8 scored draws, seed 1) and
+# caption (the words of the point trajectory and the image).
 # Checked by runtime/tests/checksums.rs; regenerate (only if every instruction set agrees):
 # MMVAE_WRITE_CHECKSUMS=1 cargo test -p mmvae-runtime --test checksums
 # model scene output checksum
