@@ -103,7 +103,7 @@ class Graph:
     def model(self, inputs, outputs, name):
         g = helper.make_graph(self.nodes, name, inputs, outputs, self.inits)
         m = helper.make_model(g, opset_imports=[helper.make_opsetid("", OPSET)], ir_version=IR_VERSION)
-        m.producer_name = "mmvae bench/peers/onnx_export.py"
+        m.producer_name = "mmvae.onnx"
         onnx.checker.check_model(m)
         return m
 
