@@ -194,20 +194,21 @@ fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
     let mut legend = String::new();
     // The kinematic arm's figures: the drive of the published grid (the catalog above lists the
     // motor-driven arm's beside them where measured).
-    let kinematic = |m: &'_ crate::catalog::ShippedModel| {
-        m.presets
+    let kinematic = catalog.models.iter().map(|m| {
+        let figures: Vec<_> = m
+            .presets
             .iter()
             .filter(|f| f.arm == ArmDrive::Kinematic)
-            .cloned()
-            .collect::<Vec<_>>()
-    };
-    for m in catalog.models.iter().filter(|m| kinematic(m).len() > 1) {
+            .collect();
+        (m, figures)
+    });
+    for (m, figures) in kinematic.filter(|(_, f)| f.len() > 1) {
         let mixing = Model::from_path(dir.join(&m.file))
             .map_err(|e| anyhow::anyhow!("models/{}: {e}", m.file))?
             .config()
             .mixing;
         let recon = RunConfig::from_file(&dir.join(&m.recipe))?.train.recon;
-        for f in &kinematic(m) {
+        for f in figures {
             let cell = Cell {
                 preset: f.preset,
                 mixing,

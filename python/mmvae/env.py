@@ -69,13 +69,10 @@ class TableTopEnv(gymnasium.Env):
         self.scene_index = None
 
     def _observation(self):
-        tokens = np.zeros(MAX_WORDS, np.int64)
-        ids = self._episode.tokens
-        tokens[: len(ids)] = ids
         return {
             "image": self._episode.observe(),
-            "instruction": self._episode.instruction,
-            "tokens": tokens,
+            "instruction": self._instruction,
+            "tokens": self._tokens.copy(),
             "state": np.asarray(self._episode.state, np.float32),
             "step": self._episode.steps,
         }
@@ -91,6 +88,11 @@ class TableTopEnv(gymnasium.Env):
         self.scene_index = self._next_index
         self._episode = Episode(self.preset, self._stream_seed, self.scene_index, self.arm)
         self._next_index += 1
+        # An episode's instruction is fixed: read once, not at every step.
+        self._instruction = self._episode.instruction
+        self._tokens = np.zeros(MAX_WORDS, np.int64)
+        ids = self._episode.tokens
+        self._tokens[: len(ids)] = ids
         info = {"seed": self._stream_seed, "index": self.scene_index, "scene": self._episode.scene}
         return self._observation(), info
 
