@@ -43,10 +43,122 @@ pub struct Gathered<'a> {
     pub pitch: usize,
 }
 
+/// `a` with the rows of each register block interleaved, written once by [`pack_lhs`] (a
+/// layer's weights, at load): block `i0` (every [`MR`] rows, the last one shorter) holds
+/// `a[i0 + r][p]` at `i0 · k + p · rows + r`, so a block's step reads one run of values where
+/// rows a whole row apart would take a pointer each.
+#[derive(Debug, Clone, Copy)]
+pub struct Packed<'a> {
+    data: &'a [f32],
+    k: usize,
+    from: usize, // the first column read: a product over a k-slice starts further on
+}
+
+impl<'a> Packed<'a> {
+    /// The packed `(m, k)` matrix in `data` ([`pack_lhs`]'s output).
+    pub fn new(data: &'a [f32], k: usize) -> Self {
+        Packed { data, k, from: 0 }
+    }
+}
+
+/// Rows of the register block (the last block of a matrix has the rest).
+pub const MR: usize = 6;
+
+/// `dst (m · k) = a (m, k)` in the layout of [`Packed`]; `dst` must hold `m · k` values and `a`
+/// its matrix (checked: a short one panics).
+pub fn pack_lhs(dst: &mut [f32], a: Strided<'_>, (m, k): (usize, usize)) {
+    assert!(
+        dst.len() >= m * k && fits(a.data.len(), m, a.ld, k),
+        "pack_lhs: an operand is shorter than its dims"
+    );
+    for i0 in (0..m).step_by(MR) {
+        let rows = MR.min(m - i0);
+        let block = &mut dst[i0 * k..(i0 + rows) * k];
+        for (p, col) in block.chunks_exact_mut(rows).enumerate() {
+            for (r, v) in col.iter_mut().enumerate() {
+                *v = a.data[(i0 + r) * a.ld + p];
+            }
+        }
+    }
+}
+
+/// The values `a[i0 + r][p]` of one block at one p, by r.
+pub trait Column {
+    fn at(&self, r: usize) -> f32;
+}
+
+impl Column for &[f32] {
+    #[inline(always)]
+    fn at(&self, r: usize) -> f32 {
+        self[r]
+    }
+}
+
+impl<const RB: usize> Column for [f32; RB] {
+    #[inline(always)]
+    fn at(&self, r: usize) -> f32 {
+        self[r]
+    }
+}
+
+/// An `a` operand: its values `a[i0 + r][p]` for the `RB` rows of one block, p by p.
+pub trait Lhs: Copy {
+    /// Whether its data holds an `(m, k)` matrix.
+    fn holds(&self, m: usize, k: usize) -> bool;
+    /// The same matrix from column `p0` on.
+    fn skip(self, p0: usize) -> Self;
+    /// `a[i0 + r][0..k]` for r < RB, column by column (each indexed by r).
+    fn columns<const RB: usize>(&self, i0: usize, k: usize) -> impl Iterator<Item = impl Column>;
+}
+
+impl Lhs for Strided<'_> {
+    #[inline(always)]
+    fn holds(&self, m: usize, k: usize) -> bool {
+        fits(self.data.len(), m, self.ld, k)
+    }
+    #[inline(always)]
+    fn skip(self, p0: usize) -> Self {
+        Strided {
+            data: &self.data[p0.min(self.data.len())..],
+            ld: self.ld,
+        }
+    }
+    #[inline(always)]
+    fn columns<const RB: usize>(&self, i0: usize, k: usize) -> impl Iterator<Item = impl Column> {
+        let mut rows: [&[f32]; RB] = [&[]; RB];
+        for (r, row) in rows.iter_mut().enumerate() {
+            let start = (i0 + r) * self.ld;
+            *row = &self.data[start..start + k];
+        }
+        (0..k).map(move |p| -> [f32; RB] { core::array::from_fn(|r| rows[r][p]) })
+    }
+}
+
+impl Lhs for Packed<'_> {
+    #[inline(always)]
+    fn holds(&self, m: usize, k: usize) -> bool {
+        self.from + k <= self.k && self.data.len() >= m * self.k
+    }
+    #[inline(always)]
+    fn skip(self, p0: usize) -> Self {
+        Packed {
+            from: self.from + p0,
+            ..self
+        }
+    }
+    #[inline(always)]
+    fn columns<const RB: usize>(&self, i0: usize, k: usize) -> impl Iterator<Item = impl Column> {
+        let start = i0 * self.k + self.from * RB;
+        self.data[start..start + RB * k].chunks_exact(RB)
+    }
+}
+
 /// Where row p of a `b` operand starts (its column 0, or the current output row's).
 trait Rows {
     fn data(&self) -> &[f32];
     fn start(&self, p: usize) -> usize;
+    /// `start(p)` for p < k, in order.
+    fn starts(&self, k: usize) -> impl Iterator<Item = usize>;
     /// Row strides equal to `span` from column 0: the rows are consecutive vectors.
     fn packed(&self, span: usize) -> bool;
 }
@@ -59,6 +171,10 @@ impl Rows for Strided<'_> {
     #[inline(always)]
     fn start(&self, p: usize) -> usize {
         p * self.ld
+    }
+    #[inline(always)]
+    fn starts(&self, k: usize) -> impl Iterator<Item = usize> {
+        (0..k).map(|p| p * self.ld)
     }
     #[inline(always)]
     fn packed(&self, span: usize) -> bool {
@@ -84,6 +200,10 @@ impl Rows for Tapped<'_> {
         self.taps[p] as usize + self.base
     }
     #[inline(always)]
+    fn starts(&self, k: usize) -> impl Iterator<Item = usize> {
+        self.taps[..k].iter().map(|&t| t as usize + self.base)
+    }
+    #[inline(always)]
     fn packed(&self, _: usize) -> bool {
         false
     }
@@ -96,8 +216,6 @@ const PACK: usize = 4096;
 /// The copy for a product whose k-slice fits 1024 floats of panel (k <= 64 on AVX2): the
 /// buffer is zeroed on every call, so a short k takes the short one.
 const SMALL_PACK: usize = 1024;
-/// Rows of a register block.
-const MR: usize = 6;
 /// Vectors of a register block across the columns: MR · NR accumulators, NR loads of `b` and
 /// one broadcast of `a` fit the 16 registers of AVX2 (the 6 x 16 block of BLIS's kernels).
 const NR: usize = 2;
@@ -110,11 +228,11 @@ fn fits(len: usize, rows: usize, ld: usize, cols: usize) -> bool {
 /// `out (m, n) [Accum] a (m, k) @ b (k, n)`, all row-major with their row strides (`ld_out` for
 /// `out`). Each slice must hold its matrix, `(rows - 1) · ld + cols` values at least (checked:
 /// a short one panics, so callers size them from the same dims).
-pub fn gemm(
+pub fn gemm<A: Lhs>(
     isa: Isa,
     out: &mut [f32],
     ld_out: usize,
-    a: Strided<'_>,
+    a: A,
     b: Strided<'_>,
     accum: Accum,
     (m, k, n): (usize, usize, usize),
@@ -123,9 +241,7 @@ pub fn gemm(
         return;
     }
     assert!(
-        fits(out.len(), m, ld_out, n)
-            && fits(a.data.len(), m, a.ld, k)
-            && fits(b.data.len(), k, b.ld, n),
+        fits(out.len(), m, ld_out, n) && a.holds(m, k) && fits(b.data.len(), k, b.ld, n),
         "gemm: an operand is shorter than its dims"
     );
     isa.run(Product {
@@ -141,11 +257,11 @@ pub fn gemm(
 /// `out (m, n) [Accum] a (m, k) @ b (k, n)` with `b` [`Gathered`]: the same chains as
 /// [`gemm`] of the matrix `b` stands for, so the same bits. `n` is a whole number of rows of
 /// `b.row_len` columns; each slice must hold its matrix (checked: a short one panics).
-pub fn gemm_gathered(
+pub fn gemm_gathered<A: Lhs>(
     isa: Isa,
     out: &mut [f32],
     ld_out: usize,
-    a: Strided<'_>,
+    a: A,
     b: Gathered<'_>,
     accum: Accum,
     (m, k, n): (usize, usize, usize),
@@ -159,7 +275,7 @@ pub fn gemm_gathered(
         b.row_len > 0
             && n == rows * b.row_len
             && fits(out.len(), m, ld_out, n)
-            && fits(a.data.len(), m, a.ld, k)
+            && a.holds(m, k)
             && (k == 0 || b.data.len() >= reach + (rows - 1) * b.pitch + b.row_len),
         "gemm_gathered: an operand is shorter than its dims"
     );
@@ -173,17 +289,17 @@ pub fn gemm_gathered(
     })
 }
 
-/// One product's operands, `b` [`Strided`] or [`Gathered`].
-struct Product<'a, B> {
+/// One product's operands, `a` [`Strided`] or [`Packed`], `b` [`Strided`] or [`Gathered`].
+struct Product<'a, A, B> {
     out: &'a mut [f32],
     ld_out: usize,
-    a: Strided<'a>,
+    a: A,
     b: B,
     accum: Accum,
     mkn: (usize, usize, usize),
 }
 
-impl WithSimd for Product<'_, Strided<'_>> {
+impl<A: Lhs> WithSimd for Product<'_, A, Strided<'_>> {
     type Output = ();
 
     #[inline(always)]
@@ -200,7 +316,7 @@ impl WithSimd for Product<'_, Strided<'_>> {
     }
 }
 
-impl Product<'_, Strided<'_>> {
+impl<A: Lhs> Product<'_, A, Strided<'_>> {
     /// k in slices: a slice of a column panel of b stays in L1 across the row blocks. Each
     /// slice adds to what the one before stored (an f32 stored and reloaded is exact), so
     /// every chain keeps its order.
@@ -215,10 +331,7 @@ impl Product<'_, Strided<'_>> {
             let kc = kc_max.min(k - p0);
             let op = Operands {
                 ld_out,
-                a: Strided {
-                    data: &self.a.data[p0.min(self.a.data.len())..],
-                    ld: self.a.ld,
-                },
+                a: self.a.skip(p0),
                 b: Strided {
                     data: &self.b.data[(p0 * self.b.ld).min(self.b.data.len())..],
                     ld: self.b.ld,
@@ -235,7 +348,7 @@ impl Product<'_, Strided<'_>> {
     }
 }
 
-impl WithSimd for Product<'_, Gathered<'_>> {
+impl<A: Lhs> WithSimd for Product<'_, A, Gathered<'_>> {
     type Output = ();
 
     /// Output row by output row of `b`: its rows of taps are contiguous runs, read in place
@@ -268,23 +381,37 @@ const OVERLAP: u8 = 1;
 const PADDED: u8 = 2;
 
 /// What every block of one product reads.
-struct Operands<'a, B> {
+struct Operands<A, B> {
     ld_out: usize,
-    a: Strided<'a>,
+    a: A,
     b: B,
     accum: Accum,
     mkn: (usize, usize, usize),
 }
 
-impl<B: Rows> Operands<'_, B> {
+impl<A: Lhs, B: Rows> Operands<A, B> {
     /// Every column panel: NR vectors (from a contiguous copy in `pack`, when given), then
     /// single vectors, then the last columns: the vector that ends at n (its first lanes
     /// recompute columns already done, the same chains, and are not stored), or below one
     /// vector's width, a zero-padded copy.
     #[inline(always)]
     fn columns<S: Simd>(&self, s: S, out: &mut [f32], mut pack: Option<&mut [f32]>) {
-        let (n, lanes) = (self.mkn.2, S::F32_LANES);
+        let (m, n, lanes) = (self.mkn.0, self.mkn.2, S::F32_LANES);
         let mut j = 0;
+        // One or two rows (a layer on one vector): the chains run side by side only across
+        // columns, and NR vectors of one row would wait on the multiply-add's latency. Eight
+        // chains keep both units busy; the same chains, so the same bits.
+        if m == 1 {
+            while j + 8 * lanes <= n {
+                self.block::<S, 1, 8, WHOLE, _>(s, out, 0, (j, &self.b, j), 8 * lanes);
+                j += 8 * lanes;
+            }
+        } else if m == 2 {
+            while j + 4 * lanes <= n {
+                self.block::<S, 2, 4, WHOLE, _>(s, out, 0, (j, &self.b, j), 4 * lanes);
+                j += 4 * lanes;
+            }
+        }
         while j + NR * lanes <= n {
             match pack.as_deref_mut() {
                 Some(buf) => {
@@ -371,29 +498,25 @@ impl<B: Rows> Operands<'_, B> {
                 *acc_r = load::<S, C, MODE>(s, &out[start..start + span]);
             }
         }
-        let mut a_rows: [&[f32]; RB] = [&[]; RB];
-        for (r, a_row) in a_rows.iter_mut().enumerate() {
-            let start = (i0 + r) * self.a.ld;
-            *a_row = &self.a.data[start..start + k];
-        }
+        let a_columns = self.a.columns::<RB>(i0, k);
         let data = b.data();
         if MODE == WHOLE && bj0 == 0 && b.packed(span) {
             // a packed panel: its rows are consecutive vectors, read without index checks
             let (rows, _) = S::as_simd_f32s(&data[..k * span]);
-            for (p, bv) in rows.chunks_exact(C).enumerate() {
+            for (bv, a_p) in rows.chunks_exact(C).zip(a_columns) {
                 for r in 0..RB {
-                    let av = s.splat_f32s(a_rows[r][p]);
+                    let av = s.splat_f32s(a_p.at(r));
                     for c in 0..C {
                         acc[r][c] = s.mul_add_f32s(av, bv[c], acc[r][c]);
                     }
                 }
             }
         } else {
-            for p in 0..k {
-                let start = b.start(p) + bj0;
+            for (start, a_p) in b.starts(k).zip(a_columns) {
+                let start = start + bj0;
                 let bv = load::<S, C, MODE>(s, &data[start..start + span]);
                 for r in 0..RB {
-                    let av = s.splat_f32s(a_rows[r][p]);
+                    let av = s.splat_f32s(a_p.at(r));
                     for c in 0..C {
                         acc[r][c] = s.mul_add_f32s(av, bv[c], acc[r][c]);
                     }

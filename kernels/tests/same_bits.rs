@@ -5,7 +5,7 @@
 use mmvae_kernels::activations::{
     bias_gelu_in_place, gelu_backward, layer_norm, relu_in_place, softmax_rows,
 };
-use mmvae_kernels::gemm::{gemm, gemm_gathered, Accum, Gathered, Strided};
+use mmvae_kernels::gemm::{gemm, gemm_gathered, pack_lhs, Accum, Gathered, Packed, Strided};
 use mmvae_kernels::math::{erf, exp, gelu, gelu_grad};
 use mmvae_kernels::reduce::{max, sum, sum_of_f64};
 use mmvae_kernels::Isa;
@@ -122,11 +122,17 @@ fn gemm_is_the_fma_chain_in_order_on_every_instruction_set() {
         (9, 48, 257),
         (7, 600, 20),
         (3, 0, 5),
+        // one and two rows: their wide blocks, then the narrower ones
+        (1, 40, 200),
+        (2, 300, 130),
+        (13, 520, 70),
     ] {
         let (ld_a, ld_b, ld_o) = (k + 3, n + 2, n + 5);
         let a = varied(m * ld_a, 1.0);
         let b = varied(k * ld_b, 2.0);
         let start = varied(m * ld_o, 3.0);
+        let mut packed = vec![0.0; m * k];
+        pack_lhs(&mut packed, Strided { data: &a, ld: ld_a }, (m, k));
         for add in [false, true] {
             let mut want = start.clone();
             fma_chain(&mut want, ld_o, (&a, ld_a), (&b, ld_b), add, (m, k, n));
@@ -139,6 +145,15 @@ fn gemm_is_the_fma_chain_in_order_on_every_instruction_set() {
                 );
                 gemm(isa, &mut got, ld_o, sa, sb, accum, (m, k, n));
                 same_bits(&format!("gemm {m}x{k}x{n} add={add}"), isa, &got, &want);
+                let mut got = start.clone();
+                let pa = Packed::new(&packed, k);
+                gemm(isa, &mut got, ld_o, pa, sb, accum, (m, k, n));
+                same_bits(
+                    &format!("gemm packed {m}x{k}x{n} add={add}"),
+                    isa,
+                    &got,
+                    &want,
+                );
             }
         }
     }
@@ -170,6 +185,8 @@ fn a_gathered_product_is_the_fma_chain_of_the_matrix_it_stands_for() {
             }
         }
         let a = varied(m * k, 5.0);
+        let mut packed = vec![0.0; m * k];
+        pack_lhs(&mut packed, Strided { data: &a, ld: k }, (m, k));
         let start = varied(m * n, 6.0);
         for add in [false, true] {
             let mut want = start.clone();
@@ -183,21 +200,14 @@ fn a_gathered_product_is_the_fma_chain_of_the_matrix_it_stands_for() {
                     row_len,
                     pitch,
                 };
-                gemm_gathered(
-                    isa,
-                    &mut got,
-                    n,
-                    Strided { data: &a, ld: k },
-                    g,
-                    accum,
-                    (m, k, n),
-                );
-                same_bits(
-                    &format!("gemm_gathered {m}x{k}x{row_len}x{rows} add={add}"),
-                    isa,
-                    &got,
-                    &want,
-                );
+                let sa = Strided { data: &a, ld: k };
+                gemm_gathered(isa, &mut got, n, sa, g, accum, (m, k, n));
+                let what = format!("gemm_gathered {m}x{k}x{row_len}x{rows} add={add}");
+                same_bits(&what, isa, &got, &want);
+                let mut got = start.clone();
+                let pa = Packed::new(&packed, k);
+                gemm_gathered(isa, &mut got, n, pa, g, accum, (m, k, n));
+                same_bits(&format!("{what}, a packed"), isa, &got, &want);
             }
         }
     }

@@ -9,7 +9,7 @@ use alloc::string::String;
 use alloc::vec::Vec;
 
 use crate::config::{ImageConfig, ImageHead};
-use crate::kernels::conv::{conv2d_taps, ConvDims};
+use crate::kernels::conv::{conv2d_taps, conv2d_weights, ConvDims};
 use crate::Error;
 
 /// Checked tensors by name, handed out once each.
@@ -214,7 +214,7 @@ impl Decoder {
 /// One encoder convolution (+ ReLU).
 #[derive(Debug, Clone)]
 pub struct Conv {
-    pub weight: Vec<f32>, // (out, in, k, k)
+    pub weight: Vec<f32>, // (out, in, k, k) as conv2d_weights packs it
     pub bias: Vec<f32>,   // (out,)
     pub dims: ConvDims,
     pub taps: Vec<u32>, // conv2d_taps(dims)
@@ -246,7 +246,7 @@ impl ImageEncoder {
                 padding: spec.padding,
             };
             convs.push(Conv {
-                weight: t.take(&format!("img_enc.convs.{i}.weight"))?,
+                weight: conv2d_weights(&t.take(&format!("img_enc.convs.{i}.weight"))?, &dims),
                 bias: t.take(&format!("img_enc.convs.{i}.bias"))?,
                 dims,
                 taps: conv2d_taps(&dims),

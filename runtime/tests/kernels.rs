@@ -4,7 +4,7 @@
 
 use mmvae_runtime::kernels::activations::{bias_gelu_in_place, layer_norm, softmax_rows};
 use mmvae_runtime::kernels::attention::{attention, attention_scratch};
-use mmvae_runtime::kernels::conv::{conv2d, conv2d_scratch, conv2d_taps, ConvDims};
+use mmvae_runtime::kernels::conv::{conv2d, conv2d_scratch, conv2d_taps, conv2d_weights, ConvDims};
 use mmvae_runtime::kernels::gemm::{gemm, Accum, Strided};
 use mmvae_runtime::kernels::linear::linear;
 use mmvae_runtime::kernels::positional::positional_encoding;
@@ -243,6 +243,7 @@ fn check_conv(dims: ConvDims) {
     let b = random(o, 14);
     let mut scratch = vec![0.0; conv2d_scratch(&dims)];
     let taps = conv2d_taps(&dims);
+    let packed = conv2d_weights(&w, &dims);
     // every value is its bias, then fma(w, x, acc) over (in, ki, kj) in order, zeros included
     let mut chain = vec![0.0f32; o * os * os];
     for oc in 0..o {
@@ -272,7 +273,7 @@ fn check_conv(dims: ConvDims) {
     let mut out = vec![0.0; o * os * os];
     for isa in Isa::available().into_iter().flatten() {
         out.fill(f32::NAN);
-        conv2d(&mut out, &x, &w, &b, &taps, isa, &mut scratch, &dims);
+        conv2d(&mut out, &x, &packed, &b, &taps, isa, &mut scratch, &dims);
         let differs = (0..out.len()).find(|&i| out[i].to_bits() != chain[i].to_bits());
         assert_eq!(
             differs,

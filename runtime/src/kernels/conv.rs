@@ -1,9 +1,9 @@
 //! 2-D convolution as one matrix product over the patch matrix of im2col, read in place
-//! (weights `[out, in, k, k]`).
+//! (weights `[out, in, k, k]`, packed at load by [`conv2d_weights`]).
 
 use alloc::vec::Vec;
 
-use super::gemm::{gemm, gemm_gathered, Accum, Gathered, Strided};
+use super::gemm::{gemm, gemm_gathered, pack_lhs, Accum, Gathered, Packed, Strided};
 use super::Isa;
 use mmvae_kernels::{Simd, WithSimd};
 
@@ -51,6 +51,19 @@ pub fn conv2d_taps(dims: &ConvDims) -> Vec<u32> {
         }
     }
     taps
+}
+
+/// The weights `(out, in, k, k)` in the product's block order ([`Packed`]): each step of a
+/// register block reads its rows' weights as one run. Made once per layer, at load.
+pub fn conv2d_weights(w: &[f32], dims: &ConvDims) -> Vec<f32> {
+    let patch = dims.patch();
+    let mut packed = alloc::vec![0.0; dims.out * patch];
+    pack_lhs(
+        &mut packed,
+        Strided { data: w, ld: patch },
+        (dims.out, patch),
+    );
+    packed
 }
 
 /// `dst[j] = src[S·j]` for as many j as `src` holds; `S` a constant, so the loads vectorise.
@@ -113,9 +126,9 @@ fn split_phases(phases: &mut [f32], x: &[f32], dims: &ConvDims) {
     }
 }
 
-/// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`, the patch matrix
-/// read out of the input's stride phases (`taps` of [`conv2d_taps`]), in place where the
-/// output side allows: each value is the chain of [`gemm`] from its bias over `(in, ki, kj)`
+/// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`, `w` packed by
+/// [`conv2d_weights`], the patch matrix read out of the input's stride phases (`taps` of
+/// [`conv2d_taps`]), in place where the output side allows: each value is the chain of [`gemm`] from its bias over `(in, ki, kj)`
 /// in order, padding zeros included.
 #[allow(clippy::too_many_arguments)]
 pub fn conv2d(
@@ -141,7 +154,7 @@ pub fn conv2d(
     for (row, &b) in out[..dims.out * pixels].chunks_exact_mut(pixels).zip(bias) {
         row.fill(b);
     }
-    let (w, mkn) = (Strided { data: w, ld: patch }, (dims.out, patch, pixels));
+    let (w, mkn) = (Packed::new(w, patch), (dims.out, patch, pixels));
     if in_place(dims) {
         let col = Gathered {
             data: phases,
