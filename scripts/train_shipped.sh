@@ -8,6 +8,8 @@
 #     or two distractors (reach, move left, move right, lift, in that order); they also serve the
 #     2- and 3-action presets of those layouts, whose scenes take the same tasks in turn.
 #     About 30, 15 and 25 minutes.
+#   tabletop-fixed, tabletop-fixed-mmvae: the four single-action presets with the object at its
+#     fixed place; they also serve its 2- and 3-action presets. About 15 minutes each.
 #   drawer-reach, drawer-lift, drawer-insert, drawer-close (and their -mopoe, -mmvae): one Table II
 #     task (reach, +lift, +insert into the drawer, +close it) on its three variabilities,
 #     Var. 3 with the robot base moving. About 5 to 10 minutes.
@@ -22,6 +24,11 @@ recipe=$root/models/$name.train.toml
 
 served=()
 case $name in
+  tabletop-fixed | tabletop-fixed-*)
+    family=tabletop-fixed
+    trained=(reach-fixed left-fixed right-fixed lift-fixed)
+    served+=(right-lift-fixed right-left-lift-fixed)
+    ;;
   tabletop | tabletop-*)
     family=tabletop
     for task in reach left right lift; do
@@ -30,6 +37,11 @@ case $name in
     for scene in random 1distractor 2distractors; do
       served+=("right-lift-$scene" "right-left-lift-$scene")
     done
+    # MoPoE's model serves the fixed-object presets too (100 % on each); MVAE's and MMVAE's
+    # scored 62-84 % on some of them, and tabletop-fixed[-mmvae] serve those.
+    if [ "$name" = tabletop-mopoe ]; then
+      for task in reach left right lift right-lift right-left-lift; do served+=("$task-fixed"); done
+    fi
     ;;
   drawer-*)
     task=${name#drawer-}
