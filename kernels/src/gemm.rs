@@ -55,7 +55,8 @@ pub struct Packed<'a> {
 }
 
 impl<'a> Packed<'a> {
-    /// The packed `(m, k)` matrix in `data` ([`pack_lhs`]'s output).
+    /// The packed `(m, k)` matrix in `data` ([`pack_lhs`]'s output). A product reads it with
+    /// the m it was packed for: its blocks' row counts are that m's.
     pub fn new(data: &'a [f32], k: usize) -> Self {
         Packed { data, k, from: 0 }
     }
