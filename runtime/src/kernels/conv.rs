@@ -128,8 +128,8 @@ fn split_phases(phases: &mut [f32], x: &[f32], dims: &ConvDims) {
 
 /// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`, `w` packed by
 /// [`conv2d_weights`], the patch matrix read out of the input's stride phases (`taps` of
-/// [`conv2d_taps`]), in place where the output side allows: each value is the chain of [`gemm`] from its bias over `(in, ki, kj)`
-/// in order, padding zeros included.
+/// [`conv2d_taps`]), in place where the output side allows: each value is the chain of
+/// [`gemm`] from its bias over `(in, ki, kj)` in order, padding zeros included.
 #[allow(clippy::too_many_arguments)]
 pub fn conv2d(
     out: &mut [f32],
