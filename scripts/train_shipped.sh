@@ -13,6 +13,8 @@
 #   drawer-reach, drawer-lift, drawer-insert, drawer-close (and their -mopoe, -mmvae): one Table II
 #     task (reach, +lift, +insert into the drawer, +close it) on its three variabilities,
 #     Var. 3 with the robot base moving. About 5 to 10 minutes.
+#   Any NAME-mse (tabletop-mse, tabletop-fixed-mmvae-mse, drawer-close-mopoe-mse, ...): NAME's
+#     recipe and data with the plain squared-error loss, the paper's loss comparison.
 # On 2 cores with `workers = 2`. Models of one family share the demonstrations.
 #
 # Usage: scripts/train_shipped.sh NAME [OUT_DIR]   (re-running resumes the data and the training)
@@ -39,12 +41,13 @@ case $name in
     done
     # MoPoE's model serves the fixed-object presets too (100 % on each); MVAE's and MMVAE's
     # scored 62-84 % on some of them, and tabletop-fixed[-mmvae] serve those.
-    if [ "$name" = tabletop-mopoe ]; then
+    if [ "${name%-mse}" = tabletop-mopoe ]; then
       for task in reach left right lift right-lift right-left-lift; do served+=("$task-fixed"); done
     fi
     ;;
   drawer-*)
     task=${name#drawer-}
+    task=${task%-mse}
     task=${task%-mopoe}
     task=${task%-mmvae}
     case $task in

@@ -246,7 +246,9 @@ fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
          them: a model trained once on the demonstrations of every preset it serves (one for \
          the tabletop presets, one per drawer task for its three variabilities). A 2- or \
          3-action preset's scenes take its tasks in turn, so a model of the single actions \
-         serves it. `-`: no model serves the preset, or the paper has no figure.\n",
+         serves it. The mse tables are the loss comparison: each `NAME-mse` model is `NAME`'s recipe \
+         and data with the plain squared-error loss. `-`: no model serves the preset, or the paper \
+         has no figure.\n",
     );
     let outcome = |c: &Cell| {
         let (_, o, _) = served.iter().find(|(s, _, _)| s == c)?;
@@ -262,9 +264,73 @@ fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
             md += &tables(&table_grid(presets.into_iter().collect(), r), &outcome);
         }
     }
+    md += &loss_comparison(&served);
     md += "\nThe models:\n\n";
     md += &legend;
     Ok(md)
+}
+
+/// The paper's loss comparison at our recipes: over the (preset, mixing) cells that a model of
+/// each loss serves, both losses' mean accuracy per mixing, and whether the paper's conclusion
+/// (the sigma-VAE loss above MSE) holds for each mixing. Empty where no cell has both.
+fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
+    let outcome = |c: Cell| served.iter().find(|(s, _, _)| *s == c).map(|(_, o, _)| *o);
+    let mut rows = String::new();
+    let (mut holds, mut fails) = (Vec::new(), Vec::new());
+    let mean = |xs: &[f64]| 100.0 * xs.iter().sum::<f64>() / xs.len() as f64;
+    for mixing in [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe] {
+        let pairs: Vec<(Outcome, Outcome)> = served
+            .iter()
+            .filter(|(c, _, _)| c.mixing == mixing && c.recon == Recon::Sigma)
+            .filter_map(|(c, o, _)| {
+                Some((
+                    *o,
+                    outcome(Cell {
+                        recon: Recon::Mse,
+                        ..*c
+                    })?,
+                ))
+            })
+            .collect();
+        if pairs.is_empty() {
+            continue;
+        }
+        let side =
+            |f: fn(&(Outcome, Outcome)) -> f64| mean(&pairs.iter().map(f).collect::<Vec<_>>());
+        let (sigma, mse) = (side(|p| p.0.paper), side(|p| p.1.paper));
+        let (sigma_code, mse_code) = (side(|p| p.0.code), side(|p| p.1.code));
+        let above = pairs.iter().filter(|(s, m)| s.paper > m.paper).count();
+        let below = pairs.iter().filter(|(s, m)| s.paper < m.paper).count();
+        let _ = writeln!(
+            rows,
+            "| {} | {} | {sigma:.1} ({sigma_code:.1}) | {mse:.1} ({mse_code:.1}) | {above} | {below} |",
+            mixing_name(mixing),
+            pairs.len(),
+        );
+        if sigma > mse { &mut holds } else { &mut fails }.push(mixing_name(mixing));
+    }
+    if rows.is_empty() {
+        return String::new();
+    }
+    let verdict = match (holds.is_empty(), fails.is_empty()) {
+        (false, true) => "holds here for every mixing".to_string(),
+        (true, false) => "does not hold here for any mixing".to_string(),
+        _ => format!(
+            "holds here for {} and not for {}",
+            holds.join(", "),
+            fails.join(", ")
+        ),
+    };
+    format!(
+        "\n### The loss comparison\n\nThe cells above that a model of each loss serves (the \
+         same recipe and data, `recon` the only difference), kinematic arm: the mean accuracy \
+         of each loss under the paper's text (the authors' code), %, and in how many cells each \
+         loss scores higher under the paper's text.\n\n\
+         | mixing | cells | sigma | mse | sigma higher | mse higher |\n\
+         |---|---|---|---|---|---|\n{rows}\n\
+         The paper's conclusion, that the sigma-VAE loss does better than the squared error, \
+         {verdict}.\n"
+    )
 }
 
 /// One sentence of a budget: demonstrations, epochs, batch, arm.
@@ -554,6 +620,46 @@ mod tests {
             e.contains("a.json") && e.contains("d.json") && e.contains("reach-random mvae sigma"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn the_loss_comparison_pairs_the_cells_both_losses_serve_and_says_where_sigma_wins() {
+        let cell = |preset: &str, mixing, recon| Cell {
+            preset: preset.parse().unwrap(),
+            mixing,
+            recon,
+        };
+        let o = |paper, code| Outcome {
+            paper,
+            code,
+            mark: "",
+        };
+        let (s, m) = (Recon::Sigma, Recon::Mse);
+        let served = vec![
+            (cell("reach-var1", Mixing::Mvae, s), o(1.0, 0.9), "a"),
+            (cell("reach-var2", Mixing::Mvae, s), o(0.8, 0.8), "a"),
+            (cell("reach-var1", Mixing::Mvae, m), o(0.6, 0.5), "b"),
+            (cell("reach-var2", Mixing::Mvae, m), o(0.9, 0.7), "b"),
+            // No MSE twin: left out of the comparison.
+            (cell("reach-var3", Mixing::Mvae, s), o(0.0, 0.0), "a"),
+            (cell("reach-var1", Mixing::Mopoe, s), o(0.5, 0.5), "c"),
+            (cell("reach-var1", Mixing::Mopoe, m), o(0.7, 0.6), "d"),
+        ];
+        let md = loss_comparison(&served);
+        assert!(
+            md.contains("| mvae | 2 | 90.0 (85.0) | 75.0 (60.0) | 1 | 1 |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| mopoe | 1 | 50.0 (50.0) | 70.0 (60.0) | 0 | 1 |"),
+            "{md}"
+        );
+        assert!(!md.contains("| mmvae |"), "{md}");
+        assert!(
+            md.contains("holds here for mvae and not for mopoe."),
+            "{md}"
+        );
+        assert_eq!(loss_comparison(&served[..2]), "");
     }
 
     #[test]
