@@ -5,7 +5,8 @@
 # Usage: TORCH_VENV=/work/venv-torch bench/train_speed.sh [OUT_DIR]
 #   (environment: STEPS (default 5), WARMUP untimed steps before them (default 3), ROUNDS
 #    (default 2), E2E=0 skips the `mmvae train` run,
-#    WORKERS_E2E (default 2))
+#    WORKERS_E2E (default 2), BASELINE_BENCH: another build's `train_speed` binary, timed after ours
+#    in every round, whose rates the table sets beside ours)
 # Needs a venv with torch and bench/peers/requirements.txt (bench/peers/README.md). The candle
 # figures are `train_speed` (bench/benches): samples/s of whole optimiser steps (noise,
 # objective, backward, Adam) on a 32-sample synthetic batch; "threads" is the data-parallel
@@ -45,6 +46,11 @@ for round in $(seq "$rounds"); do
       RAYON_NUM_THREADS=1 BENCH_WORKERS=$threads BENCH_STEPS=$steps BENCH_WARMUP=$warmup BENCH_RECIPES=$recipe \
         taskset -c "$(cpus "$threads")" "$bench" | sed "s/^/round $round candle-${threads}t /" |
         tee -a "$out/speed.txt"
+      if [ -n "${BASELINE_BENCH:-}" ]; then
+        RAYON_NUM_THREADS=1 BENCH_WORKERS=$threads BENCH_STEPS=$steps BENCH_WARMUP=$warmup BENCH_RECIPES=$recipe \
+          taskset -c "$(cpus "$threads")" "$BASELINE_BENCH" | sed "s/^/round $round baseline-${threads}t /" |
+          tee -a "$out/speed.txt"
+      fi
     done
     (cd "$root/bench/peers" && taskset -c "$(cpus "$threads")" "$venv/bin/python" torch_train.py \
       speed --threads "$threads" --steps "$steps" --warmup "$warmup" "$out/cases") | sed "s/^/round $round /" |
