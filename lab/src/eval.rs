@@ -7,7 +7,7 @@ use mmvae_runtime::{GenerateOptions, Model, ScoredDraws, Session, TrajectoryConf
 use mmvae_sim::dataset::STEP_DIM;
 use mmvae_sim::expert::demonstrate;
 use mmvae_sim::presets::Preset;
-use mmvae_sim::scene::Scene;
+use mmvae_sim::scene::{ObjectKind, Scene};
 use mmvae_sim::settings::{ArmDrive, SimSettings};
 use mmvae_sim::success::{Verdict, CURVE_THRESHOLDS};
 use rayon::prelude::*;
@@ -45,6 +45,9 @@ pub struct Trial {
     pub index: usize,
     pub scene_seed: u64,
     pub verdict: Verdict,
+    /// The kind of the object the task names (absent in files written before it was recorded).
+    #[serde(default)]
+    pub object: Option<ObjectKind>,
     /// Whether the caption of the expert's trajectory equals the instruction (language presets).
     pub caption_correct: Option<bool>,
 }
@@ -159,6 +162,7 @@ fn run_trial(
         index,
         scene_seed: scene.seed,
         verdict,
+        object: scene.objects.get(scene.target).map(|o| o.kind),
         caption_correct,
     })
 }
@@ -236,6 +240,39 @@ pub fn evaluate(
 }
 
 impl Report {
+    /// Both protocols' accuracy per kind of the named object, where the scenes name several
+    /// kinds: a grasp that holds a box can slip off a sphere.
+    fn by_object(&self) -> String {
+        let kinds: Vec<ObjectKind> = ObjectKind::ALL
+            .into_iter()
+            .filter(|&k| self.per_trial.iter().any(|t| t.object == Some(k)))
+            .collect();
+        if kinds.len() < 2 {
+            return String::new();
+        }
+        let mut s = String::from(
+            "\n| named object | scenes | paper's text | authors' code |\n|---|---|---|---|\n",
+        );
+        for kind in kinds {
+            let of: Vec<&Trial> = self
+                .per_trial
+                .iter()
+                .filter(|t| t.object == Some(kind))
+                .collect();
+            let pct = |f: fn(&Trial) -> bool| {
+                100.0 * of.iter().filter(|t| f(t)).count() as f64 / of.len() as f64
+            };
+            s += &format!(
+                "| {} | {} | {:.1} % | {:.1} % |\n",
+                kind.word(),
+                of.len(),
+                pct(|t| t.verdict.paper),
+                pct(|t| t.verdict.code)
+            );
+        }
+        s
+    }
+
     /// A Markdown summary: the two protocols side by side, captioning, and the reach curve.
     pub fn markdown(&self) -> String {
         let pct = |v: f64| format!("{:.1} %", 100.0 * v);
@@ -263,6 +300,7 @@ impl Report {
         if let Some(c) = self.caption_accuracy {
             s += &format!("| captioning (expert trajectory + image) | {} |\n", pct(c));
         }
+        s += &self.by_object();
         s += "\n| reach threshold (cm) | fraction within |\n|---|---|\n";
         for (th, f) in &self.reach_curve {
             s += &format!("| {:.0} | {} |\n", th * 100.0, pct(*f));

@@ -49,6 +49,20 @@ fn report_agrees_with_its_trials_and_repeats_for_a_seed() {
     let paper = report.per_trial.iter().filter(|t| t.verdict.paper).count() as f64 / 4.0;
     assert_eq!(report.accuracy_paper, paper);
     assert!(report.per_trial.iter().all(|t| t.caption_correct.is_some()));
+    // Each trial names its scene's target kind, and eval.md's rows per kind add up to the
+    // trials when the scenes name more than one kind.
+    let mut kinds = std::collections::BTreeMap::new();
+    for t in &report.per_trial {
+        let scene = mmvae_sim::test_scene(&preset, 3, t.index);
+        let kind = scene.objects[scene.target].kind;
+        assert_eq!(t.object, Some(kind));
+        *kinds.entry(kind.word()).or_insert(0) += 1;
+    }
+    assert!(kinds.len() > 1, "{kinds:?}: the seed should name two kinds");
+    let md = report.markdown();
+    for (word, n) in &kinds {
+        assert!(md.contains(&format!("| {word} | {n} | ")), "{md}");
+    }
     // The reach curve is a cumulative fraction: non-decreasing in the threshold.
     assert!(report.reach_curve.windows(2).all(|w| w[0].1 <= w[1].1));
     // Distinct test scenes, and the same ones again for the same seed.
