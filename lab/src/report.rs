@@ -312,13 +312,14 @@ fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
     if rows.is_empty() {
         return String::new();
     }
-    let verdict = match (holds.is_empty(), fails.is_empty()) {
-        (false, true) => "holds here for every mixing".to_string(),
-        (true, false) => "does not hold here for any mixing".to_string(),
+    let verdict = match (holds.len(), fails.is_empty()) {
+        (3, _) => "holds here for all three mixings".to_string(),
+        (_, true) => format!("holds here for {}", holds.join(" and ")),
+        (0, _) => format!("does not hold here for {}", fails.join(" or ")),
         _ => format!(
             "holds here for {} and not for {}",
-            holds.join(", "),
-            fails.join(", ")
+            holds.join(" and "),
+            fails.join(" or ")
         ),
     };
     format!(
