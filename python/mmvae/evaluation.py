@@ -36,13 +36,16 @@ def evaluate(policy, preset, trials=500, seed=1, arm="motors", steps=DEFAULT_STE
     per_trial = []
     try:
         for i in range(trials):
-            obs, _ = env.reset(seed=seed) if i == 0 else env.reset()
+            obs, start = env.reset(seed=seed) if i == 0 else env.reset()
+            scene = start["scene"]
             done = False
             while not done:
                 obs, _, done, truncated, info = env.step(policy(obs))
                 done = done or truncated
             per_trial.append({"index": i, "scene_seed": info["scene_seed"],
-                              "verdict": info["verdict"], "caption_correct": None})
+                              "verdict": info["verdict"],
+                              "object": scene["objects"][scene["target"]]["kind"],
+                              "caption_correct": None})
     finally:
         env.close()
 

@@ -28,7 +28,7 @@ def test_python_scores_what_mmvae_eval_scores(model, preset, arm, mmvae_cli, tmp
                 "accuracy_code"):
         assert got[key] == want[key], key
     for ours, theirs in zip(got["per_trial"], want["per_trial"]):
-        assert ours["scene_seed"] == theirs["scene_seed"]
+        assert (ours["scene_seed"], ours["object"]) == (theirs["scene_seed"], theirs["object"])
         v, w = ours["verdict"], theirs["verdict"]
         assert (v["paper"], v["code"]) == (w["paper"], w["code"])
         for k, d in w["distances"].items():
