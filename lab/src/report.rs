@@ -277,7 +277,6 @@ fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
     let outcome = |c: Cell| served.iter().find(|(s, _, _)| *s == c).map(|(_, o, _)| *o);
     let mut rows = String::new();
     let (mut holds, mut fails) = (Vec::new(), Vec::new());
-    let mean = |xs: &[f64]| 100.0 * xs.iter().sum::<f64>() / xs.len() as f64;
     for mixing in [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe] {
         let pairs: Vec<(Outcome, Outcome)> = served
             .iter()
@@ -295,8 +294,10 @@ fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
         if pairs.is_empty() {
             continue;
         }
-        let side =
-            |f: fn(&(Outcome, Outcome)) -> f64| mean(&pairs.iter().map(f).collect::<Vec<_>>());
+        // A loss's mean accuracy over the pairs, %.
+        let side = |f: fn(&(Outcome, Outcome)) -> f64| {
+            100.0 * pairs.iter().map(f).sum::<f64>() / pairs.len() as f64
+        };
         let (sigma, mse) = (side(|p| p.0.paper), side(|p| p.1.paper));
         let (sigma_code, mse_code) = (side(|p| p.0.code), side(|p| p.1.code));
         let above = pairs.iter().filter(|(s, m)| s.paper > m.paper).count();
