@@ -195,9 +195,9 @@ def decoder_stack(g, z, prefix, c):
 # --- modalities ---------------------------------------------------------------------------
 
 
-def image_encoder(g, pixels, c, words_mu=None):
-    """(mu, logvar) of pixels (size, size, channels) u8 HWC; with `film`, the words' expert mean
-    `words_mu` (1, Z) scales and shifts the hidden layer: h · (1 + s) + t, [s, t] = film(mu)."""
+def image_encoder(g, pixels, c, film=None):
+    """(mu, logvar) of pixels (size, size, channels) u8 HWC; `film` = (LAYER, mu): an expert's
+    mean (1, Z) scales and shifts the hidden layer, h · (1 + s) + t, [s, t] = LAYER(mu)."""
     x = g.op("Div", g.op("Cast", pixels, to=TensorProto.FLOAT), g.const(np.array(255, np.float32)))
     x = g.op("Transpose", x, perm=[2, 0, 1])
     side = c["size"]
@@ -223,9 +223,9 @@ def image_encoder(g, pixels, c, words_mu=None):
         keypoints = g.op("MatMul", g.op("Softmax", maps, axis=-1), xy)  # (C, 2): x_c, y_c
         feats = g.op("Reshape", keypoints, g.const(np.array([1, -1], np.int64)))
     hidden = linear(g, feats, "img_enc.fc")
-    if c.get("film") and words_mu is not None:
+    if film is not None:
         h = c["enc_hidden"]
-        st = linear(g, words_mu, "img_enc.film")  # (1, 2H): scale, then shift
+        st = linear(g, film[1], film[0])  # (1, 2H): scale, then shift
         ends = [g.const(np.array([a], np.int64)) for a in (0, h, 2 * h)]
         axis = g.const(np.array([1], np.int64))
         scale, shift = (g.op("Slice", st, ends[i], ends[i + 1], axis) for i in (0, 1))
@@ -319,12 +319,18 @@ def posterior_outputs(g, cfg, experts):
 
 
 def image_input(g, cfg, experts, inputs):
-    """The image input and its expert, which reads the words' expert when it is there (film)."""
+    """The image input and its expert, which reads the words' expert when it is there (film),
+    else the trajectory's (film_trajectory)."""
     c = cfg.get("image")
     if c:
         inputs.append(value("image", TensorProto.UINT8, [c["size"], c["size"], c["channels"]]))
-        words = experts.get("language")
-        experts["image"] = image_encoder(g, "image", c, words[0] if words else None)
+        words, traj = experts.get("language"), experts.get("trajectory")
+        film = None
+        if c.get("film") and words:
+            film = ("img_enc.film", words[0])
+        elif c.get("film_trajectory") and traj and not words:
+            film = ("img_enc.film_trajectory", traj[0])
+        experts["image"] = image_encoder(g, "image", c, film)
 
 
 def build_generate(cfg, tensors):

@@ -58,14 +58,14 @@ def scene(name):
 def synth_model(tmp_path, config, mixing, variant=None, seed=11):
     """A random-weight model file of bench/peers/configs/CONFIG.json with another mixing, and
     optionally without a modality ("image", "language"), with memory tokens ("memory=N") or a
-    FiLMed image encoder ("film")."""
+    FiLMed image encoder ("film": by the words, "film_trajectory": by the trajectory)."""
     cfg = json.loads((PEERS / "configs" / f"{config}.json").read_text())
     cfg["mixing"] = mixing
     if variant and variant.startswith("memory="):
         for modality in ("trajectory", "language"):
             cfg[modality]["memory_tokens"] = int(variant.removeprefix("memory="))
-    elif variant == "film":
-        cfg["image"]["film"] = True
+    elif variant in ("film", "film_trajectory"):
+        cfg["image"][variant] = True
     elif variant:
         del cfg[variant]
     name = f"{config}-{mixing}-{variant or 'all'}".replace("=", "")

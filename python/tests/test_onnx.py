@@ -15,7 +15,8 @@ VARIANTS = [
     ("reach-fixed", "mvae", None), ("reach-fixed", "mmvae", None), ("reach-fixed", "mopoe", None),
     ("reach-fixed", "mopoe", "language"), ("reach-fixed", "mmvae", "image"),
     ("reach-fixed", "mvae", "memory=4"), ("reach-fixed", "mmvae", "film"),
-    ("reach-fixed", "mvae", "film"), ("paper", "mvae", None),
+    ("reach-fixed", "mvae", "film"), ("reach-fixed", "mmvae", "film_trajectory"),
+    ("reach-fixed", "mvae", "film_trajectory"), ("paper", "mvae", None),
 ]
 
 

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 
 /// Format version this runtime writes and reads: "MAJOR.MINOR". A file whose major differs is refused.
-pub const FORMAT_VERSION: &str = "1.2";
+pub const FORMAT_VERSION: &str = "1.3";
 
 /// How the unimodal posteriors are combined into the joint one.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -70,6 +70,11 @@ pub struct ImageConfig {
     /// shifts the hidden layer before its ReLU, so the image expert is `q(z | image, words)`.
     #[serde(default, skip_serializing_if = "is_false")]
     pub film: bool,
+    /// FiLM by the trajectory: when the trajectory is given and the words are not (captioning),
+    /// the trajectory expert's mean scales and shifts the hidden layer through a layer of its
+    /// own, so the image expert is `q(z | image, trajectory)`.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub film_trajectory: bool,
     /// Decoder linear widths from the latent (each followed by ReLU); the last one is reshaped
     /// to `[dec_convs[0] input channels = dec_channels, dec_size, dec_size]`.
     pub dec_hidden: Vec<usize>,
@@ -118,7 +123,7 @@ pub struct LanguageConfig {
     pub size: TransformerSize,
 }
 
-/// Keeps `film` out of the JSON of the models without it.
+/// Keeps `film` and `film_trajectory` out of the JSON of the models without them.
 fn is_false(v: &bool) -> bool {
     !*v
 }
@@ -407,6 +412,12 @@ impl ModelConfig {
                 return Err(invalid(
                     "image.film",
                     "FiLM by the instruction needs the language modality",
+                ));
+            }
+            if i.film_trajectory && self.trajectory.is_none() {
+                return Err(invalid(
+                    "image.film_trajectory",
+                    "FiLM by the trajectory needs the trajectory modality",
                 ));
             }
         }

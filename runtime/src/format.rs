@@ -78,6 +78,9 @@ impl Specs {
         if c.film {
             self.linear("img_enc.film", latent, 2 * c.enc_hidden);
         }
+        if c.film_trajectory {
+            self.linear("img_enc.film_trajectory", latent, 2 * c.enc_hidden);
+        }
         self.posterior_heads("img_enc", c.enc_hidden, latent);
         let mut inp = latent;
         for (i, &h) in c.dec_hidden.iter().enumerate() {

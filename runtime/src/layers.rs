@@ -228,6 +228,8 @@ pub struct ImageEncoder {
     pub fc: Linear,
     /// `img_enc.film`, (2 H, Z): the instruction's scale (first H rows) and shift, when `film`.
     pub film: Option<Linear>,
+    /// `img_enc.film_trajectory`, (2 H, Z): the trajectory's, when `film_trajectory`.
+    pub film_trajectory: Option<Linear>,
     pub mu: Linear,
     pub logvar: Linear,
 }
@@ -260,6 +262,10 @@ impl ImageEncoder {
             film: c
                 .film
                 .then(|| Linear::load(t, "img_enc.film", latent, 2 * c.enc_hidden))
+                .transpose()?,
+            film_trajectory: c
+                .film_trajectory
+                .then(|| Linear::load(t, "img_enc.film_trajectory", latent, 2 * c.enc_hidden))
                 .transpose()?,
             mu: Linear::load(t, "img_enc.mu", c.enc_hidden, latent)?,
             logvar: Linear::load(t, "img_enc.logvar", c.enc_hidden, latent)?,

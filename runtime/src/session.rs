@@ -369,12 +369,17 @@ impl Session {
             );
             given |= 4;
         }
-        // after the words: a FiLM image encoder reads the language expert's mean
+        // after the words and the trajectory: a FiLM image encoder reads the language expert's
+        // mean, or, without the words, the trajectory expert's (`film_trajectory`)
         if let (Some(px), Some(c), Some(w), Some(b)) =
             (inputs.image, &cfg.image, &model.image, &mut self.image)
         {
-            let words_mu = (given & 4 != 0).then_some(&*lang.0);
-            image::encode(b, w, c, px, words_mu, img.0, img.1);
+            let film = match (&w.film, &w.film_trajectory) {
+                (Some(f), _) if given & 4 != 0 => Some((f, &*lang.0)),
+                (_, Some(f)) if given & 6 == 2 => Some((f, &*traj.0)),
+                _ => None,
+            };
+            image::encode(b, w, c, px, film, img.0, img.1);
             given |= 1;
         }
         mixing::components(

@@ -177,3 +177,18 @@ fn film_without_language_names_the_field() {
         })
     ));
 }
+
+#[test]
+fn film_trajectory_without_the_trajectory_names_the_field() {
+    let mut cfg = common::small_config();
+    cfg.image.as_mut().unwrap().film_trajectory = true;
+    assert!(cfg.validate().is_ok());
+    cfg.trajectory = None;
+    assert!(matches!(
+        cfg.validate(),
+        Err(Error::ConfigInvalid {
+            field: "image.film_trajectory",
+            ..
+        })
+    ));
+}

@@ -123,6 +123,9 @@ fn present(cfg: &ModelConfig, name: &str) -> bool {
     if name.starts_with("img_enc.film.") {
         return cfg.image.as_ref().is_some_and(|i| i.film);
     }
+    if name.starts_with("img_enc.film_trajectory.") {
+        return cfg.image.as_ref().is_some_and(|i| i.film_trajectory);
+    }
     match &name[..4] {
         "img_" => cfg.image.is_some(),
         "traj" => cfg.trajectory.is_some(),
@@ -189,6 +192,11 @@ fn model_format_doc_matches_tensor_specs() {
     cfg.validate().unwrap();
     assert_doc_matches(&cfg);
     cfg.image.as_mut().unwrap().film = false;
+    // FiLM by the trajectory.
+    cfg.image.as_mut().unwrap().film_trajectory = true;
+    cfg.validate().unwrap();
+    assert_doc_matches(&cfg);
+    cfg.image.as_mut().unwrap().film_trajectory = false;
     // The other head, no coordinate channels, and no language modality.
     let img = cfg.image.as_mut().unwrap();
     img.enc_head = ImageHead::Flatten;

@@ -469,15 +469,30 @@ fn scores_that_are_not_numbers_still_give_a_latent_of_this_call() {
 /// The fixture's `mixing` model with seeded weights and, when `film` is given, a FiLM layer of
 /// those weight and bias values added to the same other weights.
 fn with_film(mixing: Mixing, film: Option<(f32, f32)>) -> Model {
+    film_model(mixing, film, false)
+}
+
+/// [`with_film`], with a FiLM layer of the trajectory's (the same values) when `by_trajectory`.
+fn film_model(mixing: Mixing, film: Option<(f32, f32)>, by_trajectory: bool) -> Model {
     let mut cfg = common::config_with(mixing);
     let mut tensors = mmvae_runtime::synth::random_tensors(&cfg, 33);
     if let Some((w, b)) = film {
         let (h, z) = (cfg.image.as_ref().unwrap().enc_hidden, cfg.latent_dim);
         cfg.image.as_mut().unwrap().film = true;
-        let weight = (0..2 * h * z).map(|i| w * (i as f32).sin()).collect();
-        let bias = (0..2 * h).map(|i| b * (i as f32).cos()).collect();
-        tensors.push(("img_enc.film.weight".into(), vec![2 * h, z], weight));
-        tensors.push(("img_enc.film.bias".into(), vec![2 * h], bias));
+
+        let weight: Vec<f32> = (0..2 * h * z).map(|i| w * (i as f32).sin()).collect();
+        let bias: Vec<f32> = (0..2 * h).map(|i| b * (i as f32).cos()).collect();
+        tensors.push(("img_enc.film.weight".into(), vec![2 * h, z], weight.clone()));
+        tensors.push(("img_enc.film.bias".into(), vec![2 * h], bias.clone()));
+        if by_trajectory {
+            cfg.image.as_mut().unwrap().film_trajectory = true;
+            tensors.push((
+                "img_enc.film_trajectory.weight".into(),
+                vec![2 * h, z],
+                weight,
+            ));
+            tensors.push(("img_enc.film_trajectory.bias".into(), vec![2 * h], bias));
+        }
     }
     let bytes = mmvae_runtime::synth::safetensors_bytes(Some(&cfg.to_json()), &tensors);
     Model::from_safetensors(&bytes).unwrap()
@@ -513,4 +528,27 @@ fn a_film_image_expert_reads_the_words_and_without_them_is_the_plain_encoder() {
             assert_ne!(plain, encode_with(2, &with_words));
         }
     }
+}
+
+#[test]
+fn with_film_trajectory_the_image_expert_reads_the_trajectory_when_the_words_are_absent() {
+    let (img, traj) = (common::image(), common::trajectory());
+    let image_traj = Inputs {
+        image: Some(&img),
+        trajectory: Some((&traj, T)),
+        ..Inputs::default()
+    };
+    let all = Inputs {
+        tokens: Some(&WORDS),
+        ..image_traj
+    };
+    let film = Some((0.5, 0.3));
+    let models = [false, true].map(|t| film_model(Mixing::Mvae, film, t));
+    let mut sessions = models.each_ref().map(|m| Session::new(m).unwrap());
+    let mut encode_with =
+        |i: usize, inputs: &Inputs<'_>| encode(&mut sessions[i], &models[i], inputs);
+    // the product holds the image's expert: FiLMed by the trajectory, it moves
+    assert_ne!(encode_with(0, &image_traj), encode_with(1, &image_traj));
+    // given the words, both read the words
+    assert_eq!(encode_with(0, &all), encode_with(1, &all));
 }

@@ -45,10 +45,19 @@ fn to_chw_unit_composed(images: &Tensor) -> Result<Tensor> {
     (images.to_dtype(DType::F32)?.permute((0, 3, 1, 2))? / 255.0)?.contiguous()
 }
 
+/// What FiLMs an image expert: the words' and the trajectory's expert means (b, latent), each
+/// with the rows (b, 1) of 1 or 0 it modulates (None: every row).
+#[derive(Default, Clone, Copy)]
+pub struct Film<'a> {
+    pub words: Option<(&'a Tensor, Option<&'a Tensor>)>,
+    pub trajectory: Option<(&'a Tensor, Option<&'a Tensor>)>,
+}
+
 pub struct ImageEncoder {
     convs: Vec<Conv>,
     fc: Linear,
     film: Option<Linear>, // latent -> 2 * hidden: the instruction's scale, then shift
+    film_trajectory: Option<Linear>, // the same, of the trajectory's expert mean
     mu: Linear,
     logvar: Linear,
     head: ImageHead,
@@ -77,6 +86,10 @@ impl ImageEncoder {
                 .film
                 .then(|| linear(latent, 2 * c.enc_hidden, vb.pp("film")))
                 .transpose()?,
+            film_trajectory: c
+                .film_trajectory
+                .then(|| linear(latent, 2 * c.enc_hidden, vb.pp("film_trajectory")))
+                .transpose()?,
             mu: linear(c.enc_hidden, latent, vb.pp("mu"))?,
             logvar: linear(c.enc_hidden, latent, vb.pp("logvar"))?,
             head: c.enc_head,
@@ -85,14 +98,10 @@ impl ImageEncoder {
         })
     }
 
-    /// `images` u8 (b, s, s, 3) -> the posterior (b, latent). `film`: the language expert's
-    /// mean (b, latent) for a FiLM encoder, and the rows (b, 1) of 1 or 0 that it modulates
-    /// (None: every row), so one batch trains the image expert with and without the words.
-    pub fn forward(
-        &self,
-        images: &Tensor,
-        film: Option<(&Tensor, Option<&Tensor>)>,
-    ) -> Result<Gaussian> {
+    /// `images` u8 (b, s, s, 3) -> the posterior (b, latent), the hidden layer modulated by what
+    /// `film` gives where the encoder has its FiLM layer, so one batch trains the image expert
+    /// with the words, with the trajectory and with neither.
+    pub fn forward(&self, images: &Tensor, film: &Film) -> Result<Gaussian> {
         let mut x = to_chw_unit(images)?;
         if let Some(c) = &self.coord {
             let b = x.dim(0)?;
@@ -105,12 +114,25 @@ impl ImageEncoder {
             ImageHead::Flatten => x.flatten_from(1)?,
             ImageHead::SpatialSoftmax => self.spatial_softmax(&x)?,
         };
-        let h = match (&self.film, film) {
-            (Some(layer), Some((words_mu, rows))) => {
-                let mut p = layer.forward(words_mu)?;
-                if let Some(rows) = rows {
-                    p = p.broadcast_mul(rows)?;
-                }
+        let modulation = |layer: &Option<Linear>, by: Option<(&Tensor, Option<&Tensor>)>| {
+            let (Some(layer), Some((mu, rows))) = (layer, by) else {
+                return Ok(None);
+            };
+            let p = layer.forward(mu)?;
+            match rows {
+                Some(r) => p.broadcast_mul(r).map(Some),
+                None => Ok(Some(p)),
+            }
+        };
+        let p = match (
+            modulation(&self.film, film.words)?,
+            modulation(&self.film_trajectory, film.trajectory)?,
+        ) {
+            (Some(a), Some(b)) => Some((a + b)?),
+            (a, b) => a.or(b),
+        };
+        let h = match p {
+            Some(p) => {
                 let hidden = self.fc.forward(&feats)?;
                 let (scale, shift) = p
                     .chunk(2, D::Minus1)

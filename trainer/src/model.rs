@@ -10,7 +10,7 @@ use candle_nn::VarBuilder;
 use mmvae_runtime::{Mixing, Modality, ModelConfig};
 
 use crate::grounding::{ObjectsHead, TargetHead};
-use crate::image::{ImageDecoder, ImageEncoder};
+use crate::image::{Film, ImageDecoder, ImageEncoder};
 use crate::mixing::{mixture_mode, nonempty_subsets, product_of_experts, Gaussian};
 use crate::sequence::{SeqDecoder, SeqEncoder};
 
@@ -23,9 +23,17 @@ pub struct Inputs<'a> {
     pub traj: Option<(&'a Tensor, &'a [usize])>,
     /// Token ids u32 (b, L) and the words per sentence.
     pub tokens: Option<(&'a Tensor, &'a [usize])>,
-    /// A FiLM image encoder's rows (b, 1) of 1 or 0 that the words modulate (None: every row
-    /// when the words are given); training drops the words from some rows' image expert.
-    pub film_rows: Option<&'a Tensor>,
+    /// A FiLM image encoder's rows in training (None: every row reads the words when they are
+    /// given, else with `film_trajectory` the trajectory).
+    pub film_rows: Option<&'a FilmRows>,
+}
+
+/// The rows (b, 1) of 1 or 0 whose FiLM image expert reads the words, and those that read the
+/// trajectory (`film_trajectory`); a row reads at most one, and training leaves some with
+/// neither, as captioning without `film_trajectory` and image-only calls use the expert.
+pub struct FilmRows {
+    pub words: Option<Tensor>,
+    pub trajectory: Option<Tensor>,
 }
 
 pub struct MultimodalVae {
@@ -139,17 +147,34 @@ impl MultimodalVae {
                 anyhow::Ok(enc.forward(t, len)?)
             })
             .transpose()?;
+        let traj = x
+            .traj
+            .map(|(t, len)| {
+                let (enc, _) = self.traj.as_ref().context("this model has no trajectory")?;
+                anyhow::Ok(enc.forward(t, len)?)
+            })
+            .transpose()?;
         if let Some(images) = x.images {
             let (enc, _) = self
                 .img
                 .as_ref()
                 .context("this model has no image modality")?;
-            let film = lang.as_ref().map(|q| (&q.mu, x.film_rows));
-            out.push((Modality::Image, enc.forward(images, film)?));
+            let (words, traj) = (lang.as_ref().map(|q| &q.mu), traj.as_ref().map(|q| &q.mu));
+            let film = match x.film_rows {
+                Some(rows) => Film {
+                    words: words.zip(rows.words.as_ref().map(Some)),
+                    trajectory: traj.zip(rows.trajectory.as_ref().map(Some)),
+                },
+                // as the runtime: the words when given, else the trajectory
+                None => Film {
+                    words: words.map(|m| (m, None)),
+                    trajectory: traj.filter(|_| words.is_none()).map(|m| (m, None)),
+                },
+            };
+            out.push((Modality::Image, enc.forward(images, &film)?));
         }
-        if let Some((t, len)) = x.traj {
-            let (enc, _) = self.traj.as_ref().context("this model has no trajectory")?;
-            out.push((Modality::Trajectory, enc.forward(t, len)?));
+        if let Some(q) = traj {
+            out.push((Modality::Trajectory, q));
         }
         if let Some(q) = lang {
             out.push((Modality::Language, q));

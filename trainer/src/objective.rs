@@ -13,7 +13,7 @@ use crate::fused::gaussian_nll::gaussian_nll;
 use crate::image::to_chw_unit;
 use crate::loss::{token_ce, Recon};
 use crate::mixing::{log_standard_normal, nonempty_subsets, product_of_experts, Gaussian};
-use crate::model::{Inputs, MultimodalVae};
+use crate::model::{FilmRows, Inputs, MultimodalVae};
 use crate::noise::Noise;
 
 /// Which subset ELBOs MVAE trains.
@@ -190,24 +190,55 @@ pub fn evaluate(
     Ok(e)
 }
 
-/// For a FiLM image encoder given the words: 1 for the rows whose image expert sees them, 0 for
-/// a seeded `film_dropout` share (b, 1). None (every row) without FiLM, so no draw is taken and
-/// other models' noise streams are as before.
+/// For a FiLM image encoder: a seeded `film_dropout` share of rows whose image expert reads
+/// neither the words nor the trajectory, the rest reading the words or, with `film_trajectory`
+/// and the trajectory given, the one or the other in equal shares (one draw per row either way).
+/// None without FiLM, so no draw is taken and other models' noise streams are as before.
 fn film_rows(
     model: &MultimodalVae,
     batch: &Batch,
     cfg: &ObjectiveConfig,
     noise: &mut Noise,
-) -> anyhow::Result<Option<Tensor>> {
-    let film = model.cfg.image.as_ref().is_some_and(|c| c.film);
-    let (Some(images), true, true) = (&batch.images, film, batch.tokens.is_some()) else {
+) -> anyhow::Result<Option<FilmRows>> {
+    let Some((images, c)) = batch.images.as_ref().zip(model.cfg.image.as_ref()) else {
         return Ok(None);
     };
+    let (words, traj) = (
+        c.film && batch.tokens.is_some(),
+        c.film_trajectory && batch.traj.is_some(),
+    );
+    if !(words || traj) {
+        return Ok(None);
+    }
     let b = images.dim(0)?;
-    let keep: Vec<f32> = (0..b)
-        .map(|_| f32::from(noise.uniform(0.0, 1.0) >= cfg.film_dropout as f32))
+    let d = cfg.film_dropout as f32;
+    let reads: Vec<(bool, bool)> = (0..b)
+        .map(|_| film_choice(noise.uniform(0.0, 1.0), d, words, traj))
         .collect();
-    Ok(Some(Tensor::from_vec(keep, (b, 1), model.device())?))
+    let rows = |pick: fn(&(bool, bool)) -> bool| {
+        let v: Vec<f32> = reads.iter().map(|r| f32::from(pick(r))).collect();
+        Tensor::from_vec(v, (b, 1), model.device())
+    };
+    Ok(Some(FilmRows {
+        words: words.then(|| rows(|r| r.0)).transpose()?,
+        trajectory: traj.then(|| rows(|r| r.1)).transpose()?,
+    }))
+}
+
+/// Whether a row of draw `u` in [0, 1) FiLMs its image expert by the words, and whether by the
+/// trajectory, of those `words` and `traj` that are there: neither below `dropout`, then the
+/// words, then the trajectory, in equal shares when both are there.
+fn film_choice(u: f32, dropout: f32, words: bool, traj: bool) -> (bool, bool) {
+    let split = if words && traj {
+        (1.0 + dropout) / 2.0
+    } else {
+        f32::INFINITY
+    };
+    match u >= dropout {
+        false => (false, false),
+        true if words && u < split => (true, false),
+        true => (false, traj),
+    }
 }
 
 /// Batch mean of the masked squared error (normalised units) between every present object's
@@ -538,6 +569,27 @@ pub fn part_values(e: &Evaluated) -> anyhow::Result<Vec<(&'static str, f32)>> {
 mod tests {
     use super::*;
     use candle_core::Device;
+
+    #[test]
+    fn film_rows_read_one_source_each_in_the_configured_shares() {
+        let draws: Vec<f32> = (0..1000).map(|i| i as f32 / 1000.0).collect();
+        let share = |words, traj, of: fn((bool, bool)) -> bool| {
+            draws
+                .iter()
+                .filter(|&&u| of(film_choice(u, 0.4, words, traj)))
+                .count()
+        };
+        // both sources: 40 % neither, then 30 % each, never both
+        assert_eq!(share(true, true, |r| !r.0 && !r.1), 400);
+        assert_eq!(share(true, true, |r| r.0), 300);
+        assert_eq!(share(true, true, |r| r.1), 300);
+        assert_eq!(share(true, true, |r| r.0 && r.1), 0);
+        // one source: it takes every row past the dropout, as the words alone always did
+        assert_eq!(share(true, false, |r| r.0), 600);
+        assert_eq!(share(false, true, |r| r.1), 600);
+        assert_eq!(share(true, false, |r| r.1), 0);
+        assert_eq!(share(false, false, |r| r.0 || r.1), 0);
+    }
 
     /// One expert, K = 3, one row, one latent: z_k = mu + eps_k, log w_k = -(z_k - a)^2.
     /// DReG: dL/da = -sum w~ d(log w)/da = -2 sum w~ (z - a); dL/dmu = -sum c_k d(log w)/dz

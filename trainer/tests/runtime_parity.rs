@@ -108,6 +108,11 @@ fn compare(path: &std::path::Path, x: &Batch, label: &str) {
         .unwrap();
     let mu_want: Vec<f32> = mu_want.flatten_all().unwrap().to_vec1().unwrap();
     let var_want: Vec<f32> = var_want.flatten_all().unwrap().to_vec1().unwrap();
+    // captioning's posterior: image + trajectory, no words
+    let (cap_mu_want, _) = candle
+        .encode(Some(&images), Some((&traj, &x.traj_lens)), None)
+        .unwrap();
+    let cap_mu_want: Vec<f32> = cap_mu_want.flatten_all().unwrap().to_vec1().unwrap();
     let captions: Vec<u32> = candle
         .caption(&traj, &x.traj_lens, &images)
         .unwrap()
@@ -154,6 +159,21 @@ fn compare(path: &std::path::Path, x: &Batch, label: &str) {
             &format!("{label} encode var[{i}]"),
             &var,
             var_i,
+            Tolerance::Close,
+        )
+        .unwrap();
+
+        let captioned = Inputs {
+            tokens: None,
+            ..inputs
+        };
+        session
+            .encode(&model, &captioned, &mut mu, &mut var)
+            .unwrap();
+        close_enough(
+            &format!("{label} encode image + trajectory mu[{i}]"),
+            &mu,
+            &cap_mu_want[i * z..(i + 1) * z],
             Tolerance::Close,
         )
         .unwrap();
@@ -234,6 +254,18 @@ fn runtime_matches_candle_with_film_by_the_instruction() {
         let mut cfg = config(mixing, "spatial_softmax", 1);
         cfg.image.as_mut().unwrap().film = true;
         check_config(&cfg, &format!("{mixing}/film"));
+    }
+}
+
+/// The image expert modulated by the trajectory's expert mean when the words are absent
+/// (caption, encode of image + trajectory) and by the words' when they are given.
+#[test]
+fn runtime_matches_candle_with_film_by_the_trajectory() {
+    for mixing in ["mvae", "mmvae", "mopoe"] {
+        let mut cfg = config(mixing, "spatial_softmax", 1);
+        let image = cfg.image.as_mut().unwrap();
+        (image.film, image.film_trajectory) = (true, true);
+        check_config(&cfg, &format!("{mixing}/film_trajectory"));
     }
 }
 

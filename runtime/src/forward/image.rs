@@ -10,7 +10,7 @@ use crate::kernels::conv::{conv2d, conv2d_scratch};
 use crate::kernels::linear::linear;
 use crate::kernels::spatial::{coord_channels, hwc_u8_to_chw, spatial_softmax};
 use crate::kernels::Isa;
-use crate::layers::ImageEncoder;
+use crate::layers::{ImageEncoder, Linear};
 
 /// Activations of one image encoding.
 #[derive(Debug, Clone)]
@@ -43,7 +43,14 @@ impl ImageBuffers {
             maps: vec![0.0; 2 * map],
             head: vec![0.0; cfg.head_features()],
             hidden: vec![0.0; cfg.enc_hidden],
-            film: vec![0.0; if cfg.film { 2 * cfg.enc_hidden } else { 0 }],
+            film: vec![
+                0.0;
+                if cfg.film || cfg.film_trajectory {
+                    2 * cfg.enc_hidden
+                } else {
+                    0
+                }
+            ],
             scratch: vec![0.0; scratch],
             isa,
         }
@@ -59,14 +66,15 @@ impl ImageBuffers {
     }
 }
 
-/// `mu`, `logvar (z,)` of `pixels (S, S, channels)` u8 HWC; `words_mu (z,)`, the language
-/// expert's mean when the instruction is given, modulates the hidden layer of a FiLM encoder.
+/// `mu`, `logvar (z,)` of `pixels (S, S, channels)` u8 HWC; `film`, a FiLM layer of the encoder
+/// and the expert mean `(z,)` it reads (the words' or the trajectory's), modulates the hidden
+/// layer.
 pub fn encode(
     b: &mut ImageBuffers,
     enc: &ImageEncoder,
     cfg: &ImageConfig,
     pixels: &[u8],
-    words_mu: Option<&[f32]>,
+    film: Option<(&Linear, &[f32])>,
     mu: &mut [f32],
     logvar: &mut [f32],
 ) {
@@ -119,7 +127,7 @@ pub fn encode(
         fc.inp,
         fc.out,
     );
-    if let (Some(f), Some(e)) = (&enc.film, words_mu) {
+    if let Some((f, e)) = film {
         linear(isa, &mut b.film, e, &f.weight_t, &f.bias, 1, f.inp, f.out);
         let (scale, shift) = b.film.split_at(b.hidden.len());
         for ((h, s), t) in b.hidden.iter_mut().zip(scale).zip(shift) {

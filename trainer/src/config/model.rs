@@ -37,6 +37,8 @@ pub struct ImageSpec {
     pub enc_hidden: usize,
     #[serde(default)]
     pub film: bool,
+    #[serde(default)]
+    pub film_trajectory: bool,
     pub dec_hidden: Vec<usize>,
     pub dec_channels: usize,
     pub dec_size: usize,
@@ -120,6 +122,7 @@ impl ModelSpec {
                 enc_head: i.enc_head,
                 enc_hidden: i.enc_hidden,
                 film: i.film,
+                film_trajectory: i.film_trajectory,
                 dec_hidden: i.dec_hidden.clone(),
                 dec_channels: i.dec_channels,
                 dec_size: i.dec_size,
