@@ -310,8 +310,13 @@ def rename(g, src, dst):
 
 
 def posterior_outputs(g, cfg, experts):
-    """The joint's mean and variance as graph outputs; returns the mean (the decoded z)."""
-    mean, var = joint(g, cfg["mixing"], [experts[m] for m in MODALITIES if m in experts])
+    """The joint's mean and variance as graph outputs; returns the mean (the decoded z). A
+    mixture's image expert that has read the trajectory (film_trajectory) is decoded alone."""
+    if (cfg["mixing"] != "mvae" and (cfg.get("image") or {}).get("film_trajectory")
+            and set(experts) == {"image", "trajectory"}):
+        mean, var = product_of_experts(g, [experts["image"]], prior=False)
+    else:
+        mean, var = joint(g, cfg["mixing"], [experts[m] for m in MODALITIES if m in experts])
     rename(g, mean, "z_mean")
     rename(g, var, "z_var")
     z = cfg["latent_dim"]

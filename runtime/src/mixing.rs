@@ -68,6 +68,26 @@ pub fn components(
     k
 }
 
+/// The component that the point estimate decodes: [`mode_component`], except that a mixture
+/// given image + trajectory whose image expert has read the trajectory (`film_trajectory`,
+/// `q(z | image, trajectory)`) decodes that expert: the trajectory's own expert, as sharp,
+/// knows the action but not what the table holds.
+pub fn point_component(
+    comp_mu: &[f32],
+    comp_var: &[f32],
+    subsets: &[usize; MAX_COMPONENTS],
+    k: usize,
+    image_reads_trajectory: bool,
+    z: usize,
+) -> usize {
+    let subsets = &subsets[..k.min(MAX_COMPONENTS)];
+    let given = subsets.iter().fold(0, |all, s| all | s);
+    match subsets.iter().position(|&s| s == 0b001) {
+        Some(image) if image_reads_trajectory && given == 0b011 => image,
+        _ => mode_component(comp_mu, comp_var, k, z),
+    }
+}
+
 /// Index of the component whose mean is the mixture's most probable point: the argmax over c of
 /// `log Σ_d N(mu_c; mu_d, var_d)` (the uniform weights and 2π are common to all and drop out);
 /// ties go to the first. The mixture's mean can lie between components, where none has mass: an
@@ -187,6 +207,24 @@ mod tests {
         };
         assert!(log_p(0.1) > log_p(0.0) && log_p(0.0) > log_p(3.0));
         assert_eq!(mode_component(&mu, &var, 3, 1), 1);
+    }
+
+    #[test]
+    fn an_image_expert_that_read_the_trajectory_is_the_point_estimate_of_a_mixture() {
+        // image (0) broad, trajectory (1) sharp: the mode is the trajectory's
+        let (mu, var) = ([0.0, 5.0, 2.0], [4.0, 0.01, 0.1]);
+        let mut subsets = [0; MAX_COMPONENTS];
+        subsets[..2].copy_from_slice(&[0b001, 0b010]);
+        assert_eq!(point_component(&mu, &var, &subsets, 2, false, 1), 1);
+        assert_eq!(point_component(&mu, &var, &subsets, 2, true, 1), 0);
+        // MoPoE's components of image + trajectory: {image} at 0 whatever the order
+        subsets[..3].copy_from_slice(&[0b010, 0b001, 0b011]);
+        assert_eq!(point_component(&mu, &var, &subsets, 3, true, 1), 1);
+        // with the words given, or the product of mvae, the mode as before
+        subsets[..2].copy_from_slice(&[0b001, 0b100]);
+        assert_eq!(point_component(&mu, &var, &subsets, 2, true, 1), 1);
+        subsets[0] = 0b011;
+        assert_eq!(point_component(&mu, &var, &subsets, 1, true, 1), 0);
     }
 
     #[test]

@@ -82,6 +82,7 @@ pub struct Session {
     comp_mu: Vec<f32>,                    // (7, Z): the joint's components
     comp_var: Vec<f32>,                   // (7, Z)
     comp_subset: [usize; MAX_COMPONENTS], // the experts of each component
+    image_reads_trajectory: bool,         // film_trajectory (mixing::point_component)
     candidate: Vec<f32>,                  // (Z,): a scored draw
     z: Vec<f32>,                          // (Z,): the latent decoded
     z_var: Vec<f32>,                      // (Z,): the variance of the component decoded
@@ -235,6 +236,7 @@ impl Session {
             comp_mu: vec![0.0; MAX_COMPONENTS * z],
             comp_var: vec![0.0; MAX_COMPONENTS * z],
             comp_subset: [0; MAX_COMPONENTS],
+            image_reads_trajectory: cfg.image.as_ref().is_some_and(|c| c.film_trajectory),
             candidate: vec![0.0; z],
             z: vec![0.0; z],
             z_var: vec![0.0; z],
@@ -394,13 +396,20 @@ impl Session {
         )
     }
 
-    /// `self.z`, `self.z_var` = the joint's most probable component (mean, variance), or a
-    /// seeded draw from the joint in `self.z`.
+    /// `self.z`, `self.z_var` = the point estimate's component (mean, variance,
+    /// [`mixing::point_component`]), or a seeded draw from the joint in `self.z`.
     fn latent(&mut self, k: usize, seed: Option<u64>) {
         let z = self.latent;
         match seed {
             None => {
-                let c = mixing::mode_component(&self.comp_mu, &self.comp_var, k, z);
+                let c = mixing::point_component(
+                    &self.comp_mu,
+                    &self.comp_var,
+                    &self.comp_subset,
+                    k,
+                    self.image_reads_trajectory,
+                    z,
+                );
                 self.z.copy_from_slice(&self.comp_mu[c * z..][..z]);
                 self.z_var.copy_from_slice(&self.comp_var[c * z..][..z]);
             }

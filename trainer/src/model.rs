@@ -224,7 +224,19 @@ impl MultimodalVae {
             tokens,
             film_rows: None,
         };
-        let experts: Vec<Gaussian> = self.experts(&inputs)?.into_iter().map(|(_, g)| g).collect();
+        let experts = self.experts(&inputs)?;
+        // as the runtime's point estimate (`mixing::point_component`): a mixture's image expert
+        // that has read the trajectory is decoded alone
+        let reads_traj = self.cfg.image.as_ref().is_some_and(|c| c.film_trajectory);
+        if let (true, false, [(Modality::Image, image), (Modality::Trajectory, _)]) = (
+            reads_traj,
+            self.cfg.mixing == Mixing::Mvae,
+            experts.as_slice(),
+        ) {
+            let q = product_of_experts(&[image], false)?;
+            return Ok((q.mu.clone(), q.var()?));
+        }
+        let experts: Vec<Gaussian> = experts.into_iter().map(|(_, g)| g).collect();
         Ok(self.joint(&experts)?)
     }
 
