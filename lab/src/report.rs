@@ -275,39 +275,54 @@ fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
 /// (the sigma-VAE loss above MSE) holds for each mixing. Empty where no cell has both.
 fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
     let outcome = |c: Cell| served.iter().find(|(s, _, _)| *s == c).map(|(_, o, _)| *o);
-    let mut rows = String::new();
-    let (mut holds, mut fails) = (Vec::new(), Vec::new());
-    for mixing in [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe] {
-        let pairs: Vec<(Outcome, Outcome)> = served
+    // (sigma, mse) of each cell both losses serve, with whether it is a Table I cell
+    let pairs_of = |mixing: Mixing| -> Vec<(bool, Outcome, Outcome)> {
+        served
             .iter()
             .filter(|(c, _, _)| c.mixing == mixing && c.recon == Recon::Sigma)
             .filter_map(|(c, o, _)| {
-                Some((
-                    *o,
-                    outcome(Cell {
-                        recon: Recon::Mse,
-                        ..*c
-                    })?,
-                ))
+                let mse = outcome(Cell {
+                    recon: Recon::Mse,
+                    ..*c
+                })?;
+                Some((c.preset.has_language(), *o, mse))
             })
-            .collect();
-        if pairs.is_empty() {
-            continue;
-        }
-        // A loss's mean accuracy over the pairs, %.
-        let side = |f: fn(&(Outcome, Outcome)) -> f64| {
-            100.0 * pairs.iter().map(f).sum::<f64>() / pairs.len() as f64
+            .collect()
+    };
+    // the row of some pairs; returns the two losses' mean accuracy, %
+    let row = |rows: &mut String,
+               table: &str,
+               mixing: Mixing,
+               pairs: &[&(bool, Outcome, Outcome)]| {
+        let side = |f: fn(&(bool, Outcome, Outcome)) -> f64| {
+            100.0 * pairs.iter().map(|p| f(p)).sum::<f64>() / pairs.len() as f64
         };
-        let (sigma, mse) = (side(|p| p.0.paper), side(|p| p.1.paper));
-        let (sigma_code, mse_code) = (side(|p| p.0.code), side(|p| p.1.code));
-        let above = pairs.iter().filter(|(s, m)| s.paper > m.paper).count();
-        let below = pairs.iter().filter(|(s, m)| s.paper < m.paper).count();
+        let (sigma, mse) = (side(|p| p.1.paper), side(|p| p.2.paper));
+        let (sigma_code, mse_code) = (side(|p| p.1.code), side(|p| p.2.code));
+        let above = pairs.iter().filter(|p| p.1.paper > p.2.paper).count();
+        let below = pairs.iter().filter(|p| p.1.paper < p.2.paper).count();
         let _ = writeln!(
             rows,
-            "| {} | {} | {sigma:.1} ({sigma_code:.1}) | {mse:.1} ({mse_code:.1}) | {above} | {below} |",
+            "| {table} | {} | {} | {sigma:.1} ({sigma_code:.1}) | {mse:.1} ({mse_code:.1}) | {above} | {below} |",
             mixing_name(mixing),
             pairs.len(),
         );
+        (sigma, mse)
+    };
+    let mut rows = String::new();
+    let (mut holds, mut fails) = (Vec::new(), Vec::new());
+    for mixing in [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe] {
+        let pairs = pairs_of(mixing);
+        if pairs.is_empty() {
+            continue;
+        }
+        for (table, first) in [("I", true), ("II", false)] {
+            let of_table: Vec<_> = pairs.iter().filter(|p| p.0 == first).collect();
+            if !of_table.is_empty() {
+                row(&mut rows, table, mixing, &of_table);
+            }
+        }
+        let (sigma, mse) = row(&mut rows, "both", mixing, &pairs.iter().collect::<Vec<_>>());
         if sigma > mse { &mut holds } else { &mut fails }.push(mixing_name(mixing));
     }
     if rows.is_empty() {
@@ -327,11 +342,12 @@ fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
         "\n### The loss comparison\n\nThe cells above that a model of each loss serves (the \
          same recipe and data, `recon` the only difference), kinematic arm: the mean accuracy \
          of each loss under the paper's text (the authors' code), %, and in how many cells each \
-         loss scores higher under the paper's text.\n\n\
-         | mixing | cells | sigma | mse | sigma higher | mse higher |\n\
-         |---|---|---|---|---|---|\n{rows}\n\
+         loss scores higher under the paper's text, per table (I: the tabletop presets, II: the \
+         drawer presets) and over both.\n\n\
+         | table | mixing | cells | sigma | mse | sigma higher | mse higher |\n\
+         |---|---|---|---|---|---|---|\n{rows}\n\
          The paper's conclusion, that the sigma-VAE loss does better than the squared error, \
-         {verdict}.\n"
+         {verdict} (over both tables).\n"
     )
 }
 
@@ -638,6 +654,8 @@ mod tests {
         };
         let (s, m) = (Recon::Sigma, Recon::Mse);
         let served = vec![
+            (cell("reach-fixed", Mixing::Mvae, s), o(1.0, 1.0), "e"),
+            (cell("reach-fixed", Mixing::Mvae, m), o(0.8, 0.6), "f"),
             (cell("reach-var1", Mixing::Mvae, s), o(1.0, 0.9), "a"),
             (cell("reach-var2", Mixing::Mvae, s), o(0.8, 0.8), "a"),
             (cell("reach-var1", Mixing::Mvae, m), o(0.6, 0.5), "b"),
@@ -648,20 +666,24 @@ mod tests {
             (cell("reach-var1", Mixing::Mopoe, m), o(0.7, 0.6), "d"),
         ];
         let md = loss_comparison(&served);
+        for row in [
+            "| I | mvae | 1 | 100.0 (100.0) | 80.0 (60.0) | 1 | 0 |",
+            "| II | mvae | 2 | 90.0 (85.0) | 75.0 (60.0) | 1 | 1 |",
+            "| both | mvae | 3 | 93.3 (90.0) | 76.7 (60.0) | 2 | 1 |",
+            "| II | mopoe | 1 | 50.0 (50.0) | 70.0 (60.0) | 0 | 1 |",
+            "| both | mopoe | 1 | 50.0 (50.0) | 70.0 (60.0) | 0 | 1 |",
+        ] {
+            assert!(md.contains(row), "{row} in {md}");
+        }
         assert!(
-            md.contains("| mvae | 2 | 90.0 (85.0) | 75.0 (60.0) | 1 | 1 |"),
+            !md.contains("| I | mopoe |") && !md.contains("| mmvae |"),
             "{md}"
         );
         assert!(
-            md.contains("| mopoe | 1 | 50.0 (50.0) | 70.0 (60.0) | 0 | 1 |"),
+            md.contains("holds here for mvae and not for mopoe (over both tables)."),
             "{md}"
         );
-        assert!(!md.contains("| mmvae |"), "{md}");
-        assert!(
-            md.contains("holds here for mvae and not for mopoe."),
-            "{md}"
-        );
-        assert_eq!(loss_comparison(&served[..2]), "");
+        assert_eq!(loss_comparison(&served[2..4]), "");
     }
 
     #[test]
