@@ -310,7 +310,8 @@ fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
         (sigma, mse)
     };
     let mut rows = String::new();
-    let (mut holds, mut fails) = (Vec::new(), Vec::new());
+    // per mixing and table: sigma better, within noise, the squared error better
+    let mut verdicts: [Vec<String>; 3] = Default::default();
     for mixing in [Mixing::Mvae, Mixing::Mmvae, Mixing::Mopoe] {
         let pairs = pairs_of(mixing);
         if pairs.is_empty() {
@@ -320,24 +321,27 @@ fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
             let of_table: Vec<_> = pairs.iter().filter(|p| p.0 == first).collect();
             if !of_table.is_empty() {
                 row(&mut rows, table, mixing, &of_table);
+                let diffs: Vec<f64> = of_table.iter().map(|p| p.1.paper - p.2.paper).collect();
+                verdicts[paired_verdict(&diffs)]
+                    .push(format!("{} on Table {table}", mixing_name(mixing)));
             }
         }
-        let (sigma, mse) = row(&mut rows, "both", mixing, &pairs.iter().collect::<Vec<_>>());
-        if sigma > mse { &mut holds } else { &mut fails }.push(mixing_name(mixing));
+        row(&mut rows, "both", mixing, &pairs.iter().collect::<Vec<_>>());
     }
     if rows.is_empty() {
         return String::new();
     }
-    let verdict = match (holds.len(), fails.is_empty()) {
-        (3, _) => "holds here for all three mixings".to_string(),
-        (_, true) => format!("holds here for {}", holds.join(" and ")),
-        (0, _) => format!("does not hold here for {}", fails.join(" or ")),
-        _ => format!(
-            "holds here for {} and not for {}",
-            holds.join(" and "),
-            fails.join(" or ")
-        ),
-    };
+    let parts: Vec<String> = [
+        "holds here for",
+        "is within noise here (neither loss does better beyond it) for",
+        "is reversed here (the squared error does better) for",
+    ]
+    .iter()
+    .zip(&verdicts)
+    .filter(|(_, m)| !m.is_empty())
+    .map(|(say, m)| format!("{say} {}", m.join(", ")))
+    .collect();
+    let verdict = parts.join("; it ");
     format!(
         "\n### The loss comparison\n\nThe cells above that a model of each loss serves (the \
          same recipe and data, `recon` the only difference), kinematic arm: the mean accuracy \
@@ -347,8 +351,26 @@ fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
          | table | mixing | cells | sigma | mse | sigma higher | mse higher |\n\
          |---|---|---|---|---|---|---|\n{rows}\n\
          The paper's conclusion, that the sigma-VAE loss does better than the squared error, \
-         {verdict} (over both tables).\n"
+         {verdict} (a loss does better when the mean of the cells' differences exceeds twice \
+         its standard error).\n"
     )
+}
+
+/// 0 when the paired differences `sigma - mse` are above zero by more than twice their mean's
+/// standard error, 2 when below by as much, else 1 (a single cell is within noise).
+fn paired_verdict(diffs: &[f64]) -> usize {
+    let n = diffs.len() as f64;
+    if diffs.len() < 2 {
+        return 1;
+    }
+    let mean = diffs.iter().sum::<f64>() / n;
+    let var = diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let se = (var / n).sqrt();
+    match mean {
+        m if m > 2.0 * se && m > 0.0 => 0,
+        m if m < -2.0 * se && m < 0.0 => 2,
+        _ => 1,
+    }
 }
 
 /// One sentence of a budget: demonstrations, epochs, batch, arm.
@@ -659,7 +681,11 @@ mod tests {
             (cell("reach-var1", Mixing::Mvae, s), o(1.0, 0.9), "a"),
             (cell("reach-var2", Mixing::Mvae, s), o(0.8, 0.8), "a"),
             (cell("reach-var1", Mixing::Mvae, m), o(0.6, 0.5), "b"),
-            (cell("reach-var2", Mixing::Mvae, m), o(0.9, 0.7), "b"),
+            (cell("reach-var2", Mixing::Mvae, m), o(0.5, 0.7), "b"),
+            (cell("reach-var1", Mixing::Mmvae, s), o(0.5, 0.5), "g"),
+            (cell("reach-var2", Mixing::Mmvae, s), o(0.4, 0.4), "g"),
+            (cell("reach-var1", Mixing::Mmvae, m), o(0.8, 0.8), "h"),
+            (cell("reach-var2", Mixing::Mmvae, m), o(0.75, 0.75), "h"),
             // No MSE twin: left out of the comparison.
             (cell("reach-var3", Mixing::Mvae, s), o(0.0, 0.0), "a"),
             (cell("reach-var1", Mixing::Mopoe, s), o(0.5, 0.5), "c"),
@@ -668,19 +694,26 @@ mod tests {
         let md = loss_comparison(&served);
         for row in [
             "| I | mvae | 1 | 100.0 (100.0) | 80.0 (60.0) | 1 | 0 |",
-            "| II | mvae | 2 | 90.0 (85.0) | 75.0 (60.0) | 1 | 1 |",
-            "| both | mvae | 3 | 93.3 (90.0) | 76.7 (60.0) | 2 | 1 |",
+            "| II | mvae | 2 | 90.0 (85.0) | 55.0 (60.0) | 2 | 0 |",
+            "| both | mvae | 3 | 93.3 (90.0) | 63.3 (60.0) | 3 | 0 |",
+            "| II | mmvae | 2 | 45.0 (45.0) | 77.5 (77.5) | 0 | 2 |",
             "| II | mopoe | 1 | 50.0 (50.0) | 70.0 (60.0) | 0 | 1 |",
             "| both | mopoe | 1 | 50.0 (50.0) | 70.0 (60.0) | 0 | 1 |",
         ] {
             assert!(md.contains(row), "{row} in {md}");
         }
         assert!(
-            !md.contains("| I | mopoe |") && !md.contains("| mmvae |"),
+            !md.contains("| I | mopoe |") && !md.contains("| I | mmvae |"),
             "{md}"
         );
+        // Table II: mvae's differences 0.4, 0.3 above twice their standard error (0.05),
+        // mmvae's -0.3, -0.35 below; one cell (mvae and mopoe elsewhere) is within noise
         assert!(
-            md.contains("holds here for mvae and not for mopoe (over both tables)."),
+            md.contains(
+                "holds here for mvae on Table II; it is within noise here (neither loss does \
+                 better beyond it) for mvae on Table I, mopoe on Table II; it is reversed here \
+                 (the squared error does better) for mmvae on Table II (a loss"
+            ),
             "{md}"
         );
         assert_eq!(loss_comparison(&served[2..4]), "");
