@@ -271,8 +271,9 @@ fn tabletop_section(catalog: &Catalog, dir: &Path) -> anyhow::Result<String> {
 }
 
 /// The paper's loss comparison at our recipes: over the (preset, mixing) cells that a model of
-/// each loss serves, both losses' mean accuracy per mixing, and whether the paper's conclusion
-/// (the sigma-VAE loss above MSE) holds for each mixing. Empty where no cell has both.
+/// each loss serves, both losses' mean accuracy per mixing and table, and whether the paper's
+/// conclusion (the sigma-VAE loss above MSE) holds beyond noise for each ([`paired_verdict`]).
+/// Empty where no cell has both.
 fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
     let outcome = |c: Cell| served.iter().find(|(s, _, _)| *s == c).map(|(_, o, _)| *o);
     // (sigma, mse) of each cell both losses serve, with whether it is a Table I cell
@@ -289,7 +290,7 @@ fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
             })
             .collect()
     };
-    // the row of some pairs; returns the two losses' mean accuracy, %
+    // the row of some pairs: each loss's mean accuracy, %, and the cells each wins
     let row = |rows: &mut String,
                table: &str,
                mixing: Mixing,
@@ -307,7 +308,6 @@ fn loss_comparison(served: &[(Cell, Outcome, &str)]) -> String {
             mixing_name(mixing),
             pairs.len(),
         );
-        (sigma, mse)
     };
     let mut rows = String::new();
     // per mixing and table: sigma better, within noise, the squared error better

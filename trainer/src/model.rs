@@ -139,21 +139,21 @@ impl MultimodalVae {
     /// The unimodal posteriors of the given modalities, in the fixed modality order.
     pub fn experts(&self, x: &Inputs) -> anyhow::Result<Vec<(Modality, Gaussian)>> {
         let mut out = Vec::with_capacity(3);
-        // the words first: a FiLM image encoder reads their expert's mean
-        let lang = x
-            .tokens
-            .map(|(t, len)| {
-                let (enc, _) = self.lang.as_ref().context("this model has no language")?;
-                anyhow::Ok(enc.forward(t, len)?)
-            })
-            .transpose()?;
-        let traj = x
-            .traj
-            .map(|(t, len)| {
-                let (enc, _) = self.traj.as_ref().context("this model has no trajectory")?;
-                anyhow::Ok(enc.forward(t, len)?)
-            })
-            .transpose()?;
+        // the sequences first: a FiLM image encoder reads their experts' means
+        let sequence = |stack: &Option<(SeqEncoder, SeqDecoder)>,
+                        given: Option<(&Tensor, &[usize])>,
+                        name: &str| {
+            given
+                .map(|(t, len)| {
+                    let (enc, _) = stack
+                        .as_ref()
+                        .with_context(|| format!("this model has no {name}"))?;
+                    anyhow::Ok(enc.forward(t, len)?)
+                })
+                .transpose()
+        };
+        let lang = sequence(&self.lang, x.tokens, "language")?;
+        let traj = sequence(&self.traj, x.traj, "trajectory")?;
         if let Some(images) = x.images {
             let (enc, _) = self
                 .img
