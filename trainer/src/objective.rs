@@ -165,15 +165,18 @@ pub fn evaluate(
         e.loss = (&e.loss + &excess)?;
         e.parts.push(("logvar_excess", excess));
     }
+    // With `film_trajectory`, a path leaves out the rows whose image expert read what it decodes.
+    let reads_traj = rows.as_ref().and_then(|r| r.trajectory.as_ref());
     if cfg.test_path_weight > 0.0 {
-        let rows = test_path_nll(model, batch, &experts, cfg.recon)?;
-        let mean = rows.mean_all()?;
+        let nll = test_path_nll(model, batch, &experts, cfg.recon)?;
+        let mean = kept_mean(&nll, reads_traj)?;
         e.loss = (&e.loss + (&mean * cfg.test_path_weight)?)?;
         e.parts.push(("test_path", mean));
     }
     if cfg.caption_path_weight > 0.0 {
-        let rows = caption_path_nll(model, batch, &experts)?;
-        let mean = rows.mean_all()?;
+        let nll = caption_path_nll(model, batch, &experts, reads_traj)?;
+        let reads_words = reads_traj.and(rows.as_ref().and_then(|r| r.words.as_ref()));
+        let mean = kept_mean(&nll, reads_words)?;
         e.loss = (&e.loss + (&mean * cfg.caption_path_weight)?)?;
         e.parts.push(("caption_path", mean));
     }
@@ -194,7 +197,7 @@ pub fn evaluate(
 /// neither the words nor the trajectory, the rest reading the words or, with `film_trajectory`
 /// and the trajectory given, the one or the other in equal shares (one draw per row either way).
 /// None without FiLM, so no draw is taken and other models' noise streams are as before.
-fn film_rows(
+pub fn film_rows(
     model: &MultimodalVae,
     batch: &Batch,
     cfg: &ObjectiveConfig,
@@ -266,6 +269,17 @@ pub fn object_positions_nll(
     Ok(crate::grounding::masked_position_loss(&pred, target, mask)?)
 }
 
+/// Mean of per-row losses (b,) over the rows where `left_out` (b, 1) is 0; the plain mean
+/// without it.
+fn kept_mean(rows: &Tensor, left_out: Option<&Tensor>) -> anyhow::Result<Tensor> {
+    let Some(out) = left_out else {
+        return Ok(rows.mean_all()?);
+    };
+    let keep = out.squeeze(1)?.affine(-1.0, 1.0)?;
+    let n = keep.sum_all()?.to_scalar::<f32>()?.max(1.0);
+    Ok(((rows * keep)?.sum_all()? / f64::from(n))?)
+}
+
 /// The point estimate of every expert but `left_out`'s (`MultimodalVae::joint`): what
 /// generation decodes without the trajectory, and captioning without the words.
 fn point_estimate(
@@ -303,12 +317,22 @@ fn test_time_latent(
 /// captioning decodes (image + trajectory, no draw): the captioning path's own term, as
 /// `test_path_nll` is generation's. Every subset ELBO decodes the words from draws, where the
 /// few image dimensions that tell the named object from a distractor drown in the noise.
+/// With `reads_traj` (b, 1), the rows whose image expert read the trajectory decode, for the
+/// mixtures, that expert's mean alone, as captioning does (`MultimodalVae::encode`).
 pub fn caption_path_nll(
     model: &MultimodalVae,
     batch: &Batch,
     experts: &[(Modality, Gaussian)],
+    reads_traj: Option<&Tensor>,
 ) -> anyhow::Result<Tensor> {
-    let mean = point_estimate(model, experts, Modality::Language)?;
+    let mut mean = point_estimate(model, experts, Modality::Language)?;
+    if let (Some(m), true) = (reads_traj, model.cfg.mixing != Mixing::Mvae) {
+        let (_, image) = experts
+            .iter()
+            .find(|(m, _)| *m == Modality::Image)
+            .context("film_trajectory needs the image modality")?;
+        mean = (&mean + (image.mu.sub(&mean)?.broadcast_mul(m))?)?;
+    }
     let tokens = batch.tokens.as_ref().context("batch has no tokens")?;
     Ok(token_ce(
         &model.decode_language(&mean)?,

@@ -3,7 +3,7 @@
 
 mod common;
 
-use candle_core::Device;
+use candle_core::{Device, Tensor};
 use mmvae_trainer::config::{from_toml, TrainConfig, TrainOverrides};
 use mmvae_trainer::model::Inputs;
 use mmvae_trainer::progress::Progress;
@@ -518,21 +518,7 @@ fn the_caption_path_term_is_the_cross_entropy_of_the_words_captioning_decodes() 
                 None,
             )
             .unwrap();
-        let logits: Vec<Vec<Vec<f32>>> = t.model.decode_language(&mean).unwrap().to_vec3().unwrap();
-        let tokens: Vec<Vec<u32>> = batch.tokens.as_ref().unwrap().to_vec2().unwrap();
-        let mut total = 0f64;
-        for ((row, words), &n) in logits.iter().zip(&tokens).zip(&batch.tok_len) {
-            for (j, scores) in row.iter().enumerate().take(n + 1) {
-                let max = scores.iter().fold(f32::MIN, |m, &v| m.max(v)) as f64;
-                let log_z = max
-                    + scores
-                        .iter()
-                        .map(|&v| (v as f64 - max).exp())
-                        .sum::<f64>()
-                        .ln();
-                total += log_z - scores[words[j] as usize] as f64;
-            }
-        }
+        let total: f64 = caption_ce_rows(&t, &batch, &mean).iter().sum();
         common::check_weighted_term(
             &t,
             &batch,
@@ -541,6 +527,121 @@ fn the_caption_path_term_is_the_cross_entropy_of_the_words_captioning_decodes() 
             total / 8.0,
             mixing,
         );
+    }
+}
+
+/// Per row, the cross-entropy of the batch's words (and the end token) decoded from `mean`:
+/// a log-softmax by hand over the counted positions.
+fn caption_ce_rows(t: &Trainer, batch: &mmvae_trainer::data::Batch, mean: &Tensor) -> Vec<f64> {
+    let logits: Vec<Vec<Vec<f32>>> = t.model.decode_language(mean).unwrap().to_vec3().unwrap();
+    let tokens: Vec<Vec<u32>> = batch.tokens.as_ref().unwrap().to_vec2().unwrap();
+    let rows = logits.iter().zip(&tokens).zip(&batch.tok_len);
+    rows.map(|((row, words), &n)| {
+        let ce = row.iter().enumerate().take(n + 1).map(|(j, scores)| {
+            let max = scores.iter().fold(f32::MIN, |m, &v| m.max(v)) as f64;
+            let log_z = max
+                + scores
+                    .iter()
+                    .map(|&v| (v as f64 - max).exp())
+                    .sum::<f64>()
+                    .ln();
+            log_z - scores[words[j] as usize] as f64
+        });
+        ce.sum()
+    })
+    .collect()
+}
+
+#[test]
+fn with_film_by_the_trajectory_each_path_leaves_out_the_rows_that_read_what_it_decodes() {
+    // film_dropout 0: every row's image expert reads the words or the trajectory. The test path
+    // is generation's squared error on the words rows alone; the caption path the cross-entropy
+    // of what captioning decodes (`encode` of image + trajectory: the image expert's own mean for
+    // the mixtures) on the trajectory rows alone.
+    for mixing in ["mmvae", "mopoe", "mvae"] {
+        let mut run = common::tiny_run(mixing);
+        run.train.recon = mmvae_trainer::loss::Recon::Mse;
+        let image = run.model.image.as_mut().unwrap();
+        (image.film, image.film_trajectory) = (true, true);
+        let meta = common::meta(8, common::SIZE, common::T);
+        let (t, data, _, _) = start(&run, &meta, &common::samples(8), &Device::Cpu).unwrap();
+        let batch = data.batch(&(0..8).collect::<Vec<_>>()).unwrap();
+        let mut obj = t.train.objective();
+        obj.film_dropout = 0.0;
+        // the draws `evaluate` takes first, from check_weighted_term's noise
+        let noise = &mut mmvae_trainer::noise::Noise::new(5, 0);
+        let rows = mmvae_trainer::objective::film_rows(&t.model, &batch, &obj, noise);
+        let rows = rows.unwrap().unwrap();
+        let flags = |r: &Option<Tensor>| -> Vec<bool> {
+            let v: Vec<Vec<f32>> = r.as_ref().unwrap().to_vec2().unwrap();
+            v.iter().map(|x| x[0] == 1.0).collect()
+        };
+        let (words, traj) = (flags(&rows.words), flags(&rows.trajectory));
+        let n_traj = traj.iter().filter(|&&r| r).count();
+        assert!(
+            (1..8).contains(&n_traj),
+            "{mixing}: {n_traj} of 8 rows read the trajectory"
+        );
+        assert!(
+            words.iter().zip(&traj).all(|(w, r)| w != r),
+            "{mixing}: one source per row"
+        );
+
+        let tokens = batch
+            .tokens
+            .as_ref()
+            .map(|tk| (tk, batch.tok_len.as_slice()));
+        let (generated, _) = t.model.encode(batch.images.as_ref(), None, tokens).unwrap();
+        let pred = t.model.decode_trajectory(&generated).unwrap();
+        let sq: Vec<f32> = (pred - batch.traj.as_ref().unwrap())
+            .unwrap()
+            .sqr()
+            .unwrap()
+            .flatten_from(1)
+            .unwrap()
+            .sum(1)
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let kept = |v: &[f64], keep: &[bool]| {
+            let n = keep.iter().filter(|&&k| k).count() as f64;
+            v.iter()
+                .zip(keep)
+                .filter(|(_, &k)| k)
+                .map(|(x, _)| x)
+                .sum::<f64>()
+                / n
+        };
+        let sq: Vec<f64> = sq.iter().map(|&x| x as f64).collect();
+        let traj_in = batch
+            .traj_raw
+            .as_ref()
+            .map(|x| (x, batch.traj_len.as_slice()));
+        let (captioned, _) = t
+            .model
+            .encode(batch.images.as_ref(), traj_in, None)
+            .unwrap();
+        let ce = caption_ce_rows(&t, &batch, &captioned);
+        type Set = fn(&mut mmvae_trainer::objective::ObjectiveConfig, f64);
+        let cases: [(&str, Set, Vec<f64>, &[bool]); 2] = [
+            (
+                "test_path",
+                |o, w| (o.test_path_weight, o.film_dropout) = (w, 0.0),
+                sq,
+                &words,
+            ),
+            (
+                "caption_path",
+                |o, w| (o.caption_path_weight, o.film_dropout) = (w, 0.0),
+                ce,
+                &traj,
+            ),
+        ];
+        for (name, set, rows, keep) in cases {
+            let want = kept(&rows, keep);
+            let label = format!("{mixing} {name}");
+            common::check_weighted_term(&t, &batch, (name, set), 2.0, want, &label);
+        }
     }
 }
 
