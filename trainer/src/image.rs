@@ -99,9 +99,29 @@ impl ImageEncoder {
     }
 
     /// `images` u8 (b, s, s, 3) -> the posterior (b, latent), the hidden layer modulated by what
-    /// `film` gives where the encoder has its FiLM layer, so one batch trains the image expert
-    /// with the words, with the trajectory and with neither.
+    /// `film` gives where the encoder has its FiLM layer (on the rows it names).
     pub fn forward(&self, images: &Tensor, film: &Film) -> Result<Gaussian> {
+        self.head(&self.features(images)?, film)
+    }
+
+    /// `forward`'s posterior beside the one FiLMed by `trajectory` (b, latent) on every row (the
+    /// captioning expert), from one pass of the convolutions.
+    pub fn forward_with_captioning(
+        &self,
+        images: &Tensor,
+        film: &Film,
+        trajectory: &Tensor,
+    ) -> Result<(Gaussian, Gaussian)> {
+        let feats = self.features(images)?;
+        let captioning = Film {
+            trajectory: Some((trajectory, None)),
+            ..Film::default()
+        };
+        Ok((self.head(&feats, film)?, self.head(&feats, &captioning)?))
+    }
+
+    /// The convolutions and the head's features (b, F) of `images` u8 (b, s, s, 3).
+    fn features(&self, images: &Tensor) -> Result<Tensor> {
         let mut x = to_chw_unit(images)?;
         if let Some(c) = &self.coord {
             let b = x.dim(0)?;
@@ -110,10 +130,14 @@ impl ImageEncoder {
         for conv in &self.convs {
             x = conv.forward(&x, Activation::Relu)?;
         }
-        let feats = match self.head {
-            ImageHead::Flatten => x.flatten_from(1)?,
-            ImageHead::SpatialSoftmax => self.spatial_softmax(&x)?,
-        };
+        match self.head {
+            ImageHead::Flatten => x.flatten_from(1),
+            ImageHead::SpatialSoftmax => self.spatial_softmax(&x),
+        }
+    }
+
+    /// The fc layer, FiLMed by what `film` gives, and the posterior heads.
+    fn head(&self, feats: &Tensor, film: &Film) -> Result<Gaussian> {
         let modulation = |layer: &Option<Linear>, by: Option<(&Tensor, Option<&Tensor>)>| {
             let (Some(layer), Some((mu, rows))) = (layer, by) else {
                 return Ok(None);
@@ -133,13 +157,13 @@ impl ImageEncoder {
         };
         let h = match p {
             Some(p) => {
-                let hidden = self.fc.forward(&feats)?;
+                let hidden = self.fc.forward(feats)?;
                 let (scale, shift) = p
                     .chunk(2, D::Minus1)
                     .map(|v| (v[0].clone(), v[1].clone()))?;
                 ((&hidden * (scale + 1.0)?)? + shift)?.relu()?
             }
-            _ => self.fc.forward_act(&feats, Activation::Relu)?,
+            _ => self.fc.forward_act(feats, Activation::Relu)?,
         };
         Ok(Gaussian {
             mu: self.mu.forward(&h)?,

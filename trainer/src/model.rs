@@ -28,13 +28,17 @@ pub struct Inputs<'a> {
     pub film_rows: Option<&'a FilmRows>,
 }
 
-/// The rows (b, 1) of 1 or 0 whose FiLM image expert reads the words, and those that read the
-/// trajectory (`film_trajectory`); a row reads at most one, and training leaves some with
-/// neither, as captioning without `film_trajectory` and image-only calls use the expert.
+/// Training's FiLM choices: the rows (b, 1) of 1 or 0 whose image expert reads the words (the
+/// others read nothing, as image-only calls and captioning without `film_trajectory` use it),
+/// and whether to make the captioning expert beside it (`film_trajectory`, the trajectory
+/// given: the image FiLMed by the trajectory on every row, `MultimodalVae::experts_and_captioning`).
 pub struct FilmRows {
     pub words: Option<Tensor>,
-    pub trajectory: Option<Tensor>,
+    pub captioning: bool,
 }
+
+/// Unimodal posteriors, in the fixed modality order.
+pub type Experts = Vec<(Modality, Gaussian)>;
 
 pub struct MultimodalVae {
     pub cfg: ModelConfig,
@@ -137,8 +141,18 @@ impl MultimodalVae {
     }
 
     /// The unimodal posteriors of the given modalities, in the fixed modality order.
-    pub fn experts(&self, x: &Inputs) -> anyhow::Result<Vec<(Modality, Gaussian)>> {
+    pub fn experts(&self, x: &Inputs) -> anyhow::Result<Experts> {
+        Ok(self.experts_and_captioning(x)?.0)
+    }
+
+    /// `experts`, and where `x.film_rows` asks for it the captioning expert `q(z | image,
+    /// trajectory)` from the same convolutions.
+    pub fn experts_and_captioning(
+        &self,
+        x: &Inputs,
+    ) -> anyhow::Result<(Experts, Option<Gaussian>)> {
         let mut out = Vec::with_capacity(3);
+        let mut captioning = None;
         // the sequences first: a FiLM image encoder reads their experts' means
         let sequence = |stack: &Option<(SeqEncoder, SeqDecoder)>,
                         given: Option<(&Tensor, &[usize])>,
@@ -163,7 +177,7 @@ impl MultimodalVae {
             let film = match x.film_rows {
                 Some(rows) => Film {
                     words: words.zip(rows.words.as_ref().map(Some)),
-                    trajectory: traj.zip(rows.trajectory.as_ref().map(Some)),
+                    trajectory: None,
                 },
                 // as the runtime: the words when given, else the trajectory
                 None => Film {
@@ -171,7 +185,16 @@ impl MultimodalVae {
                     trajectory: traj.filter(|_| words.is_none()).map(|m| (m, None)),
                 },
             };
-            out.push((Modality::Image, enc.forward(images, &film)?));
+            let by = traj.filter(|_| x.film_rows.is_some_and(|r| r.captioning));
+            let image = match by {
+                Some(t) => {
+                    let (q, c) = enc.forward_with_captioning(images, &film, t)?;
+                    captioning = Some(c);
+                    q
+                }
+                None => enc.forward(images, &film)?,
+            };
+            out.push((Modality::Image, image));
         }
         if let Some(q) = traj {
             out.push((Modality::Trajectory, q));
@@ -182,7 +205,7 @@ impl MultimodalVae {
         if out.is_empty() {
             bail!("no modality given to encode");
         }
-        Ok(out)
+        Ok((out, captioning))
     }
 
     /// The joint posterior's point estimate and its variance: the PoE's, or the mixture's most
@@ -225,19 +248,31 @@ impl MultimodalVae {
             film_rows: None,
         };
         let experts = self.experts(&inputs)?;
-        // as the runtime's point estimate (`mixing::point_component`): a mixture's image expert
-        // that has read the trajectory is decoded alone
         let reads_traj = self.cfg.image.as_ref().is_some_and(|c| c.film_trajectory);
-        if let (true, false, [(Modality::Image, image), (Modality::Trajectory, _)]) = (
-            reads_traj,
-            self.cfg.mixing == Mixing::Mvae,
-            experts.as_slice(),
-        ) {
-            let q = product_of_experts(&[image], false)?;
-            return Ok((q.mu.clone(), q.var()?));
+        if let (true, [(Modality::Image, image), (Modality::Trajectory, traj)]) =
+            (reads_traj, experts.as_slice())
+        {
+            return Ok(self.captioning_point(image, traj)?);
         }
         let experts: Vec<Gaussian> = experts.into_iter().map(|(_, g)| g).collect();
         Ok(self.joint(&experts)?)
+    }
+
+    /// The point estimate and its variance of image + trajectory, `image` the expert that has
+    /// read the trajectory (`film_trajectory`): the PoE's, and for a mixture that expert alone,
+    /// as the runtime's `mixing::point_component`.
+    pub fn captioning_point(
+        &self,
+        image: &Gaussian,
+        traj: &Gaussian,
+    ) -> candle_core::Result<(Tensor, Tensor)> {
+        match self.cfg.mixing {
+            Mixing::Mvae => self.joint(&[image.clone(), traj.clone()]),
+            Mixing::Mmvae | Mixing::Mopoe => {
+                let q = product_of_experts(&[image], false)?;
+                Ok((q.mu.clone(), q.var()?))
+            }
+        }
     }
 
     /// Normalised trajectory (b, T, dim) from z.

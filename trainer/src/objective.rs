@@ -151,7 +151,7 @@ pub fn evaluate(
     noise: &mut Noise,
 ) -> anyhow::Result<Evaluated> {
     let rows = film_rows(model, batch, cfg, noise)?;
-    let experts = model.experts(&Inputs {
+    let (experts, captioning) = model.experts_and_captioning(&Inputs {
         film_rows: rows.as_ref(),
         ..batch.inputs()
     })?;
@@ -165,18 +165,15 @@ pub fn evaluate(
         e.loss = (&e.loss + &excess)?;
         e.parts.push(("logvar_excess", excess));
     }
-    // With `film_trajectory`, a path leaves out the rows whose image expert read what it decodes.
-    let reads_traj = rows.as_ref().and_then(|r| r.trajectory.as_ref());
     if cfg.test_path_weight > 0.0 {
-        let nll = test_path_nll(model, batch, &experts, cfg.recon)?;
-        let mean = kept_mean(&nll, reads_traj)?;
+        let rows = test_path_nll(model, batch, &experts, cfg.recon)?;
+        let mean = rows.mean_all()?;
         e.loss = (&e.loss + (&mean * cfg.test_path_weight)?)?;
         e.parts.push(("test_path", mean));
     }
     if cfg.caption_path_weight > 0.0 {
-        let nll = caption_path_nll(model, batch, &experts, reads_traj)?;
-        let reads_words = reads_traj.and(rows.as_ref().and_then(|r| r.words.as_ref()));
-        let mean = kept_mean(&nll, reads_words)?;
+        let rows = caption_path_nll(model, batch, &experts, captioning.as_ref())?;
+        let mean = rows.mean_all()?;
         e.loss = (&e.loss + (&mean * cfg.caption_path_weight)?)?;
         e.parts.push(("caption_path", mean));
     }
@@ -193,11 +190,11 @@ pub fn evaluate(
     Ok(e)
 }
 
-/// For a FiLM image encoder: a seeded `film_dropout` share of rows whose image expert reads
-/// neither the words nor the trajectory, the rest reading the words or, with `film_trajectory`
-/// and the trajectory given, the one or the other in equal shares (one draw per row either way).
-/// None without FiLM, so no draw is taken and other models' noise streams are as before.
-pub fn film_rows(
+/// For a FiLM image encoder: a seeded `film_dropout` share of rows whose image expert does not
+/// read the words (one draw per row), and with `film_trajectory` and the trajectory given, the
+/// captioning expert asked for. None without either, so no draw is taken and other models'
+/// noise streams are as before.
+fn film_rows(
     model: &MultimodalVae,
     batch: &Batch,
     cfg: &ObjectiveConfig,
@@ -206,42 +203,24 @@ pub fn film_rows(
     let Some((images, c)) = batch.images.as_ref().zip(model.cfg.image.as_ref()) else {
         return Ok(None);
     };
-    let (words, traj) = (
+    let (words, captioning) = (
         c.film && batch.tokens.is_some(),
         c.film_trajectory && batch.traj.is_some(),
     );
-    if !(words || traj) {
+    if !(words || captioning) {
         return Ok(None);
     }
     let b = images.dim(0)?;
-    let d = cfg.film_dropout as f32;
-    let reads: Vec<(bool, bool)> = (0..b)
-        .map(|_| film_choice(noise.uniform(0.0, 1.0), d, words, traj))
-        .collect();
-    let rows = |pick: fn(&(bool, bool)) -> bool| {
-        let v: Vec<f32> = reads.iter().map(|r| f32::from(pick(r))).collect();
-        Tensor::from_vec(v, (b, 1), model.device())
-    };
-    Ok(Some(FilmRows {
-        words: words.then(|| rows(|r| r.0)).transpose()?,
-        trajectory: traj.then(|| rows(|r| r.1)).transpose()?,
-    }))
-}
-
-/// Whether a row of draw `u` in [0, 1) FiLMs its image expert by the words, and whether by the
-/// trajectory, of those `words` and `traj` that are there: neither below `dropout`, then the
-/// words, then the trajectory, in equal shares when both are there.
-fn film_choice(u: f32, dropout: f32, words: bool, traj: bool) -> (bool, bool) {
-    let split = if words && traj {
-        (1.0 + dropout) / 2.0
-    } else {
-        f32::INFINITY
-    };
-    match u >= dropout {
-        false => (false, false),
-        true if words && u < split => (true, false),
-        true => (false, traj),
-    }
+    let words = words
+        .then(|| {
+            let d = cfg.film_dropout as f32;
+            let v: Vec<f32> = (0..b)
+                .map(|_| f32::from(u8::from(noise.uniform(0.0, 1.0) >= d)))
+                .collect();
+            Tensor::from_vec(v, (b, 1), model.device())
+        })
+        .transpose()?;
+    Ok(Some(FilmRows { words, captioning }))
 }
 
 /// Batch mean of the masked squared error (normalised units) between every present object's
@@ -267,17 +246,6 @@ pub fn object_positions_nll(
         .context("object_positions_weight needs the image modality")?;
     let pred = head.forward(&image.mu)?;
     Ok(crate::grounding::masked_position_loss(&pred, target, mask)?)
-}
-
-/// Mean of per-row losses (b,) over the rows where `left_out` (b, 1) is 0; the plain mean
-/// without it.
-fn kept_mean(rows: &Tensor, left_out: Option<&Tensor>) -> anyhow::Result<Tensor> {
-    let Some(out) = left_out else {
-        return Ok(rows.mean_all()?);
-    };
-    let keep = out.squeeze(1)?.affine(-1.0, 1.0)?;
-    let n = keep.sum_all()?.to_scalar::<f32>()?.max(1.0);
-    Ok(((rows * keep)?.sum_all()? / f64::from(n))?)
 }
 
 /// The point estimate of every expert but `left_out`'s (`MultimodalVae::joint`): what
@@ -317,22 +285,24 @@ fn test_time_latent(
 /// captioning decodes (image + trajectory, no draw): the captioning path's own term, as
 /// `test_path_nll` is generation's. Every subset ELBO decodes the words from draws, where the
 /// few image dimensions that tell the named object from a distractor drown in the noise.
-/// With `reads_traj` (b, 1), the rows whose image expert read the trajectory decode, for the
-/// mixtures, that expert's mean alone, as captioning does (`MultimodalVae::encode`).
+/// With `captioning`, the expert that has read the trajectory (`film_trajectory`), the point
+/// estimate is `MultimodalVae::captioning_point`'s, as captioning decodes it.
 pub fn caption_path_nll(
     model: &MultimodalVae,
     batch: &Batch,
     experts: &[(Modality, Gaussian)],
-    reads_traj: Option<&Tensor>,
+    captioning: Option<&Gaussian>,
 ) -> anyhow::Result<Tensor> {
-    let mut mean = point_estimate(model, experts, Modality::Language)?;
-    if let (Some(m), true) = (reads_traj, model.cfg.mixing != Mixing::Mvae) {
-        let (_, image) = experts
-            .iter()
-            .find(|(m, _)| *m == Modality::Image)
-            .context("film_trajectory needs the image modality")?;
-        mean = (&mean + (image.mu.sub(&mean)?.broadcast_mul(m))?)?;
-    }
+    let mean = match captioning {
+        Some(image) => {
+            let (_, traj) = experts
+                .iter()
+                .find(|(m, _)| *m == Modality::Trajectory)
+                .context("the captioning expert needs the trajectory")?;
+            model.captioning_point(image, traj)?.0
+        }
+        None => point_estimate(model, experts, Modality::Language)?,
+    };
     let tokens = batch.tokens.as_ref().context("batch has no tokens")?;
     Ok(token_ce(
         &model.decode_language(&mean)?,
@@ -593,27 +563,6 @@ pub fn part_values(e: &Evaluated) -> anyhow::Result<Vec<(&'static str, f32)>> {
 mod tests {
     use super::*;
     use candle_core::Device;
-
-    #[test]
-    fn film_rows_read_one_source_each_in_the_configured_shares() {
-        let draws: Vec<f32> = (0..1000).map(|i| i as f32 / 1000.0).collect();
-        let share = |words, traj, of: fn((bool, bool)) -> bool| {
-            draws
-                .iter()
-                .filter(|&&u| of(film_choice(u, 0.4, words, traj)))
-                .count()
-        };
-        // both sources: 40 % neither, then 30 % each, never both
-        assert_eq!(share(true, true, |r| !r.0 && !r.1), 400);
-        assert_eq!(share(true, true, |r| r.0), 300);
-        assert_eq!(share(true, true, |r| r.1), 300);
-        assert_eq!(share(true, true, |r| r.0 && r.1), 0);
-        // one source: it takes every row past the dropout, as the words alone always did
-        assert_eq!(share(true, false, |r| r.0), 600);
-        assert_eq!(share(false, true, |r| r.1), 600);
-        assert_eq!(share(true, false, |r| r.1), 0);
-        assert_eq!(share(false, false, |r| r.0 || r.1), 0);
-    }
 
     /// One expert, K = 3, one row, one latent: z_k = mu + eps_k, log w_k = -(z_k - a)^2.
     /// DReG: dL/da = -sum w~ d(log w)/da = -2 sum w~ (z - a); dL/dmu = -sum c_k d(log w)/dz

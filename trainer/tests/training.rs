@@ -553,11 +553,11 @@ fn caption_ce_rows(t: &Trainer, batch: &mmvae_trainer::data::Batch, mean: &Tenso
 }
 
 #[test]
-fn with_film_by_the_trajectory_each_path_leaves_out_the_rows_that_read_what_it_decodes() {
-    // film_dropout 0: every row's image expert reads the words or the trajectory. The test path
-    // is generation's squared error on the words rows alone; the caption path the cross-entropy
-    // of what captioning decodes (`encode` of image + trajectory: the image expert's own mean for
-    // the mixtures) on the trajectory rows alone.
+fn with_film_by_the_trajectory_the_caption_path_decodes_the_captioning_expert() {
+    // film_dropout 0: every row's image expert reads the words, so the test path is generation's
+    // squared error (`encode` of image + instruction), as without the option; the caption path
+    // is the cross-entropy of what captioning decodes on every row (`encode` of image +
+    // trajectory: the image FiLMed by the trajectory, alone for the mixtures).
     for mixing in ["mmvae", "mopoe", "mvae"] {
         let mut run = common::tiny_run(mixing);
         run.train.recon = mmvae_trainer::loss::Recon::Mse;
@@ -566,53 +566,17 @@ fn with_film_by_the_trajectory_each_path_leaves_out_the_rows_that_read_what_it_d
         let meta = common::meta(8, common::SIZE, common::T);
         let (t, data, _, _) = start(&run, &meta, &common::samples(8), &Device::Cpu).unwrap();
         let batch = data.batch(&(0..8).collect::<Vec<_>>()).unwrap();
-        let mut obj = t.train.objective();
-        obj.film_dropout = 0.0;
-        // the draws `evaluate` takes first, from check_weighted_term's noise
-        let noise = &mut mmvae_trainer::noise::Noise::new(5, 0);
-        let rows = mmvae_trainer::objective::film_rows(&t.model, &batch, &obj, noise);
-        let rows = rows.unwrap().unwrap();
-        let flags = |r: &Option<Tensor>| -> Vec<bool> {
-            let v: Vec<Vec<f32>> = r.as_ref().unwrap().to_vec2().unwrap();
-            v.iter().map(|x| x[0] == 1.0).collect()
-        };
-        let (words, traj) = (flags(&rows.words), flags(&rows.trajectory));
-        let n_traj = traj.iter().filter(|&&r| r).count();
-        assert!(
-            (1..8).contains(&n_traj),
-            "{mixing}: {n_traj} of 8 rows read the trajectory"
-        );
-        assert!(
-            words.iter().zip(&traj).all(|(w, r)| w != r),
-            "{mixing}: one source per row"
-        );
-
         let tokens = batch
             .tokens
             .as_ref()
             .map(|tk| (tk, batch.tok_len.as_slice()));
         let (generated, _) = t.model.encode(batch.images.as_ref(), None, tokens).unwrap();
         let pred = t.model.decode_trajectory(&generated).unwrap();
-        let sq: Vec<f32> = (pred - batch.traj.as_ref().unwrap())
+        let sq = (pred - batch.traj.as_ref().unwrap())
             .unwrap()
             .sqr()
-            .unwrap()
-            .flatten_from(1)
-            .unwrap()
-            .sum(1)
-            .unwrap()
-            .to_vec1()
             .unwrap();
-        let kept = |v: &[f64], keep: &[bool]| {
-            let n = keep.iter().filter(|&&k| k).count() as f64;
-            v.iter()
-                .zip(keep)
-                .filter(|(_, &k)| k)
-                .map(|(x, _)| x)
-                .sum::<f64>()
-                / n
-        };
-        let sq: Vec<f64> = sq.iter().map(|&x| x as f64).collect();
+        let sq = sq.sum_all().unwrap().to_scalar::<f32>().unwrap() as f64 / 8.0;
         let traj_in = batch
             .traj_raw
             .as_ref()
@@ -621,24 +585,21 @@ fn with_film_by_the_trajectory_each_path_leaves_out_the_rows_that_read_what_it_d
             .model
             .encode(batch.images.as_ref(), traj_in, None)
             .unwrap();
-        let ce = caption_ce_rows(&t, &batch, &captioned);
+        let ce = caption_ce_rows(&t, &batch, &captioned).iter().sum::<f64>() / 8.0;
         type Set = fn(&mut mmvae_trainer::objective::ObjectiveConfig, f64);
-        let cases: [(&str, Set, Vec<f64>, &[bool]); 2] = [
+        let cases: [(&str, Set, f64); 2] = [
             (
                 "test_path",
                 |o, w| (o.test_path_weight, o.film_dropout) = (w, 0.0),
                 sq,
-                &words,
             ),
             (
                 "caption_path",
                 |o, w| (o.caption_path_weight, o.film_dropout) = (w, 0.0),
                 ce,
-                &traj,
             ),
         ];
-        for (name, set, rows, keep) in cases {
-            let want = kept(&rows, keep);
+        for (name, set, want) in cases {
             let label = format!("{mixing} {name}");
             common::check_weighted_term(&t, &batch, (name, set), 2.0, want, &label);
         }
