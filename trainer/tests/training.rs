@@ -178,6 +178,33 @@ fn every_committed_run_config_parses() {
 }
 
 #[test]
+fn every_shipped_mse_twin_is_its_models_recipe_with_the_squared_error_alone() {
+    // models/NAME-mse.train.toml is NAME.train.toml with recon = "mse" and nothing else, so the
+    // loss comparison (docs/training.md) compares the loss alone.
+    use mmvae_trainer::config::RunConfig;
+    use mmvae_trainer::loss::Recon;
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let mut twins = 0;
+    for entry in std::fs::read_dir(&models).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let Some(base) = name.strip_suffix("-mse.train.toml") else {
+            continue;
+        };
+        let twin = RunConfig::from_file(&path).unwrap();
+        let mut want = RunConfig::from_file(&models.join(format!("{base}.train.toml"))).unwrap();
+        assert_eq!(want.train.recon, Recon::Sigma, "{base}.train.toml");
+        want.train.recon = Recon::Mse;
+        assert_eq!(
+            twin, want,
+            "{name} differs from {base}.train.toml beyond recon"
+        );
+        twins += 1;
+    }
+    assert!(twins >= 5, "{twins} twins");
+}
+
+#[test]
 fn misspelt_model_keys_are_named_with_the_file() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.toml");
