@@ -367,8 +367,8 @@ fn paired_verdict(diffs: &[f64]) -> usize {
     let var = diffs.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1.0);
     let se = (var / n).sqrt();
     match mean {
-        m if m > 2.0 * se && m > 0.0 => 0,
-        m if m < -2.0 * se && m < 0.0 => 2,
+        m if m > 2.0 * se => 0,
+        m if m < -2.0 * se => 2,
         _ => 1,
     }
 }

@@ -45,12 +45,12 @@ fn to_chw_unit_composed(images: &Tensor) -> Result<Tensor> {
     (images.to_dtype(DType::F32)?.permute((0, 3, 1, 2))? / 255.0)?.contiguous()
 }
 
-/// What FiLMs an image expert: the words' and the trajectory's expert means (b, latent), each
-/// with the rows (b, 1) of 1 or 0 it modulates (None: every row).
+/// What FiLMs an image expert: the words' expert mean (b, latent) with the rows (b, 1) of 1 or
+/// 0 it modulates (None: every row), or the trajectory's on every row.
 #[derive(Default, Clone, Copy)]
 pub struct Film<'a> {
     pub words: Option<(&'a Tensor, Option<&'a Tensor>)>,
-    pub trajectory: Option<(&'a Tensor, Option<&'a Tensor>)>,
+    pub trajectory: Option<&'a Tensor>,
 }
 
 pub struct ImageEncoder {
@@ -114,7 +114,7 @@ impl ImageEncoder {
     ) -> Result<(Gaussian, Gaussian)> {
         let feats = self.features(images)?;
         let captioning = Film {
-            trajectory: Some((trajectory, None)),
+            trajectory: Some(trajectory),
             ..Film::default()
         };
         Ok((self.head(&feats, film)?, self.head(&feats, &captioning)?))
@@ -150,7 +150,7 @@ impl ImageEncoder {
         };
         let p = match (
             modulation(&self.film, film.words)?,
-            modulation(&self.film_trajectory, film.trajectory)?,
+            modulation(&self.film_trajectory, film.trajectory.map(|m| (m, None)))?,
         ) {
             (Some(a), Some(b)) => Some((a + b)?),
             (a, b) => a.or(b),

@@ -182,7 +182,7 @@ impl MultimodalVae {
                 // as the runtime: the words when given, else the trajectory
                 None => Film {
                     words: words.map(|m| (m, None)),
-                    trajectory: traj.filter(|_| words.is_none()).map(|m| (m, None)),
+                    trajectory: traj.filter(|_| words.is_none()),
                 },
             };
             let by = traj.filter(|_| x.film_rows.is_some_and(|r| r.captioning));

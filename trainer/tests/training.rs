@@ -450,12 +450,7 @@ fn the_test_path_term_is_the_error_of_the_trajectory_that_generation_decodes() {
                     .map(|tk| (tk, batch.tok_len.as_slice())),
             )
             .unwrap();
-        let pred = t.model.decode_trajectory(&mean).unwrap();
-        let sq = (pred - batch.traj.as_ref().unwrap())
-            .unwrap()
-            .sqr()
-            .unwrap();
-        let want = sq.sum_all().unwrap().to_scalar::<f32>().unwrap() as f64 / 8.0;
+        let want = generation_error(&t, &batch, &mean);
         common::check_weighted_term(
             &t,
             &batch,
@@ -481,14 +476,7 @@ fn film_dropout_decides_whether_the_image_expert_reads_the_words() {
         .tokens
         .as_ref()
         .map(|tk| (tk, batch.tok_len.as_slice()));
-    let error = |mean: &candle_core::Tensor| {
-        let pred = t.model.decode_trajectory(mean).unwrap();
-        let sq = (pred - batch.traj.as_ref().unwrap())
-            .unwrap()
-            .sqr()
-            .unwrap();
-        sq.sum_all().unwrap().to_scalar::<f32>().unwrap() as f64 / 8.0
-    };
+    let error = |mean: &candle_core::Tensor| generation_error(&t, &batch, mean);
     let (filmed, _) = t.model.encode(batch.images.as_ref(), None, tokens).unwrap();
     let expert = |inputs: Inputs| t.model.experts(&inputs).unwrap().remove(0).1;
     let image = expert(Inputs {
@@ -557,6 +545,18 @@ fn the_caption_path_term_is_the_cross_entropy_of_the_words_captioning_decodes() 
     }
 }
 
+/// The squared error of the trajectory decoded from `mean` against the batch's normalised
+/// targets, summed over steps and coordinates, averaged over the rows.
+fn generation_error(t: &Trainer, batch: &mmvae_trainer::data::Batch, mean: &Tensor) -> f64 {
+    let pred = t.model.decode_trajectory(mean).unwrap();
+    let sq = (pred - batch.traj.as_ref().unwrap())
+        .unwrap()
+        .sqr()
+        .unwrap();
+    let rows = sq.dim(0).unwrap() as f64;
+    sq.sum_all().unwrap().to_scalar::<f32>().unwrap() as f64 / rows
+}
+
 /// Per row, the cross-entropy of the batch's words (and the end token) decoded from `mean`:
 /// a log-softmax by hand over the counted positions.
 fn caption_ce_rows(t: &Trainer, batch: &mmvae_trainer::data::Batch, mean: &Tensor) -> Vec<f64> {
@@ -598,12 +598,7 @@ fn with_film_by_the_trajectory_the_caption_path_decodes_the_captioning_expert() 
             .as_ref()
             .map(|tk| (tk, batch.tok_len.as_slice()));
         let (generated, _) = t.model.encode(batch.images.as_ref(), None, tokens).unwrap();
-        let pred = t.model.decode_trajectory(&generated).unwrap();
-        let sq = (pred - batch.traj.as_ref().unwrap())
-            .unwrap()
-            .sqr()
-            .unwrap();
-        let sq = sq.sum_all().unwrap().to_scalar::<f32>().unwrap() as f64 / 8.0;
+        let sq = generation_error(&t, &batch, &generated);
         let traj_in = batch
             .traj_raw
             .as_ref()
