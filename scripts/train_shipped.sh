@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # A shipped multi-preset model from scratch: its demonstrations (kinematic arm, 800 of each
-# preset it trains on, data seed = the preset's place in its family's list, from 1), one
-# training run of models/NAME.train.toml on them all, the model copied to models/NAME.safetensors,
-# then its entry in models/models.json (500 unseen scenes of seed 2026 of every preset it serves).
+# preset it trains on, 1,600 for MoPoE's +insert and +close; data seed = the preset's
+# place in its family's list, from 1), one training run of models/NAME.train.toml on them all,
+# the model copied to models/NAME.safetensors, then its entry in models/models.json (500 unseen
+# scenes of seed 2026 of every preset it serves, kinematic and motor-driven arm).
 #
 #   tabletop, tabletop-mopoe, tabletop-mmvae: the 12 Table I presets with one random object, one
 #     or two distractors (reach, move left, move right, lift, in that order); they also serve the
@@ -62,18 +63,22 @@ case $name in
   *) echo "unknown model family of '$name': tabletop* or drawer-*" >&2; exit 2 ;;
 esac
 out=${2:-$root/runs/$family}
+# At 800 demonstrations per variability these two fell short of 90 % on Var. 3; 1,600 did not
+# help MVAE's or MMVAE's +close (docs/training.md).
+n=800
+case ${name%-mse} in drawer-close-mopoe | drawer-insert-mopoe) n=1600 ;; esac
 
 cargo build --release -p mmvae-lab --bin mmvae
 mmvae=${CARGO_TARGET_DIR:-$root/target}/release/mmvae
 
 for i in "${!trained[@]}"; do
-  "$mmvae" data gen --preset "${trained[$i]}" --n 800 --seed $((i + 1)) --arm kinematic \
-    --out "$out/data/${trained[$i]}"
+  "$mmvae" data gen --preset "${trained[$i]}" --n $n --seed $((i + 1)) --arm kinematic \
+    --out "$out/data-$n/${trained[$i]}"
 done
 # The folders in name order: the training set is their samples in this order, and the seeded
 # train / validation split depends on it.
 data=()
-for dir in $(printf '%s\n' "${trained[@]}" | LC_ALL=C sort); do data+=(--data "$out/data/$dir"); done
+for dir in $(printf '%s\n' "${trained[@]}" | LC_ALL=C sort); do data+=(--data "$out/data-$n/$dir"); done
 run=$out/run-$name
 resume=()
 [ -f "$run/checkpoint.safetensors" ] && resume=(--resume)
@@ -81,5 +86,7 @@ RAYON_NUM_THREADS=1 "$mmvae" train --config "$recipe" "${data[@]}" --out "$run" 
 cp "$run/best.safetensors" "$root/models/$name.safetensors"
 cd "$root"
 presets=("${trained[@]}" "${served[@]}")
-"$mmvae" catalog "models/$name.safetensors" --recipe "models/$name.train.toml" \
-  --presets "$(IFS=,; echo "${presets[*]}")" --trials 500 --seed 2026 --arm kinematic
+for arm in kinematic motors; do
+  "$mmvae" catalog "models/$name.safetensors" --recipe "models/$name.train.toml" \
+    --presets "$(IFS=,; echo "${presets[*]}")" --trials 500 --seed 2026 --arm $arm
+done
