@@ -112,6 +112,11 @@ pub struct TrainConfig {
     /// kind, read linearly from the image expert's mean (0: none; docs/training.md).
     #[serde(default)]
     pub object_positions_weight: f64,
+    /// Weight of the grasp's own term: the test-time path's squared distance in cm² from the
+    /// demonstration at the steps where its fingers close on the object (0: none;
+    /// docs/training.md).
+    #[serde(default)]
+    pub grasp_weight: f64,
     /// Share of rows whose FiLM image expert (`[model.image] film`) is trained without the
     /// words, so the image-only path (captioning, image alone) stays a trained one.
     #[serde(default = "default_film_dropout")]
@@ -163,6 +168,7 @@ impl TrainConfig {
             caption_path_weight: self.caption_path_weight,
             target_position_weight: self.target_position_weight,
             object_positions_weight: self.object_positions_weight,
+            grasp_weight: self.grasp_weight,
             film_dropout: self.film_dropout,
             mmvae_objective: self.mmvae_objective,
             k: self.k,
@@ -220,6 +226,10 @@ impl TrainConfig {
                 self.object_positions_weight >= 0.0 && self.object_positions_weight.is_finite(),
                 "train.object_positions_weight must be finite and not negative",
             ),
+            (
+                self.grasp_weight >= 0.0 && self.grasp_weight.is_finite(),
+                "train.grasp_weight must be finite and not negative",
+            ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some((_, msg)) => bail!("{msg}"),
@@ -254,6 +264,7 @@ pub struct TrainOverrides {
     pub caption_path_weight: Option<f64>,
     pub target_position_weight: Option<f64>,
     pub object_positions_weight: Option<f64>,
+    pub grasp_weight: Option<f64>,
     pub film_dropout: Option<f64>,
     pub mmvae_objective: Option<MmvaeObjective>,
     pub k: Option<usize>,
@@ -286,6 +297,7 @@ impl TrainOverrides {
             caption_path_weight,
             target_position_weight,
             object_positions_weight,
+            grasp_weight,
             film_dropout,
             mmvae_objective,
             k,
@@ -313,6 +325,7 @@ impl TrainOverrides {
             target_position_weight: target_position_weight.unwrap_or(base.target_position_weight),
             object_positions_weight: object_positions_weight
                 .unwrap_or(base.object_positions_weight),
+            grasp_weight: grasp_weight.unwrap_or(base.grasp_weight),
             film_dropout: film_dropout.unwrap_or(base.film_dropout),
             mmvae_objective: mmvae_objective.unwrap_or(base.mmvae_objective),
             k: k.unwrap_or(base.k),

@@ -4,6 +4,7 @@
 use anyhow::{bail, Context};
 use candle_core::{Device, Tensor};
 use mmvae_sim::dataset::{Sample, STEP_DIM};
+use mmvae_sim::expert::{CLOSE, GRIP_STEPS, OPEN};
 use mmvae_sim::scene::ObjectKind;
 
 use crate::grounding::OBJECT_VALUES;
@@ -25,6 +26,8 @@ pub struct Tensors {
     /// Every object's x, y by kind (apple, lemon, soap), same units, and 1 where the kind is
     /// in the scene, 0 where not (the objects head's target).
     pub objects_xy: Option<(Tensor, Tensor)>, // (N, OBJECT_VALUES) f32 each
+    /// 1 at the grasp steps of each demonstration (`grasp_steps`), else 0.
+    pub grasp: Option<Tensor>, // (N, T) f32
 }
 
 /// One mini-batch: the same fields for `len()` rows.
@@ -37,6 +40,7 @@ pub struct Batch {
     pub tok_len: Vec<usize>,
     pub target_xy: Option<Tensor>,
     pub objects_xy: Option<(Tensor, Tensor)>,
+    pub grasp: Option<Tensor>,
     /// This batch's place in a data-parallel step (None: the whole batch).
     pub shard: Option<Shard>,
 }
@@ -157,6 +161,11 @@ impl Tensors {
             .as_ref()
             .map(|c| object_positions(samples, &c.mean, &c.std, device))
             .transpose()?;
+        let grasp = cfg
+            .trajectory
+            .as_ref()
+            .map(|c| grasp_steps(samples, c.max_len, device))
+            .transpose()?;
         Ok(Self {
             images,
             traj,
@@ -166,6 +175,7 @@ impl Tensors {
             tok_len,
             target_xy,
             objects_xy,
+            grasp,
         })
     }
 
@@ -203,6 +213,7 @@ impl Tensors {
                 Some((v, m)) => Some((v.index_select(&ids, 0)?, m.index_select(&ids, 0)?)),
                 None => None,
             },
+            grasp: sel(&self.grasp)?,
             shard: None,
         })
     }
@@ -256,6 +267,23 @@ fn object_positions(
         Tensor::from_vec(values, shape, device)?,
         Tensor::from_vec(mask, shape, device)?,
     ))
+}
+
+/// Per sample (N, `t`), 1 at its grasp steps: the first `GRIP_STEPS` steps whose gripper
+/// command is closed (below the midpoint of `OPEN` and `CLOSE`), where the expert holds still
+/// at the object's centre while its fingers close; a demonstration that never closes (reach)
+/// has none.
+fn grasp_steps(samples: &[Sample], t: usize, device: &Device) -> anyhow::Result<Tensor> {
+    let midpoint = 0.5 * (OPEN + CLOSE);
+    let mut mask = vec![0f32; samples.len() * t];
+    for (row, s) in samples.iter().enumerate() {
+        let closed = s.trajectory.iter().take(t).enumerate();
+        let closed = closed.filter(|(_, step)| step[STEP_DIM - 1] < midpoint);
+        for (i, _) in closed.take(GRIP_STEPS) {
+            mask[row * t + i] = 1.0;
+        }
+    }
+    Ok(Tensor::from_vec(mask, (samples.len(), t), device)?)
 }
 
 /// Seeded shuffle of `0..n`; the first `val_fraction` is validation (at least one row when the

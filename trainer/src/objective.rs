@@ -57,6 +57,9 @@ pub struct ObjectiveConfig {
     pub target_position_weight: f64,
     /// Weight of `object_positions_nll`, the objects head's masked squared error (0: none).
     pub object_positions_weight: f64,
+    /// Weight of `grasp_error`, the test-time path's squared distance in cm² at the grasp steps
+    /// (0: none).
+    pub grasp_weight: f64,
     /// Share of rows whose FiLM image expert does not see the words (`film_rows`).
     pub film_dropout: f64,
     pub mmvae_objective: MmvaeObjective,
@@ -165,8 +168,12 @@ pub fn evaluate(
         e.loss = (&e.loss + &excess)?;
         e.parts.push(("logvar_excess", excess));
     }
+    let test_path = (cfg.test_path_weight > 0.0 || cfg.grasp_weight > 0.0)
+        .then(|| test_path_trajectory(model, &experts))
+        .transpose()?;
     if cfg.test_path_weight > 0.0 {
-        let rows = test_path_nll(model, batch, &experts, cfg.recon)?;
+        let pred = test_path.as_ref().context("decoded above")?;
+        let rows = test_path_nll(pred, batch, cfg.recon)?;
         let mean = rows.mean_all()?;
         e.loss = (&e.loss + (&mean * cfg.test_path_weight)?)?;
         e.parts.push(("test_path", mean));
@@ -186,6 +193,11 @@ pub fn evaluate(
         let err = object_positions_nll(model, batch, &experts)?;
         e.loss = (&e.loss + (&err * cfg.object_positions_weight)?)?;
         e.parts.push(("object_positions", err));
+    }
+    if cfg.grasp_weight > 0.0 {
+        let err = grasp_error(model, test_path.as_ref().context("decoded above")?, batch)?;
+        e.loss = (&e.loss + (&err * cfg.grasp_weight)?)?;
+        e.parts.push(("grasp", err));
     }
     Ok(e)
 }
@@ -331,21 +343,39 @@ pub fn target_position_nll(
     Ok(crate::grounding::target_position_loss(&pred, target)?)
 }
 
-/// Per-row trajectory reconstruction loss (b,) from the point estimate that generation decodes
-/// (`MultimodalVae::joint` of every expert but the trajectory's), not a draw: every subset ELBO
-/// decodes draws, and with distractors a draw's noise hides the image's few useful dimensions
-/// for longer than the budget lasts, while the mean path learns them (docs/training.md,
-/// `test_path_weight`).
-pub fn test_path_nll(
+/// The trajectory (b, T, dim) decoded from the point estimate that generation decodes
+/// (`MultimodalVae::joint` of every expert but the trajectory's), not a draw.
+pub fn test_path_trajectory(
     model: &MultimodalVae,
-    batch: &Batch,
     experts: &[(Modality, Gaussian)],
-    kind: Recon,
 ) -> anyhow::Result<Tensor> {
-    let mean = test_time_latent(model, experts)?;
+    model.decode_trajectory(&test_time_latent(model, experts)?)
+}
+
+/// Per-row trajectory reconstruction loss (b,) of the test-time path's trajectory `pred`
+/// (`test_path_trajectory`): every subset ELBO decodes draws, and with distractors a draw's
+/// noise hides the image's few useful dimensions for longer than the budget lasts, while the
+/// mean path learns them (docs/training.md, `test_path_weight`).
+pub fn test_path_nll(pred: &Tensor, batch: &Batch, kind: Recon) -> anyhow::Result<Tensor> {
     let target = batch.traj.as_ref().context("batch has no trajectories")?;
-    let pred = model.decode_trajectory(&mean)?;
-    Ok(gaussian_nll(target, &pred, kind, 1, batch.shard.as_ref())?)
+    Ok(gaussian_nll(target, pred, kind, 1, batch.shard.as_ref())?)
+}
+
+/// Batch mean over rows of the squared distance in cm² between the test-time path's grasp
+/// point (`pred`, normalised) and the demonstration's, summed over the grasp steps
+/// (`Batch::grasp`). In centimetres, not in the normalised units of the trajectory terms:
+/// those weigh an axis by one over its spread, so the axis across the finger pads, which has
+/// the largest spread on the table and where a few millimetres off a round object's centre can
+/// slip the grasp (docs/sim.md), weighs least (docs/training.md, `grasp_weight`).
+pub fn grasp_error(model: &MultimodalVae, pred: &Tensor, batch: &Batch) -> anyhow::Result<Tensor> {
+    let target = batch
+        .traj_raw
+        .as_ref()
+        .context("batch has no trajectories")?;
+    let mask = batch.grasp.as_ref().context("batch has no grasp steps")?;
+    let off_m = (model.denormalise(pred)? - target)?.narrow(2, 0, 3)?;
+    let per_step = (off_m * 100.0)?.sqr()?.sum(2)?;
+    Ok((per_step * mask)?.sum(1)?.mean_all()?)
 }
 
 /// Batch mean over rows of sum over experts and latent dimensions of relu(logvar - ceiling)^2.

@@ -82,21 +82,7 @@ fn target_position_gradient_reaches_the_image_and_language_encoders() {
     let experts = t.model.experts(&batch.inputs()).unwrap();
     let term = mmvae_trainer::objective::target_position_nll(&t.model, &batch, &experts).unwrap();
     let grads = term.backward().unwrap();
-    let norm = |prefix: &str| -> f64 {
-        t.named_vars()
-            .iter()
-            .filter(|(n, _)| n.starts_with(prefix))
-            .filter_map(|(_, v)| grads.get(v.as_tensor()))
-            .map(|g| {
-                g.sqr()
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap() as f64
-            })
-            .sum()
-    };
+    let norm = |prefix: &str| common::grad_norm(&t, &grads, prefix);
     for prefix in ["img_enc.", "lang_enc.", HEAD_PREFIX] {
         assert!(norm(prefix) > 0.0, "no gradient reaches {prefix}");
     }

@@ -86,3 +86,25 @@ pub fn check_weighted_term(
         weight * want
     );
 }
+
+/// The sum of squares of the gradients in `grads` of `t`'s variables whose names start with
+/// `prefix` (0 where none got one).
+pub fn grad_norm(
+    t: &mmvae_trainer::train::Trainer,
+    grads: &candle_core::backprop::GradStore,
+    prefix: &str,
+) -> f64 {
+    t.named_vars()
+        .iter()
+        .filter(|(n, _)| n.starts_with(prefix))
+        .filter_map(|(_, v)| grads.get(v.as_tensor()))
+        .map(|g| {
+            g.sqr()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap() as f64
+        })
+        .sum()
+}
