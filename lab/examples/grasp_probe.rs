@@ -1,7 +1,9 @@
 //! Where a model's grasps go: per test scene of a preset, the executed grasp point at the first
 //! step whose generated gripper command closes, relative to the named object's centre then,
 //! beside both verdicts, the object's highest lift and how many steps the command holds within
-//! 1 cm of that height after closing (docs/training.md, `grasp_weight`).
+//! 1 cm of that height after closing (docs/training.md, `grasp_weight`); then the object's
+//! lateral displacement (y) at the end and the last executed command's y relative to the
+//! object's start, which tell a move that was generated short from one that slipped.
 //!
 //! Usage: grasp_probe MODEL PRESET SCENES SEED ARM   (one line per scene on stdout)
 
@@ -27,7 +29,9 @@ fn main() -> anyhow::Result<()> {
         ..SimSettings::default()
     };
     let mut session = Session::new(&model).map_err(|e| anyhow::anyhow!("{e}"))?;
-    println!("scene kind paper code dx_m dy_m dz_m close_step lift_max_m hold_steps");
+    println!(
+        "scene kind paper code dx_m dy_m dz_m close_step lift_max_m hold_steps lateral_m shift_m"
+    );
     for i in 0..scenes {
         let scene = mmvae_sim::test_scene(&preset, seed, i);
         let inputs = SceneInputs::of(&model, &scene);
@@ -35,6 +39,8 @@ fn main() -> anyhow::Result<()> {
         let last = *traj.last().context("an empty trajectory")?;
         let command = |s: usize| *traj.get(s).unwrap_or(&last);
         let mut ex = Execution::new(&scene, &settings);
+        let start = ex.object();
+        let shift = command(DEFAULT_STEPS - 1)[1] - start[1];
         let mut closed = None;
         for s in 0..DEFAULT_STEPS {
             let o = ex.object();
@@ -52,20 +58,22 @@ fn main() -> anyhow::Result<()> {
                     .take_while(|&k| command(k)[2] < z + 0.01)
                     .count();
                 println!(
-                    "{i} {kind:?} {} {} {:.4} {:.4} {:.4} {s} {:.4} {hold}",
+                    "{i} {kind:?} {} {} {:.4} {:.4} {:.4} {s} {:.4} {hold} {:.4} {shift:.4}",
                     u8::from(v.paper),
                     u8::from(v.code),
                     d[0],
                     d[1],
                     d[2],
-                    v.distances.lift_max
+                    v.distances.lift_max,
+                    v.distances.lateral
                 );
             }
             None => println!(
-                "{i} {kind:?} {} {} - - - - {:.4} -",
+                "{i} {kind:?} {} {} - - - - {:.4} - {:.4} {shift:.4}",
                 u8::from(v.paper),
                 u8::from(v.code),
-                v.distances.lift_max
+                v.distances.lift_max,
+                v.distances.lateral
             ),
         }
     }

@@ -117,6 +117,11 @@ pub struct TrainConfig {
     /// docs/training.md).
     #[serde(default)]
     pub grasp_weight: f64,
+    /// Weight of the end's own term: the test-time path's squared distance in cm² from the
+    /// demonstration at the last step, where the executed trajectory ends (0: none;
+    /// docs/training.md).
+    #[serde(default)]
+    pub end_weight: f64,
     /// Share of rows whose FiLM image expert (`[model.image] film`) is trained without the
     /// words, so the image-only path (captioning, image alone) stays a trained one.
     #[serde(default = "default_film_dropout")]
@@ -169,6 +174,7 @@ impl TrainConfig {
             target_position_weight: self.target_position_weight,
             object_positions_weight: self.object_positions_weight,
             grasp_weight: self.grasp_weight,
+            end_weight: self.end_weight,
             film_dropout: self.film_dropout,
             mmvae_objective: self.mmvae_objective,
             k: self.k,
@@ -230,6 +236,10 @@ impl TrainConfig {
                 self.grasp_weight >= 0.0 && self.grasp_weight.is_finite(),
                 "train.grasp_weight must be finite and not negative",
             ),
+            (
+                self.end_weight >= 0.0 && self.end_weight.is_finite(),
+                "train.end_weight must be finite and not negative",
+            ),
         ];
         match checks.iter().find(|(ok, _)| !ok) {
             Some((_, msg)) => bail!("{msg}"),
@@ -265,6 +275,7 @@ pub struct TrainOverrides {
     pub target_position_weight: Option<f64>,
     pub object_positions_weight: Option<f64>,
     pub grasp_weight: Option<f64>,
+    pub end_weight: Option<f64>,
     pub film_dropout: Option<f64>,
     pub mmvae_objective: Option<MmvaeObjective>,
     pub k: Option<usize>,
@@ -298,6 +309,7 @@ impl TrainOverrides {
             target_position_weight,
             object_positions_weight,
             grasp_weight,
+            end_weight,
             film_dropout,
             mmvae_objective,
             k,
@@ -326,6 +338,7 @@ impl TrainOverrides {
             object_positions_weight: object_positions_weight
                 .unwrap_or(base.object_positions_weight),
             grasp_weight: grasp_weight.unwrap_or(base.grasp_weight),
+            end_weight: end_weight.unwrap_or(base.end_weight),
             film_dropout: film_dropout.unwrap_or(base.film_dropout),
             mmvae_objective: mmvae_objective.unwrap_or(base.mmvae_objective),
             k: k.unwrap_or(base.k),

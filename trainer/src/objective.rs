@@ -60,6 +60,9 @@ pub struct ObjectiveConfig {
     /// Weight of `grasp_error`, the test-time path's squared distance in cm² at the grasp steps
     /// (0: none).
     pub grasp_weight: f64,
+    /// Weight of `end_error`, the test-time path's squared distance in cm² at the last step
+    /// (0: none).
+    pub end_weight: f64,
     /// Share of rows whose FiLM image expert does not see the words (`film_rows`).
     pub film_dropout: f64,
     pub mmvae_objective: MmvaeObjective,
@@ -168,7 +171,7 @@ pub fn evaluate(
         e.loss = (&e.loss + &excess)?;
         e.parts.push(("logvar_excess", excess));
     }
-    let test_path = (cfg.test_path_weight > 0.0 || cfg.grasp_weight > 0.0)
+    let test_path = (cfg.test_path_weight > 0.0 || cfg.grasp_weight > 0.0 || cfg.end_weight > 0.0)
         .then(|| test_path_trajectory(model, &experts))
         .transpose()?;
     if cfg.test_path_weight > 0.0 {
@@ -198,6 +201,11 @@ pub fn evaluate(
         let err = grasp_error(model, test_path.as_ref().context("decoded above")?, batch)?;
         e.loss = (&e.loss + (&err * cfg.grasp_weight)?)?;
         e.parts.push(("grasp", err));
+    }
+    if cfg.end_weight > 0.0 {
+        let err = end_error(model, test_path.as_ref().context("decoded above")?, batch)?;
+        e.loss = (&e.loss + (&err * cfg.end_weight)?)?;
+        e.parts.push(("end", err));
     }
     Ok(e)
 }
@@ -361,21 +369,44 @@ pub fn test_path_nll(pred: &Tensor, batch: &Batch, kind: Recon) -> anyhow::Resul
     Ok(gaussian_nll(target, pred, kind, 1, batch.shard.as_ref())?)
 }
 
-/// Batch mean over rows of the squared distance in cm² between the test-time path's grasp
-/// point (`pred`, normalised) and the demonstration's, summed over the grasp steps
-/// (`Batch::grasp`). In centimetres, not in the normalised units of the trajectory terms:
-/// those weigh an axis by one over its spread, so the axis across the finger pads, which has
-/// the largest spread on the table and where a few millimetres off a round object's centre can
-/// slip the grasp (docs/sim.md), weighs least (docs/training.md, `grasp_weight`).
-pub fn grasp_error(model: &MultimodalVae, pred: &Tensor, batch: &Batch) -> anyhow::Result<Tensor> {
+/// Per row and step (b, t), the squared distance in cm² between the test-time path's position
+/// (`pred`, normalised) and the demonstration's. In centimetres, not in the normalised units of
+/// the trajectory terms: those weigh an axis by one over its spread, so the axis with the
+/// largest spread on the table weighs least, though a few millimetres count as much there.
+fn squared_offset_cm(
+    model: &MultimodalVae,
+    pred: &Tensor,
+    batch: &Batch,
+) -> anyhow::Result<Tensor> {
     let target = batch
         .traj_raw
         .as_ref()
         .context("batch has no trajectories")?;
-    let mask = batch.grasp.as_ref().context("batch has no grasp steps")?;
     let off_m = (model.denormalise(pred)? - target)?.narrow(2, 0, 3)?;
-    let per_step = (off_m * 100.0)?.sqr()?.sum(2)?;
-    Ok((per_step * mask)?.sum(1)?.mean_all()?)
+    Ok((off_m * 100.0)?.sqr()?.sum(2)?)
+}
+
+/// Batch mean over rows of `squared_offset_cm` summed over the grasp steps (`Batch::grasp`):
+/// across the finger pads, a few millimetres off a round object's centre can slip the grasp
+/// (docs/sim.md; docs/training.md, `grasp_weight`).
+pub fn grasp_error(model: &MultimodalVae, pred: &Tensor, batch: &Batch) -> anyhow::Result<Tensor> {
+    let mask = batch.grasp.as_ref().context("batch has no grasp steps")?;
+    Ok((squared_offset_cm(model, pred, batch)? * mask)?
+        .sum(1)?
+        .mean_all()?)
+}
+
+/// Batch mean over rows of `squared_offset_cm` at the last step: the decoder always produces
+/// `max_len` steps and a demonstration is padded with its own last one, so this is where the
+/// executed trajectory ends and a moved object is left; the authors' code asks a move to end
+/// more than 20 cm to the side of an expert's 22 (docs/training.md, `end_weight`).
+pub fn end_error(model: &MultimodalVae, pred: &Tensor, batch: &Batch) -> anyhow::Result<Tensor> {
+    let per_step = squared_offset_cm(model, pred, batch)?;
+    let last = per_step
+        .dim(1)?
+        .checked_sub(1)
+        .context("a trajectory of no steps")?;
+    Ok(per_step.narrow(1, last, 1)?.mean_all()?)
 }
 
 /// Batch mean over rows of sum over experts and latent dimensions of relu(logvar - ceiling)^2.

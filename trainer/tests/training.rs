@@ -312,7 +312,8 @@ fn every_train_key_overrides_itself_alone() {
         recon = \"mse\"\nbeta = 0.75\nkl_warmup_epochs = 2.5\nmvae_subsets = \"all\"\n\
         mvae_cross = true\nrescale_image = true\nlogvar_ceiling = 1.5\ntest_path_weight = 2.0\n\
         caption_path_weight = 3.0\ntarget_position_weight = 4.0\nobject_positions_weight = 5.0\n\
-        grasp_weight = 6.0\nfilm_dropout = 0.25\nmmvae_objective = \"iwae\"\nk = 3\nworkers = 2\n";
+        grasp_weight = 6.0\nend_weight = 7.0\nfilm_dropout = 0.25\nmmvae_objective = \"iwae\"\nk = 3\n\
+        workers = 2\n";
     let want: TrainConfig = from_toml(every_key).unwrap();
     let base = common::tiny_run("mvae").train;
     let table = |t: &TrainConfig| toml::Table::try_from(t).unwrap();
