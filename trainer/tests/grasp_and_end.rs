@@ -23,10 +23,6 @@ fn run_with(key: &str, weight: f64) -> mmvae_trainer::config::RunConfig {
         .unwrap()
 }
 
-fn grasp_run(weight: f64) -> mmvae_trainer::config::RunConfig {
-    run_with("grasp_weight", weight)
-}
-
 /// mean over `rows` of the sum over each row's `steps` of |100 (denormalised `pred` -
 /// demonstration)_xyz|², the demonstration's step taken in metres from `samples`.
 fn hand_cm2(
@@ -77,7 +73,8 @@ fn with_gripper(sample: &mut mmvae_sim::dataset::Sample, gripper: [f32; common::
 /// Which steps of each row the batch marks as grasp steps.
 fn grasp_steps(samples: &[mmvae_sim::dataset::Sample]) -> Vec<Vec<usize>> {
     let meta = common::meta(samples.len(), common::SIZE, common::T);
-    let (_, data, _, _) = start(&grasp_run(1.0), &meta, samples, &Device::Cpu).unwrap();
+    let (_, data, _, _) =
+        start(&run_with("grasp_weight", 1.0), &meta, samples, &Device::Cpu).unwrap();
     let rows: Vec<usize> = (0..samples.len()).collect();
     let mask = data.batch(&rows).unwrap().grasp.unwrap();
     mask.to_vec2::<f32>()
