@@ -4,7 +4,10 @@
 
 use mmvae_runtime::kernels::activations::{bias_gelu_in_place, layer_norm, softmax_rows};
 use mmvae_runtime::kernels::attention::{attention, attention_scratch};
-use mmvae_runtime::kernels::conv::{conv2d, conv2d_scratch, conv2d_taps, conv2d_weights, ConvDims};
+use mmvae_runtime::kernels::conv::{
+    conv2d, conv2d_phases, conv2d_scratch, conv2d_taps, conv2d_weights, pixels_to_phases,
+    split_phases, ConvDims,
+};
 use mmvae_runtime::kernels::gemm::{gemm, Accum, Strided};
 use mmvae_runtime::kernels::linear::linear;
 use mmvae_runtime::kernels::positional::positional_encoding;
@@ -228,7 +231,9 @@ fn attention_matches_the_naive_reference_and_ignores_masked_keys() {
     assert_eq!(again, out);
 }
 
-fn check_conv(dims: ConvDims) {
+/// `relu`: the input's ReLU taken as [`split_phases`] copies it, against the chain over the
+/// rectified input (`v < 0 ? 0 : v`).
+fn check_conv(dims: ConvDims, relu: bool) {
     let (c, side, o, k, st, p) = (
         dims.channels,
         dims.side,
@@ -241,6 +246,13 @@ fn check_conv(dims: ConvDims) {
     let x = random(c * side * side, 12);
     let w = random(o * c * k * k, 13);
     let b = random(o, 14);
+    // what the convolution sees: the input, or its ReLU
+    let seen: Vec<f32> = match relu {
+        true => x.iter().map(|&v| if v < 0.0 { 0.0 } else { v }).collect(),
+        false => x.clone(),
+    };
+    // the phases start as garbage: splitting writes every value, the padding's zeros too
+    let mut phases = vec![f32::NAN; conv2d_phases(&dims)];
     let mut scratch = vec![0.0; conv2d_scratch(&dims)];
     let taps = conv2d_taps(&dims);
     let packed = conv2d_weights(&w, &dims);
@@ -258,7 +270,7 @@ fn check_conv(dims: ConvDims) {
                                 (ox * st + kj).wrapping_sub(p),
                             );
                             let v = if y < side && xx < side {
-                                x[(ci * side + y) * side + xx]
+                                seen[(ci * side + y) * side + xx]
                             } else {
                                 0.0
                             };
@@ -273,12 +285,22 @@ fn check_conv(dims: ConvDims) {
     let mut out = vec![0.0; o * os * os];
     for isa in Isa::available().into_iter().flatten() {
         out.fill(f32::NAN);
-        conv2d(&mut out, &x, &packed, &b, &taps, isa, &mut scratch, &dims);
+        split_phases(isa, &mut phases, &x, relu, &dims);
+        conv2d(
+            &mut out,
+            &phases,
+            &packed,
+            &b,
+            &taps,
+            isa,
+            &mut scratch,
+            &dims,
+        );
         let differs = (0..out.len()).find(|&i| out[i].to_bits() != chain[i].to_bits());
         assert_eq!(
             differs,
             None,
-            "conv2d {dims:?} on {} is not the chain",
+            "conv2d {dims:?} (relu {relu}) on {} is not the chain",
             isa.name()
         );
     }
@@ -297,7 +319,7 @@ fn check_conv(dims: ConvDims) {
                             if (0..side as i64).contains(&y) && (0..side as i64).contains(&xx) {
                                 acc += f64::from(w[((oc * c + ci) * k + ki) * k + kj])
                                     * f64::from(
-                                        x[ci * side * side + y as usize * side + xx as usize],
+                                        seen[ci * side * side + y as usize * side + xx as usize],
                                     );
                             }
                         }
@@ -310,6 +332,16 @@ fn check_conv(dims: ConvDims) {
     check(&format!("conv2d {dims:?}"), &out, &reference);
 }
 
+/// Some of `dims`' shapes twice, with the input's ReLU taken as it is split.
+fn check_convs(dims: &[ConvDims]) {
+    for (i, &d) in dims.iter().enumerate() {
+        check_conv(d, false);
+        if i % 2 == 0 {
+            check_conv(d, true);
+        }
+    }
+}
+
 #[test]
 fn conv2d_is_the_fma_chain_of_a_direct_convolution_on_every_instruction_set() {
     let d = |channels, side, out, kernel, stride, padding| ConvDims {
@@ -320,17 +352,62 @@ fn conv2d_is_the_fma_chain_of_a_direct_convolution_on_every_instruction_set() {
         stride,
         padding,
     };
-    check_conv(d(3, 9, 4, 4, 2, 1));
-    check_conv(d(2, 8, 3, 3, 1, 0));
-    check_conv(d(2, 7, 3, 3, 3, 2));
-    check_conv(d(1, 5, 2, 5, 1, 4));
-    // the shipped models' layers, and output sides around the vector widths
-    check_conv(d(5, 64, 16, 4, 2, 1));
-    check_conv(d(16, 32, 32, 4, 2, 1));
-    check_conv(d(32, 16, 32, 3, 1, 1));
-    check_conv(d(32, 8, 32, 4, 2, 1));
-    check_conv(d(3, 24, 7, 4, 2, 1));
-    check_conv(d(2, 40, 5, 3, 2, 1));
+    check_convs(&[
+        d(3, 9, 4, 4, 2, 1),
+        d(2, 8, 3, 3, 1, 0),
+        d(2, 7, 3, 3, 3, 2),
+        d(1, 5, 2, 5, 1, 4),
+        // the shipped models' layers, and output sides around the vector widths
+        d(5, 64, 16, 4, 2, 1),
+        d(16, 32, 32, 4, 2, 1),
+        d(32, 16, 32, 3, 1, 1),
+        d(32, 8, 32, 4, 2, 1),
+        d(3, 24, 7, 4, 2, 1),
+        d(2, 40, 5, 3, 2, 1),
+    ]);
+}
+
+/// The pixels written into phases that hold the other channels already are, bit for bit, the
+/// phases of the whole image in [0, 1]: what a session's first convolution reads.
+#[test]
+fn pixels_go_where_splitting_their_image_puts_them() {
+    let mut rng = Rng::new(21);
+    for (channels, extra, side, kernel, stride, padding) in [
+        (3, 2, 64, 4, 2, 1),
+        (3, 0, 9, 3, 1, 1),
+        (1, 2, 7, 3, 3, 2),
+        (3, 2, 10, 5, 2, 0),
+    ] {
+        let dims = ConvDims {
+            channels: channels + extra,
+            side,
+            out: 2,
+            kernel,
+            stride,
+            padding,
+        };
+        let plane = side * side;
+        let pixels: Vec<u8> = (0..plane * channels)
+            .map(|_| (rng.uniform() * 256.0) as u8)
+            .collect();
+        let mut image = random(dims.channels * plane, 22);
+        for (i, &v) in pixels.iter().enumerate() {
+            let (p, c) = (i / channels, i % channels);
+            image[c * plane + p] = f32::from(v) / 255.0;
+        }
+        for isa in isas() {
+            let mut whole = vec![0.0; conv2d_phases(&dims)];
+            split_phases(isa, &mut whole, &image, false, &dims);
+            // the session's start: the other channels, the pixels' planes blank
+            let mut blank = image.clone();
+            blank[..channels * plane].fill(f32::NAN);
+            let mut phases = vec![0.0; conv2d_phases(&dims)];
+            split_phases(isa, &mut phases, &blank, false, &dims);
+            pixels_to_phases(&mut phases, &pixels, channels, &dims);
+            let differs = (0..whole.len()).find(|&i| whole[i].to_bits() != phases[i].to_bits());
+            assert_eq!(differs, None, "{dims:?} on {}", isa.name());
+        }
+    }
 }
 
 #[test]

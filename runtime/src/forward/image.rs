@@ -1,4 +1,4 @@
-//! The CNN image encoder: pixels -> (coordinate channels) -> conv + ReLU ... -> head -> fc
+//! The CNN image encoder: pixels (+ coordinate channels) -> conv + ReLU ... -> head -> fc
 //! (-> FiLM by the instruction) + ReLU -> mu, logvar.
 
 use alloc::vec;
@@ -6,22 +6,25 @@ use alloc::vec::Vec;
 
 use crate::config::{ImageConfig, ImageHead};
 use crate::kernels::activations::relu_in_place;
-use crate::kernels::conv::{conv2d, conv2d_scratch};
+use crate::kernels::conv::{
+    conv2d, conv2d_phases, conv2d_scratch, pixels_to_phases, split_phases, ConvDims,
+};
 use crate::kernels::linear::linear;
-use crate::kernels::spatial::{coord_channels, hwc_u8_to_chw, spatial_softmax};
+use crate::kernels::spatial::{coord_channels, spatial_softmax};
 use crate::kernels::Isa;
 use crate::layers::{ImageEncoder, Linear};
 
 /// Activations of one image encoding.
 #[derive(Debug, Clone)]
 pub struct ImageBuffers {
-    input: Vec<f32>,   // (C0, S, S): RGB in [0, 1], then the coordinate channels
-    maps: Vec<f32>,    // (2, largest O·side²): ping-pong feature maps
-    head: Vec<f32>,    // (F,): spatial-softmax keypoints
-    hidden: Vec<f32>,  // (H,)
-    film: Vec<f32>,    // (2 H,): scale, shift; empty without FiLM
+    first: Vec<f32>, // the first conv's input phases: RGB in [0, 1], then the coordinates
+    phases: Vec<f32>, // the largest input phases of the other convs
+    maps: Vec<f32>,  // (2, largest O·side²): ping-pong feature maps, before their ReLU
+    head: Vec<f32>,  // (F,): spatial-softmax keypoints
+    hidden: Vec<f32>, // (H,)
+    film: Vec<f32>,  // (2 H,): scale, shift; empty without FiLM
     scratch: Vec<f32>, // largest conv2d_scratch
-    isa: Isa,          // the instruction set every kernel of the pass runs on
+    isa: Isa,        // the instruction set every kernel of the pass runs on
 }
 
 impl ImageBuffers {
@@ -32,14 +35,29 @@ impl ImageBuffers {
             .map(|c| c.dims.out * c.dims.out_side() * c.dims.out_side())
             .max()
             .unwrap_or(0);
-        let scratch = enc
-            .convs
-            .iter()
-            .map(|c| conv2d_scratch(&c.dims))
-            .max()
-            .unwrap_or(0);
+        let largest = |f: fn(&ConvDims) -> usize, skip| {
+            enc.convs
+                .iter()
+                .skip(skip)
+                .map(|c| f(&c.dims))
+                .max()
+                .unwrap_or(0)
+        };
+        // The first conv's input phases hold what no image changes, written here once: the
+        // padding's zeros and the coordinate channels. `encode` writes the pixels over the rest.
+        let first = enc.convs.first().map_or(Vec::new(), |conv| {
+            let s = cfg.size;
+            let mut chw = vec![0.0; cfg.in_channels() * s * s];
+            if cfg.coord_conv {
+                coord_channels(&mut chw[cfg.channels * s * s..], s);
+            }
+            let mut phases = vec![0.0; conv2d_phases(&conv.dims)];
+            split_phases(isa, &mut phases, &chw, false, &conv.dims);
+            phases
+        });
         ImageBuffers {
-            input: vec![0.0; cfg.in_channels() * cfg.size * cfg.size],
+            first,
+            phases: vec![0.0; largest(conv2d_phases, 1)],
             maps: vec![0.0; 2 * map],
             head: vec![0.0; cfg.head_features()],
             hidden: vec![0.0; cfg.enc_hidden],
@@ -51,13 +69,14 @@ impl ImageBuffers {
                     0
                 }
             ],
-            scratch: vec![0.0; scratch],
+            scratch: vec![0.0; largest(conv2d_scratch, 0)],
             isa,
         }
     }
 
     pub fn bytes(&self) -> usize {
-        4 * (self.input.len()
+        4 * (self.first.len()
+            + self.phases.len()
             + self.maps.len()
             + self.head.len()
             + self.hidden.len()
@@ -78,35 +97,37 @@ pub fn encode(
     mu: &mut [f32],
     logvar: &mut [f32],
 ) {
-    let (s, c, isa) = (cfg.size, cfg.channels, b.isa);
-    // u8 HWC -> f32 CHW in [0, 1], then x / y coordinate channels
-    hwc_u8_to_chw(&mut b.input, pixels, c, s);
-    if cfg.coord_conv {
-        coord_channels(&mut b.input[c * s * s..], s);
-    }
-    // convolutions + ReLU, alternating between the two halves of `maps`
+    let isa = b.isa;
+    // convolutions, alternating between the two halves of `maps`: the first from its input
+    // phases, the pixels (u8 HWC -> f32 in [0, 1]) written into them; each next one from the
+    // phases of the map before, its ReLU applied as they are split
     let half = b.maps.len() / 2;
     let (even, odd) = b.maps.split_at_mut(half);
     for (i, conv) in enc.convs.iter().enumerate() {
-        let (src, dst): (&[f32], &mut [f32]) = match i {
-            0 => (&b.input, &mut *even),
-            _ if i % 2 == 1 => (&*even, &mut *odd),
-            _ => (&*odd, &mut *even),
+        let dims = &conv.dims;
+        let (phases, dst): (&[f32], &mut [f32]) = match i {
+            0 => {
+                pixels_to_phases(&mut b.first, pixels, cfg.channels, dims);
+                (&b.first, &mut *even)
+            }
+            _ => {
+                let (src, dst) = if i % 2 == 1 {
+                    (&*even, &mut *odd)
+                } else {
+                    (&*odd, &mut *even)
+                };
+                split_phases(isa, &mut b.phases, src, true, dims);
+                (&b.phases, dst)
+            }
         };
-        conv2d(
-            dst,
-            src,
-            &conv.weight,
-            &conv.bias,
-            &conv.taps,
-            isa,
-            &mut b.scratch,
-            &conv.dims,
-        );
-        let side = conv.dims.out_side();
-        relu_in_place(isa, &mut dst[..conv.dims.out * side * side]);
+        let (w, bias, taps) = (&conv.weight, &conv.bias, &conv.taps);
+        conv2d(dst, phases, w, bias, taps, isa, &mut b.scratch, dims);
     }
     let last = if enc.convs.len() % 2 == 1 { even } else { odd };
+    if let Some(conv) = enc.convs.last() {
+        let side = conv.dims.out_side();
+        relu_in_place(isa, &mut last[..conv.dims.out * side * side]);
+    }
     // head: the channel-major map itself, or its spatial-softmax keypoints
     let features: &[f32] = match (enc.head, enc.convs.last()) {
         (ImageHead::SpatialSoftmax, Some(conv)) => {

@@ -1,5 +1,5 @@
-//! 2-D convolution as one matrix product over the patch matrix of im2col, read in place
-//! (weights `[out, in, k, k]`, packed at load by [`conv2d_weights`]).
+//! 2-D convolution as one matrix product over the patch matrix of im2col, read in place out of
+//! the input's stride phases (weights `[out, in, k, k]`, packed at load by [`conv2d_weights`]).
 
 use alloc::vec::Vec;
 
@@ -18,24 +18,25 @@ fn in_place(dims: &ConvDims) -> bool {
     dims.out_side().is_multiple_of(IN_PLACE_ROW)
 }
 
-fn phases_len(dims: &ConvDims) -> usize {
+/// Values of the zero-padded input split into its stride phases `(channels, stride, stride,
+/// ps, ps)`, what [`split_phases`] (or [`pixels_to_phases`]) writes and
+/// [`conv2d`] reads.
+pub fn conv2d_phases(dims: &ConvDims) -> usize {
     let (s, ps) = (dims.stride, dims.padded_phase_side());
     dims.channels * s * s * ps * ps
 }
 
-/// Workspace of [`conv2d`]: the zero-padded input split into its stride phases
-/// `(channels, stride, stride, ps, ps)`, then, for output sides that are not a multiple of 16,
-/// the im2col matrix `(channels · k · k, out_side²)`.
+/// Workspace of [`conv2d`]: for output sides that are not a multiple of 16, the im2col
+/// matrix `(channels · k · k, out_side²)`; none otherwise.
 pub fn conv2d_scratch(dims: &ConvDims) -> usize {
-    let col = if in_place(dims) {
+    if in_place(dims) {
         0
     } else {
         dims.patch() * dims.out_side() * dims.out_side()
-    };
-    phases_len(dims) + col
+    }
 }
 
-/// Where each patch value of output pixel (0, 0) sits in the phases of [`conv2d_scratch`], in
+/// Where each patch value of output pixel (0, 0) sits in the phases of [`split_phases`], in
 /// the order of the weights' `(in, k, k)`: padded `(ki, kj)` is phase `(ki % s, kj % s)` at
 /// `(ki / s, kj / s)`, and output `(oy, ox)` reads `oy · ps + ox` further on. Made once per
 /// layer, at load.
@@ -66,74 +67,146 @@ pub fn conv2d_weights(w: &[f32], dims: &ConvDims) -> Vec<f32> {
     packed
 }
 
+/// `v`, or with `RELU` its ReLU `v < 0 ? 0 : v` (the activation kernel's select: NaN and -0
+/// pass through as there).
+#[inline(always)]
+fn rectified<const RELU: bool>(v: f32) -> f32 {
+    if RELU && v < 0.0 {
+        0.0
+    } else {
+        v
+    }
+}
+
 /// `dst[j] = src[S·j]` for as many j as `src` holds; `S` a constant, so the loads vectorise.
 #[inline(always)]
-fn strided_copy<const S: usize>(dst: &mut [f32], src: &[f32]) {
+fn strided_copy<const S: usize, const RELU: bool>(dst: &mut [f32], src: &[f32]) {
     let full = dst.len().min(src.len() / S);
     for (v, c) in dst[..full].iter_mut().zip(src.chunks_exact(S)) {
-        *v = c[0];
+        *v = rectified::<RELU>(c[0]);
     }
     // the last value may sit in the final, shorter group
     if let (Some(v), Some(&x)) = (dst.get_mut(full), src.get(full * S)) {
-        *v = x;
+        *v = rectified::<RELU>(x);
     }
 }
 
 /// `dst[j] = src[s·j]`, the stride a constant where convolutions use it.
 #[inline(always)]
-fn every_nth(dst: &mut [f32], src: &[f32], s: usize) {
+fn every_nth<const RELU: bool>(dst: &mut [f32], src: &[f32], s: usize) {
     match s {
-        1 => strided_copy::<1>(dst, src),
-        2 => strided_copy::<2>(dst, src),
+        1 => strided_copy::<1, RELU>(dst, src),
+        2 => strided_copy::<2, RELU>(dst, src),
         _ => {
             for (v, &x) in dst.iter_mut().zip(src.iter().step_by(s)) {
-                *v = x;
+                *v = rectified::<RELU>(x);
             }
         }
     }
 }
 
 /// `phases (c, s, s, ps, ps)`: phase `(py, px)` of channel `ci` holds the zero-padded input at
-/// rows `py + s·r`, columns `px + s·q`. Each input value is read once here; every im2col row
-/// is then a contiguous copy out of one phase.
-#[inline(always)]
-fn split_phases(phases: &mut [f32], x: &[f32], dims: &ConvDims) {
+/// rows `py + s·r`, columns `px + s·q`, row by row: the padding's zeros, then the input's
+/// values (with `relu`, the ReLU of `x`: the previous layer's activation, applied as it is
+/// copied). Each input value is read once here; every im2col row is then a contiguous run of
+/// one phase.
+pub fn split_phases(isa: Isa, phases: &mut [f32], x: &[f32], relu: bool, dims: &ConvDims) {
+    struct K<'a, const RELU: bool>(&'a mut [f32], &'a [f32], &'a ConvDims);
+    impl<const RELU: bool> WithSimd for K<'_, RELU> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, _: S) {
+            let K(phases, x, dims) = self;
+            let (side, s, p, ps) = (
+                dims.side,
+                dims.stride,
+                dims.padding,
+                dims.padded_phase_side(),
+            );
+            let planes = phases[..conv2d_phases(dims)].chunks_exact_mut(s * s * ps * ps);
+            for (planes, src) in planes.zip(x.chunks_exact(side * side)) {
+                for (phase, plane) in planes.chunks_exact_mut(ps * ps).enumerate() {
+                    let (py, px) = (phase / s, phase % s);
+                    // the input columns of phase px: x0, x0 + s, ... at q0, q0 + 1, ...
+                    let x0 = (px + s - p % s) % s;
+                    let (q0, n) = match side.checked_sub(x0) {
+                        Some(cols @ 1..) => ((x0 + p) / s, cols.div_ceil(s)),
+                        _ => (0, 0),
+                    };
+                    for (r, dst) in plane.chunks_exact_mut(ps).enumerate() {
+                        let y = (py + s * r).wrapping_sub(p);
+                        if y >= side || n == 0 {
+                            dst.fill(0.0);
+                            continue;
+                        }
+                        let (head, rest) = dst.split_at_mut(q0);
+                        let (run, tail) = rest.split_at_mut(n);
+                        head.fill(0.0);
+                        every_nth::<RELU>(run, &src[y * side + x0..], s);
+                        tail.fill(0.0);
+                    }
+                }
+            }
+        }
+    }
+    match relu {
+        true => isa.run(K::<true>(phases, x, dims)),
+        false => isa.run(K::<false>(phases, x, dims)),
+    }
+}
+
+/// `v / 255` for every byte: a pixel's value in [0, 1], the same bits as the division.
+const UNIT: [f32; 256] = {
+    let mut t = [0.0; 256];
+    let mut v = 0;
+    while v < 256 {
+        t[v] = v as f32 / 255.0;
+        v += 1;
+    }
+    t
+};
+
+/// The first `channels` planes of an input's stride phases ([`split_phases`]' layout) from
+/// `pixels (side, side, channels)` u8 HWC, each value in [0, 1]: the pixels go where
+/// [`split_phases`] of their CHW image would put them. The other channels and the padding are
+/// left as they are (a session writes them once: the coordinate channels and the zeros).
+pub fn pixels_to_phases(phases: &mut [f32], pixels: &[u8], channels: usize, dims: &ConvDims) {
     let (side, s, p, ps) = (
         dims.side,
         dims.stride,
         dims.padding,
         dims.padded_phase_side(),
     );
-    let phases = &mut phases[..dims.channels * s * s * ps * ps];
-    phases.fill(0.0);
-    for (planes, src) in phases
-        .chunks_exact_mut(s * s * ps * ps)
-        .zip(x.chunks_exact(side * side))
-    {
-        for (y, row) in src.chunks_exact(side).enumerate() {
-            let (py, r) = ((y + p) % s, (y + p) / s);
-            for px in 0..s {
-                // the input columns of phase px: x0, x0 + s, ... at q0, q0 + 1, ...
-                let x0 = (px + s - p % s) % s;
-                if x0 >= side {
-                    continue;
+    let plane = s * s * ps * ps;
+    let rows = pixels[..side * side * channels].chunks_exact(side * channels);
+    for (y, row) in rows.enumerate() {
+        let (py, r) = ((y + p) % s, (y + p) / s);
+        for px in 0..s {
+            let x0 = (px + s - p % s) % s;
+            if x0 >= side {
+                continue;
+            }
+            let (q0, n) = ((x0 + p) / s, (side - x0).div_ceil(s));
+            for c in 0..channels {
+                let at = c * plane + ((py * s + px) * ps + r) * ps + q0;
+                let src = row[x0 * channels + c..].iter().step_by(s * channels);
+                for (v, &b) in phases[at..at + n].iter_mut().zip(src) {
+                    *v = UNIT[usize::from(b)];
                 }
-                let q0 = (x0 + p) / s;
-                let dst = &mut planes[((py * s + px) * ps + r) * ps + q0..];
-                every_nth(&mut dst[..(side - x0).div_ceil(s)], &row[x0..], s);
             }
         }
     }
 }
 
-/// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias`, `w` packed by
-/// [`conv2d_weights`], the patch matrix read out of the input's stride phases (`taps` of
-/// [`conv2d_taps`]), in place where the output side allows: each value is the chain of
+/// `out (out, ho·wo) = w (out, c·k·k) @ im2col(x (c, side, side)) + bias` from `phases`, the
+/// input's stride phases ([`split_phases`]), `w` packed by [`conv2d_weights`]: the patch matrix
+/// is read out of the phases (`taps` of [`conv2d_taps`]), in place where the output side allows
+/// (into `scratch` of [`conv2d_scratch`] otherwise): each value is the chain of
 /// [`gemm`] from its bias over `(in, ki, kj)` in order, padding zeros included.
 #[allow(clippy::too_many_arguments)]
 pub fn conv2d(
     out: &mut [f32],
-    x: &[f32],
+    phases: &[f32],
     w: &[f32],
     bias: &[f32],
     taps: &[u32],
@@ -143,14 +216,7 @@ pub fn conv2d(
 ) {
     let os = dims.out_side();
     let (patch, pixels) = (dims.patch(), os * os);
-    let (phases, matrix) = scratch[..conv2d_scratch(dims)].split_at_mut(phases_len(dims));
-    isa.run(Im2col {
-        phases,
-        matrix,
-        x,
-        taps,
-        dims,
-    });
+    let phases = &phases[..conv2d_phases(dims)];
     for (row, &b) in out[..dims.out * pixels].chunks_exact_mut(pixels).zip(bias) {
         row.fill(b);
     }
@@ -164,6 +230,13 @@ pub fn conv2d(
         };
         gemm_gathered(isa, out, pixels, w, col, Accum::Add, mkn);
     } else {
+        let matrix = &mut scratch[..conv2d_scratch(dims)];
+        isa.run(Im2col {
+            matrix,
+            phases,
+            taps,
+            dims,
+        });
         let col = Strided {
             data: matrix,
             ld: pixels,
@@ -188,12 +261,11 @@ fn copy_short(dst: &mut [f32], src: &[f32]) {
     }
 }
 
-/// The stride phases of `x`, then (for a layer not [`in_place`]) the im2col matrix out of
-/// them: copies only, compiled for the instruction set's vectors.
+/// The im2col matrix out of the stride phases: copies only, compiled for the instruction
+/// set's vectors.
 struct Im2col<'a> {
-    phases: &'a mut [f32],
     matrix: &'a mut [f32],
-    x: &'a [f32],
+    phases: &'a [f32],
     taps: &'a [u32],
     dims: &'a ConvDims,
 }
@@ -203,16 +275,11 @@ impl WithSimd for Im2col<'_> {
     #[inline(always)]
     fn with_simd<S: Simd>(self, _: S) {
         let Im2col {
-            phases,
             matrix,
-            x,
+            phases,
             taps,
             dims,
         } = self;
-        split_phases(phases, x, dims);
-        if in_place(dims) {
-            return;
-        }
         let (os, ps) = (dims.out_side(), dims.padded_phase_side());
         for (row, &tap) in matrix.chunks_exact_mut(os * os).zip(taps) {
             for (oy, run) in row.chunks_exact_mut(os).enumerate() {

@@ -1,4 +1,4 @@
-//! Image-plane helpers: pixel decoding, CoordConv channels, and the spatial-softmax head.
+//! Image-plane helpers: CoordConv channels and the spatial-softmax head.
 
 use super::activations::softmax_rows;
 use super::Isa;
@@ -9,18 +9,6 @@ pub fn grid_coord(i: usize, side: usize) -> f32 {
         return 0.0;
     }
     -1.0 + 2.0 * i as f32 / (side - 1) as f32
-}
-
-/// `out (channels, side, side)` in [0, 1] from `pixels (side, side, channels)` u8 HWC.
-pub fn hwc_u8_to_chw(out: &mut [f32], pixels: &[u8], channels: usize, side: usize) {
-    for (p, px) in pixels[..side * side * channels]
-        .chunks_exact(channels)
-        .enumerate()
-    {
-        for (c, &v) in px.iter().enumerate() {
-            out[c * side * side + p] = f32::from(v) / 255.0;
-        }
-    }
 }
 
 /// `out (2, side, side)`: the x coordinate of each column, then the y coordinate of each row.
