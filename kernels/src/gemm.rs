@@ -44,7 +44,7 @@ pub struct Gathered<'a> {
 }
 
 /// `a` with the rows of each register block interleaved, written once by [`pack_lhs`] (a
-/// layer's weights, at load): block `i0` (every [`MR`] rows, the last one shorter) holds
+/// layer's weights, at load): block `i0` (of [`row_blocks`]) holds
 /// `a[i0 + r][p]` at `i0 · k + p · rows + r`, so a block's step reads one run of values where
 /// rows a whole row apart would take a pointer each.
 #[derive(Debug, Clone, Copy)]
@@ -62,8 +62,37 @@ impl<'a> Packed<'a> {
     }
 }
 
-/// Rows of the register block (the last block of a matrix has the rest).
+/// Rows of the register block (the last blocks of a matrix have the rest: [`row_blocks`]).
 pub const MR: usize = 6;
+
+/// Rows of `m` left after its blocks of [`MR`]: the rest, or with a rest of one or two the
+/// last full block too (a block of one or two rows has too few chains to keep both
+/// multiply-add units busy), split as 4 + 3 or 4 + 4.
+fn tail_rows(m: usize) -> usize {
+    match m % MR {
+        r @ (1 | 2) if m > MR => r + MR,
+        r => r,
+    }
+}
+
+/// The register blocks down `m` rows, as (first row, rows): [`MR`] rows each, then the
+/// [`tail_rows`]. Blocks never reorder a chain, so any split gives the same bits; a [`Packed`]
+/// matrix and its product split it alike.
+pub fn row_blocks(m: usize) -> impl Iterator<Item = (usize, usize)> {
+    let (full, tail) = (m - tail_rows(m), tail_rows(m));
+    let pieces = match tail {
+        7 | 8 => [4, tail - 4],
+        _ => [tail, 0],
+    };
+    let tail = pieces
+        .into_iter()
+        .filter(|&r| r > 0)
+        .scan(full, |i0, rows| {
+            *i0 += rows;
+            Some((*i0 - rows, rows))
+        });
+    (0..full).step_by(MR).map(|i0| (i0, MR)).chain(tail)
+}
 
 /// `dst (m · k) = a (m, k)` in the layout of [`Packed`]; `dst` must hold `m · k` values and `a`
 /// its matrix (checked: a short one panics).
@@ -72,8 +101,7 @@ pub fn pack_lhs(dst: &mut [f32], a: Strided<'_>, (m, k): (usize, usize)) {
         dst.len() >= m * k && fits(a.data.len(), m, a.ld, k),
         "pack_lhs: an operand is shorter than its dims"
     );
-    for i0 in (0..m).step_by(MR) {
-        let rows = MR.min(m - i0);
+    for (i0, rows) in row_blocks(m) {
         let block = &mut dst[i0 * k..(i0 + rows) * k];
         for (p, col) in block.chunks_exact_mut(rows).enumerate() {
             for (r, v) in col.iter_mut().enumerate() {
@@ -461,13 +489,24 @@ impl<A: Lhs, B: Rows> Operands<A, B> {
         cols: (usize, &R, usize),
         width: usize,
     ) {
+        // the loop over full blocks, then the tail: one block of each size, so each is
+        // compiled once, its accumulators in registers (as `row_blocks` splits the rows)
         let m = self.mkn.0;
+        let full = m - tail_rows(m);
         let mut i = 0;
-        while i + MR <= m {
+        while i < full {
             self.block::<S, MR, C, MODE, R>(s, out, i, cols, width);
             i += MR;
         }
-        match m - i {
+        match m - full {
+            8 => {
+                self.block::<S, 4, C, MODE, R>(s, out, i, cols, width);
+                self.block::<S, 4, C, MODE, R>(s, out, i + 4, cols, width);
+            }
+            7 => {
+                self.block::<S, 4, C, MODE, R>(s, out, i, cols, width);
+                self.block::<S, 3, C, MODE, R>(s, out, i + 4, cols, width);
+            }
             5 => self.block::<S, 5, C, MODE, R>(s, out, i, cols, width),
             4 => self.block::<S, 4, C, MODE, R>(s, out, i, cols, width),
             3 => self.block::<S, 3, C, MODE, R>(s, out, i, cols, width),
@@ -554,4 +593,31 @@ fn load<S: Simd, const C: usize, const MODE: u8>(s: S, row: &[f32]) -> [S::f32s;
         }
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{row_blocks, MR};
+
+    #[test]
+    fn row_blocks_cover_the_rows_in_order_with_no_block_under_three_after_a_full_one() {
+        for m in 0..40 {
+            let mut next = 0;
+            for (i0, rows) in row_blocks(m) {
+                assert_eq!(i0, next, "m = {m}");
+                assert!((1..=MR).contains(&rows), "m = {m}: {rows} rows");
+                assert!(m < MR || rows >= 3, "m = {m}: a block of {rows}");
+                next += rows;
+            }
+            assert_eq!(next, m, "m = {m}");
+        }
+        let split = |m| {
+            let mut rows = [0; 8];
+            row_blocks(m).zip(&mut rows).for_each(|((_, r), v)| *v = r);
+            rows
+        };
+        assert_eq!(split(32), [6, 6, 6, 6, 4, 4, 0, 0]);
+        assert_eq!(split(16), [6, 6, 4, 0, 0, 0, 0, 0]);
+        assert_eq!(split(13), [6, 4, 3, 0, 0, 0, 0, 0]);
+    }
 }

@@ -126,6 +126,9 @@ fn gemm_is_the_fma_chain_in_order_on_every_instruction_set() {
         (1, 40, 200),
         (2, 300, 130),
         (13, 520, 70),
+        // the last 7 or 8 rows in two blocks
+        (32, 40, 36),
+        (14, 9, 17),
     ] {
         let (ld_a, ld_b, ld_o) = (k + 3, n + 2, n + 5);
         let a = varied(m * ld_a, 1.0);
@@ -169,6 +172,7 @@ fn a_gathered_product_is_the_fma_chain_of_the_matrix_it_stands_for() {
         (8, 30, 20, 3),
         (3, 50, 32, 2),
         (9, 4, 40, 1),
+        (32, 20, 16, 2),
     ] {
         let (pitch, n) = (row_len + 3, row_len * rows);
         // taps out of order and overlapping, as a convolution's are
