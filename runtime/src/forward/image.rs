@@ -17,14 +17,14 @@ use crate::layers::{ImageEncoder, Linear};
 /// Activations of one image encoding.
 #[derive(Debug, Clone)]
 pub struct ImageBuffers {
-    first: Vec<f32>, // the first conv's input phases: RGB in [0, 1], then the coordinates
-    phases: Vec<f32>, // the largest input phases of the other convs
-    maps: Vec<f32>,  // (2, largest O·side²): ping-pong feature maps, before their ReLU
-    head: Vec<f32>,  // (F,): spatial-softmax keypoints
-    hidden: Vec<f32>, // (H,)
-    film: Vec<f32>,  // (2 H,): scale, shift; empty without FiLM
+    first: Vec<f32>,   // the first conv's input phases: RGB in [0, 1], coordinates
+    phases: Vec<f32>,  // the largest input phases of the other convs
+    maps: Vec<f32>,    // (2, largest O·side²): ping-pong feature maps, before ReLU
+    head: Vec<f32>,    // (F,): spatial-softmax keypoints
+    hidden: Vec<f32>,  // (H,)
+    film: Vec<f32>,    // (2 H,): scale, shift; empty without FiLM
     scratch: Vec<f32>, // largest conv2d_scratch
-    isa: Isa,        // the instruction set every kernel of the pass runs on
+    isa: Isa,          // the instruction set every kernel of the pass runs on
 }
 
 impl ImageBuffers {
