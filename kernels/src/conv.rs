@@ -70,6 +70,17 @@ impl ConvDims {
         (self.side + 2 * self.padding).div_ceil(self.stride)
     }
 
+    /// The input columns that column phase `px` holds (`x0`, `x0 + stride`, ...): the first
+    /// one `x0`, its place `q0` in a phase row and how many there are, `n` (0 for none).
+    pub fn phase_columns(&self, px: usize) -> (usize, usize, usize) {
+        let (s, p) = (self.stride, self.padding);
+        let x0 = (px + s - p % s) % s;
+        match self.side.checked_sub(x0) {
+            Some(cols @ 1..) => (x0, (x0 + p) / s, cols.div_ceil(s)),
+            _ => (x0, 0, 0),
+        }
+    }
+
     /// The output cells `o` whose tap `tap` reads the input, not the padding
     /// (`0 <= o · stride + tap - padding < side`), as `first..end` along one axis.
     pub fn inside(&self, tap: usize) -> (usize, usize) {

@@ -128,11 +128,7 @@ pub fn split_phases(isa: Isa, phases: &mut [f32], x: &[f32], relu: bool, dims: &
                 for (phase, plane) in planes.chunks_exact_mut(ps * ps).enumerate() {
                     let (py, px) = (phase / s, phase % s);
                     // the input columns of phase px: x0, x0 + s, ... at q0, q0 + 1, ...
-                    let x0 = (px + s - p % s) % s;
-                    let (q0, n) = match side.checked_sub(x0) {
-                        Some(cols @ 1..) => ((x0 + p) / s, cols.div_ceil(s)),
-                        _ => (0, 0),
-                    };
+                    let (x0, q0, n) = dims.phase_columns(px);
                     for (r, dst) in plane.chunks_exact_mut(ps).enumerate() {
                         let y = (py + s * r).wrapping_sub(p);
                         if y >= side || n == 0 {
@@ -182,11 +178,10 @@ pub fn pixels_to_phases(phases: &mut [f32], pixels: &[u8], channels: usize, dims
     for (y, row) in rows.enumerate() {
         let (py, r) = ((y + p) % s, (y + p) / s);
         for px in 0..s {
-            let x0 = (px + s - p % s) % s;
-            if x0 >= side {
+            let (x0, q0, n) = dims.phase_columns(px);
+            if n == 0 {
                 continue;
             }
-            let (q0, n) = ((x0 + p) / s, (side - x0).div_ceil(s));
             for c in 0..channels {
                 let at = c * plane + ((py * s + px) * ps + r) * ps + q0;
                 let src = row[x0 * channels + c..].iter().step_by(s * channels);
