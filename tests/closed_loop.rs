@@ -76,16 +76,16 @@ fn shipped_random_scene_model_reaches_with_the_kinematic_arm() {
     assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
 }
 
-/// One distractor beside the named object, so the instruction chooses where to go: 44 of these
-/// 50 scenes with the kinematic arm that made its training data; 81.2 % on 500 scenes of this
-/// seed and 79.8 % on 500 of seed 9 (docs/results.md). A model that ignored the instruction
-/// would pick the wrong object about half the time.
+/// One distractor beside the named object, so the instruction chooses where to go: the
+/// tabletop model, which serves this preset in the catalog, scores 100 % on 500 scenes of this
+/// seed with either arm (docs/results.md). A model that ignored the instruction would pick the
+/// wrong object about half the time.
 #[test]
 fn shipped_distractor_model_goes_to_the_named_object() {
     let a = accuracy(
-        "reach-1distractor.safetensors",
+        "tabletop.safetensors",
         "reach-1distractor",
-        ArmDrive::Kinematic,
+        ArmDrive::Motors,
     );
-    assert!(a >= 0.70, "accuracy {a} below the floor 0.70");
+    assert!(a >= 0.90, "accuracy {a} below the floor 0.90");
 }

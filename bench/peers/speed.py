@@ -42,15 +42,20 @@ def latencies(fns, calls):
     untimed ones.
 
     The functions take turns call by call, so a change in the shared machine's load falls on
-    all of them alike and their ratios stay fair.
+    all of them alike and their ratios stay fair. Each turn starts one function later, so each
+    follows every other equally often: the one called right after another's call finds its
+    weights evicted from the caches, and a fixed order would put that cost on one of them.
     """
     for _ in range(WARMUP):
         for fn in fns.values():
             fn()
+    names = list(fns)
     lat = {name: np.empty(calls) for name in fns}
     cpu = {name: np.empty(calls) for name in fns}
     for i in range(calls):
-        for name, fn in fns.items():
+        k = i % len(names)
+        for name in names[k:] + names[:k]:
+            fn = fns[name]
             c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
             fn()
             lat[name][i] = time.perf_counter_ns() - t0
