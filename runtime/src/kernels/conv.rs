@@ -127,7 +127,6 @@ pub fn split_phases(isa: Isa, phases: &mut [f32], x: &[f32], relu: bool, dims: &
             for (planes, src) in planes.zip(x.chunks_exact(side * side)) {
                 for (phase, plane) in planes.chunks_exact_mut(ps * ps).enumerate() {
                     let (py, px) = (phase / s, phase % s);
-                    // the input columns of phase px: x0, x0 + s, ... at q0, q0 + 1, ...
                     let (x0, q0, n) = dims.phase_columns(px);
                     for (r, dst) in plane.chunks_exact_mut(ps).enumerate() {
                         let y = (py + s * r).wrapping_sub(p);
