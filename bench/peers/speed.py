@@ -37,34 +37,51 @@ def ort_session(proto, threads):
     return ort.InferenceSession(proto.SerializeToString(), opts, providers=["CPUExecutionProvider"])
 
 
+def follow_order(n):
+    """Indices 0..n-1 in an order of n(n-1) calls in which each follows every other exactly
+    once, counting the wrap from the last back to the first: an Euler circuit of the complete
+    directed graph on n vertices (Hierholzer). A rotation of one fixed order does not do this
+    for n > 2: of three, it puts one after the same other in two turns of three."""
+    if n == 1:
+        return [0]
+    unused = {a: [b for b in range(n) if b != a] for a in range(n)}
+    stack, circuit = [0], []
+    while stack:
+        if unused[stack[-1]]:
+            stack.append(unused[stack[-1]].pop())
+        else:
+            circuit.append(stack.pop())
+    return circuit[::-1][:-1]  # the circuit ends where it starts
+
+
 def latencies(fns, calls):
-    """{name: (p50, p99, max, on-CPU p50)} in µs of `calls` timed calls of each fn, after WARMUP
-    untimed ones.
+    """{name: (p50, p99, max, on-CPU p50, on-CPU max)} in µs of `calls` timed calls of each fn,
+    after WARMUP untimed ones.
 
     The functions take turns call by call, so a change in the shared machine's load falls on
-    all of them alike and their ratios stay fair. Each turn starts one function later, so each
-    follows every other equally often: the one called right after another's call finds its
-    weights evicted from the caches, and a fixed order would put that cost on one of them.
+    all of them alike and their ratios stay fair, in [`follow_order`]: each follows every other
+    equally often, since the one called right after another's call finds its weights evicted
+    from the caches.
     """
     for _ in range(WARMUP):
         for fn in fns.values():
             fn()
     names = list(fns)
-    lat = {name: np.empty(calls) for name in fns}
-    cpu = {name: np.empty(calls) for name in fns}
-    for i in range(calls):
-        k = i % len(names)
-        for name in names[k:] + names[:k]:
+    order = [names[i] for i in follow_order(len(names))]
+    lat = {name: [] for name in fns}
+    cpu = {name: [] for name in fns}
+    while len(lat[names[0]]) < calls:
+        for name in order:
             fn = fns[name]
             c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
             fn()
-            lat[name][i] = time.perf_counter_ns() - t0
-            cpu[name][i] = time.thread_time_ns() - c0
+            lat[name].append(time.perf_counter_ns() - t0)
+            cpu[name].append(time.thread_time_ns() - c0)
     out = {}
-    for name, v in lat.items():
-        v.sort()
-        out[name] = (v[calls // 2] / 1e3, v[calls * 99 // 100] / 1e3, v[-1] / 1e3,
-                     np.median(cpu[name]) / 1e3, cpu[name].max() / 1e3)
+    for name in fns:
+        v, c = np.sort(lat[name]), np.array(cpu[name])
+        out[name] = (v[len(v) // 2] / 1e3, v[len(v) * 99 // 100] / 1e3, v[-1] / 1e3,
+                     np.median(c) / 1e3, c.max() / 1e3)
     return out
 
 
