@@ -3,7 +3,7 @@
 
 use pulp::{Simd, WithSimd};
 
-use crate::math::{exp_v, gelu_grad_v, gelu_v};
+use crate::math::{exp_n, gelu_grad_n, gelu_grad_v, gelu_n, gelu_v};
 use crate::reduce::{max_v, sum_v};
 use crate::tail;
 use crate::Isa;
@@ -12,18 +12,57 @@ use crate::Isa;
 /// outside the instruction set's copy, and its vector operations become calls.
 trait Unary {
     fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s;
+    /// `apply` of [`GROUP`] vectors; a long function runs them step by step (`math::exp_n`).
+    #[inline(always)]
+    fn apply_group<S: Simd>(&self, s: S, v: [S::f32s; GROUP]) -> [S::f32s; GROUP] {
+        let mut out = v;
+        for o in &mut out {
+            *o = self.apply(s, *o);
+        }
+        out
+    }
 }
 
 /// A function of two vectors (as [`Unary`]).
 trait Binary {
     fn apply<S: Simd>(&self, s: S, a: S::f32s, b: S::f32s) -> S::f32s;
+    /// `apply` of [`GROUP`] pairs of vectors (as [`Unary::apply_group`]).
+    #[inline(always)]
+    fn apply_group<S: Simd>(
+        &self,
+        s: S,
+        a: [S::f32s; GROUP],
+        b: [S::f32s; GROUP],
+    ) -> [S::f32s; GROUP] {
+        let mut out = a;
+        for (o, &y) in out.iter_mut().zip(&b) {
+            *o = self.apply(s, *o, y);
+        }
+        out
+    }
+}
+
+/// Vectors that the slice loops hand a function at once: four chains of GELU or exp side by
+/// side keep both multiply-add units busy (paper generate's GELU pass 14 % of the call, one
+/// vector at a time).
+const GROUP: usize = 4;
+
+/// The first [`GROUP`] vectors of `v`.
+#[inline(always)]
+fn group<S: Simd>(v: &[S::f32s]) -> [S::f32s; GROUP] {
+    [v[0], v[1], v[2], v[3]]
 }
 
 /// `x = f(x)` over whole vectors and a zero-padded last one.
 #[inline(always)]
 fn map_in_place<S: Simd>(s: S, x: &mut [f32], f: &impl Unary) {
     let (head, tail) = S::as_mut_simd_f32s(x);
-    for v in head {
+    let mut groups = head.chunks_exact_mut(GROUP);
+    for g in &mut groups {
+        let out = f.apply_group(s, group::<S>(g));
+        g.copy_from_slice(&out);
+    }
+    for v in groups.into_remainder() {
         *v = f.apply(s, *v);
     }
     if !tail.is_empty() {
@@ -32,19 +71,25 @@ fn map_in_place<S: Simd>(s: S, x: &mut [f32], f: &impl Unary) {
     }
 }
 
-/// `out = f(a, b)` over slices of one length, by whole vectors and a last partial one.
+/// `x = f(x, b)` over the first `min(x.len(), b.len())` values, by groups of whole vectors,
+/// whole vectors and a last partial one.
 #[inline(always)]
-fn zip_map<S: Simd>(s: S, out: &mut [f32], (a, b): (&[f32], &[f32]), f: &impl Binary) {
-    let n = out.len().min(a.len()).min(b.len());
-    let (oh, ot) = S::as_mut_simd_f32s(&mut out[..n]);
-    let (ah, at) = S::as_simd_f32s(&a[..n]);
+fn zip_map_in_place<S: Simd>(s: S, x: &mut [f32], b: &[f32], f: &impl Binary) {
+    let n = x.len().min(b.len());
+    let (xh, xt) = S::as_mut_simd_f32s(&mut x[..n]);
     let (bh, bt) = S::as_simd_f32s(&b[..n]);
-    for ((o, &x), &y) in oh.iter_mut().zip(ah).zip(bh) {
-        *o = f.apply(s, x, y);
+    let mut groups = xh.chunks_exact_mut(GROUP);
+    let mut bg = bh.chunks_exact(GROUP);
+    for (g, y) in (&mut groups).zip(&mut bg) {
+        let out = f.apply_group(s, group::<S>(g), group::<S>(y));
+        g.copy_from_slice(&out);
     }
-    if !ot.is_empty() {
-        let t = f.apply(s, tail::load(s, at), tail::load(s, bt));
-        tail::store(s, ot, t, 0);
+    for (v, &y) in groups.into_remainder().iter_mut().zip(bg.remainder()) {
+        *v = f.apply(s, *v, y);
+    }
+    if !xt.is_empty() {
+        let t = f.apply(s, tail::load(s, xt), tail::load(s, bt));
+        tail::store(s, xt, t, 0);
     }
 }
 
@@ -64,6 +109,10 @@ impl Unary for Gelu {
     fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
         gelu_v(s, v)
     }
+    #[inline(always)]
+    fn apply_group<S: Simd>(&self, s: S, v: [S::f32s; GROUP]) -> [S::f32s; GROUP] {
+        gelu_n(s, v)
+    }
 }
 
 /// `scale · v`.
@@ -77,11 +126,25 @@ impl Unary for Scaled {
 
 /// `e^(scale · v - top)`, the product rounded first (no fused multiply-add).
 struct ExpScaledBelow(f32, f32);
+impl ExpScaledBelow {
+    #[inline(always)]
+    fn of<S: Simd, const N: usize>(&self, s: S, v: [S::f32s; N]) -> [S::f32s; N] {
+        let mut below = v;
+        for b in &mut below {
+            let scaled = s.mul_f32s(*b, s.splat_f32s(self.0));
+            *b = s.sub_f32s(scaled, s.splat_f32s(self.1));
+        }
+        exp_n(s, below)
+    }
+}
 impl Unary for ExpScaledBelow {
     #[inline(always)]
     fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
-        let scaled = s.mul_f32s(v, s.splat_f32s(self.0));
-        exp_v(s, s.sub_f32s(scaled, s.splat_f32s(self.1)))
+        self.of(s, [v])[0]
+    }
+    #[inline(always)]
+    fn apply_group<S: Simd>(&self, s: S, v: [S::f32s; GROUP]) -> [S::f32s; GROUP] {
+        self.of(s, v)
     }
 }
 
@@ -92,6 +155,19 @@ impl Binary for GeluGrad {
     fn apply<S: Simd>(&self, s: S, x: S::f32s, dy: S::f32s) -> S::f32s {
         s.mul_f32s(dy, gelu_grad_v(s, x))
     }
+    #[inline(always)]
+    fn apply_group<S: Simd>(
+        &self,
+        s: S,
+        x: [S::f32s; GROUP],
+        dy: [S::f32s; GROUP],
+    ) -> [S::f32s; GROUP] {
+        let mut out = gelu_grad_n(s, x);
+        for (o, &d) in out.iter_mut().zip(&dy) {
+            *o = s.mul_f32s(d, *o);
+        }
+        out
+    }
 }
 
 /// `gelu(x + bias)`.
@@ -100,6 +176,19 @@ impl Binary for BiasGelu {
     #[inline(always)]
     fn apply<S: Simd>(&self, s: S, x: S::f32s, bias: S::f32s) -> S::f32s {
         gelu_v(s, s.add_f32s(x, bias))
+    }
+    #[inline(always)]
+    fn apply_group<S: Simd>(
+        &self,
+        s: S,
+        x: [S::f32s; GROUP],
+        bias: [S::f32s; GROUP],
+    ) -> [S::f32s; GROUP] {
+        let mut u = x;
+        for (u, &b) in u.iter_mut().zip(&bias) {
+            *u = s.add_f32s(*u, b);
+        }
+        gelu_n(s, u)
     }
 }
 
@@ -128,15 +217,7 @@ pub fn bias_gelu_in_place(isa: Isa, x: &mut [f32], bias: &[f32]) {
                 return map_in_place(s, x, &Gelu);
             }
             for row in x.chunks_exact_mut(bias.len()) {
-                let (rh, rt) = S::as_mut_simd_f32s(row);
-                let (bh, bt) = S::as_simd_f32s(bias);
-                for (v, &b) in rh.iter_mut().zip(bh) {
-                    *v = BiasGelu.apply(s, *v, b);
-                }
-                if !rt.is_empty() {
-                    let u = BiasGelu.apply(s, tail::load(s, rt), tail::load(s, bt));
-                    tail::store(s, rt, u, 0);
-                }
+                zip_map_in_place(s, row, bias, &BiasGelu);
             }
         }
     }
@@ -150,7 +231,10 @@ pub fn gelu_backward(isa: Isa, dx: &mut [f32], x: &[f32], dy: &[f32]) {
         type Output = ();
         #[inline(always)]
         fn with_simd<S: Simd>(self, s: S) {
-            zip_map(s, self.0, (self.1, self.2), &GeluGrad);
+            let K(dx, x, dy) = self;
+            let n = dx.len().min(x.len());
+            dx[..n].copy_from_slice(&x[..n]);
+            zip_map_in_place(s, &mut dx[..n], dy, &GeluGrad);
         }
     }
     isa.run(K(dx, x, dy))
