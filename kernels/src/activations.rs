@@ -3,43 +3,27 @@
 
 use pulp::{Simd, WithSimd};
 
-use crate::math::{exp_n, gelu_grad_n, gelu_grad_v, gelu_n, gelu_v};
+use crate::math::{exp_n, gelu_grad_n, gelu_n};
 use crate::reduce::{max_v, sum_v};
 use crate::tail;
 use crate::Isa;
 
-/// A function of one vector. A trait, not a closure: a closure is compiled on its own,
-/// outside the instruction set's copy, and its vector operations become calls.
+/// A function of vectors, applied to `N` at once: a long function runs them step by step
+/// (`math::exp_n`), N independent chains side by side. A trait, not a closure: a closure is
+/// compiled on its own, outside the instruction set's copy, and its vector operations become
+/// calls.
 trait Unary {
-    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s;
-    /// `apply` of [`GROUP`] vectors; a long function runs them step by step (`math::exp_n`).
-    #[inline(always)]
-    fn apply_group<S: Simd>(&self, s: S, v: [S::f32s; GROUP]) -> [S::f32s; GROUP] {
-        let mut out = v;
-        for o in &mut out {
-            *o = self.apply(s, *o);
-        }
-        out
-    }
+    fn apply<S: Simd, const N: usize>(&self, s: S, v: [S::f32s; N]) -> [S::f32s; N];
 }
 
 /// A function of two vectors (as [`Unary`]).
 trait Binary {
-    fn apply<S: Simd>(&self, s: S, a: S::f32s, b: S::f32s) -> S::f32s;
-    /// `apply` of [`GROUP`] pairs of vectors (as [`Unary::apply_group`]).
-    #[inline(always)]
-    fn apply_group<S: Simd>(
+    fn apply<S: Simd, const N: usize>(
         &self,
         s: S,
-        a: [S::f32s; GROUP],
-        b: [S::f32s; GROUP],
-    ) -> [S::f32s; GROUP] {
-        let mut out = a;
-        for (o, &y) in out.iter_mut().zip(&b) {
-            *o = self.apply(s, *o, y);
-        }
-        out
-    }
+        a: [S::f32s; N],
+        b: [S::f32s; N],
+    ) -> [S::f32s; N];
 }
 
 /// Vectors that the slice loops hand a function at once: four chains of GELU or exp side by
@@ -53,20 +37,20 @@ fn group<S: Simd>(v: &[S::f32s]) -> [S::f32s; GROUP] {
     [v[0], v[1], v[2], v[3]]
 }
 
-/// `x = f(x)` over whole vectors and a zero-padded last one.
+/// `x = f(x)` over groups of whole vectors, whole vectors and a zero-padded last one.
 #[inline(always)]
 fn map_in_place<S: Simd>(s: S, x: &mut [f32], f: &impl Unary) {
     let (head, tail) = S::as_mut_simd_f32s(x);
     let mut groups = head.chunks_exact_mut(GROUP);
     for g in &mut groups {
-        let out = f.apply_group(s, group::<S>(g));
+        let out = f.apply(s, group::<S>(g));
         g.copy_from_slice(&out);
     }
     for v in groups.into_remainder() {
-        *v = f.apply(s, *v);
+        *v = f.apply(s, [*v])[0];
     }
     if !tail.is_empty() {
-        let t = f.apply(s, tail::load(s, tail));
+        let [t] = f.apply(s, [tail::load(s, tail)]);
         tail::store(s, tail, t, 0);
     }
 }
@@ -81,14 +65,14 @@ fn zip_map_in_place<S: Simd>(s: S, x: &mut [f32], b: &[f32], f: &impl Binary) {
     let mut groups = xh.chunks_exact_mut(GROUP);
     let mut bg = bh.chunks_exact(GROUP);
     for (g, y) in (&mut groups).zip(&mut bg) {
-        let out = f.apply_group(s, group::<S>(g), group::<S>(y));
+        let out = f.apply(s, group::<S>(g), group::<S>(y));
         g.copy_from_slice(&out);
     }
     for (v, &y) in groups.into_remainder().iter_mut().zip(bg.remainder()) {
-        *v = f.apply(s, *v, y);
+        *v = f.apply(s, [*v], [y])[0];
     }
     if !xt.is_empty() {
-        let t = f.apply(s, tail::load(s, xt), tail::load(s, bt));
+        let [t] = f.apply(s, [tail::load(s, xt)], [tail::load(s, bt)]);
         tail::store(s, xt, t, 0);
     }
 }
@@ -97,20 +81,20 @@ struct Relu;
 impl Unary for Relu {
     /// select, not max: the same value for NaN on every instruction set
     #[inline(always)]
-    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
+    fn apply<S: Simd, const N: usize>(&self, s: S, v: [S::f32s; N]) -> [S::f32s; N] {
         let zero = s.splat_f32s(0.0);
-        s.select_f32s(s.less_than_f32s(v, zero), zero, v)
+        let mut out = v;
+        for o in &mut out {
+            *o = s.select_f32s(s.less_than_f32s(*o, zero), zero, *o);
+        }
+        out
     }
 }
 
 struct Gelu;
 impl Unary for Gelu {
     #[inline(always)]
-    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
-        gelu_v(s, v)
-    }
-    #[inline(always)]
-    fn apply_group<S: Simd>(&self, s: S, v: [S::f32s; GROUP]) -> [S::f32s; GROUP] {
+    fn apply<S: Simd, const N: usize>(&self, s: S, v: [S::f32s; N]) -> [S::f32s; N] {
         gelu_n(s, v)
     }
 }
@@ -119,16 +103,20 @@ impl Unary for Gelu {
 struct Scaled(f32);
 impl Unary for Scaled {
     #[inline(always)]
-    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
-        s.mul_f32s(v, s.splat_f32s(self.0))
+    fn apply<S: Simd, const N: usize>(&self, s: S, v: [S::f32s; N]) -> [S::f32s; N] {
+        let mut out = v;
+        for o in &mut out {
+            *o = s.mul_f32s(*o, s.splat_f32s(self.0));
+        }
+        out
     }
 }
 
 /// `e^(scale · v - top)`, the product rounded first (no fused multiply-add).
 struct ExpScaledBelow(f32, f32);
-impl ExpScaledBelow {
+impl Unary for ExpScaledBelow {
     #[inline(always)]
-    fn of<S: Simd, const N: usize>(&self, s: S, v: [S::f32s; N]) -> [S::f32s; N] {
+    fn apply<S: Simd, const N: usize>(&self, s: S, v: [S::f32s; N]) -> [S::f32s; N] {
         let mut below = v;
         for b in &mut below {
             let scaled = s.mul_f32s(*b, s.splat_f32s(self.0));
@@ -137,31 +125,17 @@ impl ExpScaledBelow {
         exp_n(s, below)
     }
 }
-impl Unary for ExpScaledBelow {
-    #[inline(always)]
-    fn apply<S: Simd>(&self, s: S, v: S::f32s) -> S::f32s {
-        self.of(s, [v])[0]
-    }
-    #[inline(always)]
-    fn apply_group<S: Simd>(&self, s: S, v: [S::f32s; GROUP]) -> [S::f32s; GROUP] {
-        self.of(s, v)
-    }
-}
 
 /// `dy · gelu'(x)`.
 struct GeluGrad;
 impl Binary for GeluGrad {
     #[inline(always)]
-    fn apply<S: Simd>(&self, s: S, x: S::f32s, dy: S::f32s) -> S::f32s {
-        s.mul_f32s(dy, gelu_grad_v(s, x))
-    }
-    #[inline(always)]
-    fn apply_group<S: Simd>(
+    fn apply<S: Simd, const N: usize>(
         &self,
         s: S,
-        x: [S::f32s; GROUP],
-        dy: [S::f32s; GROUP],
-    ) -> [S::f32s; GROUP] {
+        x: [S::f32s; N],
+        dy: [S::f32s; N],
+    ) -> [S::f32s; N] {
         let mut out = gelu_grad_n(s, x);
         for (o, &d) in out.iter_mut().zip(&dy) {
             *o = s.mul_f32s(d, *o);
@@ -174,16 +148,12 @@ impl Binary for GeluGrad {
 struct BiasGelu;
 impl Binary for BiasGelu {
     #[inline(always)]
-    fn apply<S: Simd>(&self, s: S, x: S::f32s, bias: S::f32s) -> S::f32s {
-        gelu_v(s, s.add_f32s(x, bias))
-    }
-    #[inline(always)]
-    fn apply_group<S: Simd>(
+    fn apply<S: Simd, const N: usize>(
         &self,
         s: S,
-        x: [S::f32s; GROUP],
-        bias: [S::f32s; GROUP],
-    ) -> [S::f32s; GROUP] {
+        x: [S::f32s; N],
+        bias: [S::f32s; N],
+    ) -> [S::f32s; N] {
         let mut u = x;
         for (u, &b) in u.iter_mut().zip(&bias) {
             *u = s.add_f32s(*u, b);
