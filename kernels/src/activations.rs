@@ -31,6 +31,11 @@ trait Binary {
 /// vector at a time).
 const GROUP: usize = 4;
 
+/// Rows that the row kernels (LayerNorm, softmax) take at once, each step across all of them:
+/// a row of a few dozen values is one chain of dependent sums and a division, too short to
+/// keep the units busy on its own.
+const ROWS: usize = 4;
+
 /// The first [`GROUP`] vectors of `v`.
 #[inline(always)]
 fn group<S: Simd>(v: &[S::f32s]) -> [S::f32s; GROUP] {
@@ -221,24 +226,46 @@ pub fn softmax_rows(isa: Isa, x: &mut [f32], cols: usize, scale: f32) {
         #[inline(always)]
         fn with_simd<S: Simd>(self, s: S) {
             let K(x, cols, scale) = self;
-            for row in x.chunks_exact_mut(cols) {
-                let scale = if scale > 0.0 {
-                    scale
-                } else {
-                    map_in_place(s, row, &Scaled(scale));
-                    1.0
-                };
-                let top = max_v(s, row) * scale;
-                map_in_place(s, row, &ExpScaledBelow(scale, top));
-                let inv = 1.0 / sum_v(s, row);
-                for v in row.iter_mut() {
-                    *v *= inv;
-                }
+            let grouped = x.len() / (ROWS * cols) * (ROWS * cols);
+            let (x, rest) = x.split_at_mut(grouped);
+            for rows in x.chunks_exact_mut(ROWS * cols) {
+                softmax_group::<S, ROWS>(s, rows, cols, scale);
+            }
+            for row in rest.chunks_exact_mut(cols) {
+                softmax_group::<S, 1>(s, row, cols, scale);
             }
         }
     }
     if cols > 0 {
         isa.run(K(x, cols, scale))
+    }
+}
+
+/// [`softmax_rows`] of `R` rows of `cols` values, each step across the rows before the next
+/// (as [`normalize_rows`]): the same operations on each row as alone.
+#[inline(always)]
+fn softmax_group<S: Simd, const R: usize>(s: S, x: &mut [f32], cols: usize, scale: f32) {
+    let scale = if scale > 0.0 {
+        scale
+    } else {
+        map_in_place(s, &mut x[..R * cols], &Scaled(scale));
+        1.0
+    };
+    let mut top = [0.0f32; R];
+    for (r, t) in top.iter_mut().enumerate() {
+        *t = max_v(s, &x[r * cols..][..cols]) * scale;
+    }
+    for (r, &t) in top.iter().enumerate() {
+        map_in_place(s, &mut x[r * cols..][..cols], &ExpScaledBelow(scale, t));
+    }
+    let mut inv = [0.0f32; R];
+    for (r, i) in inv.iter_mut().enumerate() {
+        *i = 1.0 / sum_v(s, &x[r * cols..][..cols]);
+    }
+    for (r, &i) in inv.iter().enumerate() {
+        for v in &mut x[r * cols..][..cols] {
+            *v *= i;
+        }
     }
 }
 
@@ -269,31 +296,19 @@ pub fn layer_norm(
         fn with_simd<S: Simd>(self, s: S) {
             let d = self.d;
             let (weight, bias) = (&self.weight[..d], &self.bias[..d]);
-            for (o, xr) in self.out.chunks_exact_mut(d).zip(self.x.chunks_exact(d)) {
-                let mean = sum_v(s, xr) / d as f32;
-                // the squared deviations go through `out` first, so their sum vectorises
-                for (oi, &xi) in o.iter_mut().zip(xr) {
-                    *oi = (xi - mean) * (xi - mean);
-                }
-                let var = sum_v(s, o) / d as f32;
-                // on the vector unit: correctly rounded as the scalar ones, and no library
-                // call (libm's sqrtf without std)
-                let root = s.sqrt_f32s(s.splat_f32s(var + LAYER_NORM_EPS));
-                let (mean, inv) = (s.splat_f32s(mean), s.div_f32s(s.splat_f32s(1.0), root));
-                let (oh, ot) = S::as_mut_simd_f32s(o);
-                let (xh, xt) = S::as_simd_f32s(xr);
-                let (wh, wt) = S::as_simd_f32s(weight);
-                let (bh, bt) = S::as_simd_f32s(bias);
-                for (((oi, &xi), &w), &b) in oh.iter_mut().zip(xh).zip(wh).zip(bh) {
-                    *oi = s.mul_add_f32s(s.mul_f32s(s.sub_f32s(xi, mean), inv), w, b);
-                }
-                if !ot.is_empty() {
-                    let (xi, w, b) = (tail::load(s, xt), tail::load(s, wt), tail::load(s, bt));
-                    let t = s.mul_add_f32s(s.mul_f32s(s.sub_f32s(xi, mean), inv), w, b);
-                    tail::store(s, ot, t, 0);
-                }
+            let grouped = self.x.len() / (ROWS * d) * (ROWS * d);
+            let (out, out_rest) = self.out.split_at_mut(grouped);
+            let (x, x_rest) = self.x.split_at(grouped);
+            for (o, x) in out.chunks_exact_mut(ROWS * d).zip(x.chunks_exact(ROWS * d)) {
+                normalize_rows::<S, ROWS>(s, o, x, weight, bias, d);
+            }
+            for (o, x) in out_rest.chunks_exact_mut(d).zip(x_rest.chunks_exact(d)) {
+                normalize_rows::<S, 1>(s, o, x, weight, bias, d);
             }
         }
+    }
+    if d == 0 {
+        return;
     }
     isa.run(K {
         out: &mut out[..rows * d],
@@ -302,4 +317,51 @@ pub fn layer_norm(
         bias,
         d,
     })
+}
+
+/// LayerNorm of `R` rows of `d` values (`x`, `out` each `R · d`), each step across the rows
+/// before the next: the rows' chains (sum, deviations, sum, square root) run side by side
+/// where one row's would keep the units waiting. The same operations on each row as alone.
+#[inline(always)]
+fn normalize_rows<S: Simd, const R: usize>(
+    s: S,
+    out: &mut [f32],
+    x: &[f32],
+    weight: &[f32],
+    bias: &[f32],
+    d: usize,
+) {
+    let mut mean = [0.0f32; R];
+    for (r, m) in mean.iter_mut().enumerate() {
+        *m = sum_v(s, &x[r * d..][..d]) / d as f32;
+    }
+    // the squared deviations go through `out` first, so their sum vectorises
+    for (r, &m) in mean.iter().enumerate() {
+        for (oi, &xi) in out[r * d..][..d].iter_mut().zip(&x[r * d..][..d]) {
+            *oi = (xi - m) * (xi - m);
+        }
+    }
+    let mut inv = [s.splat_f32s(0.0); R];
+    for (r, inv) in inv.iter_mut().enumerate() {
+        let var = sum_v(s, &out[r * d..][..d]) / d as f32;
+        // on the vector unit: correctly rounded as the scalar ones, and no library call
+        // (libm's sqrtf without std)
+        let root = s.sqrt_f32s(s.splat_f32s(var + LAYER_NORM_EPS));
+        *inv = s.div_f32s(s.splat_f32s(1.0), root);
+    }
+    for r in 0..R {
+        let (mean, inv) = (s.splat_f32s(mean[r]), inv[r]);
+        let (oh, ot) = S::as_mut_simd_f32s(&mut out[r * d..][..d]);
+        let (xh, xt) = S::as_simd_f32s(&x[r * d..][..d]);
+        let (wh, wt) = S::as_simd_f32s(weight);
+        let (bh, bt) = S::as_simd_f32s(bias);
+        for (((oi, &xi), &w), &b) in oh.iter_mut().zip(xh).zip(wh).zip(bh) {
+            *oi = s.mul_add_f32s(s.mul_f32s(s.sub_f32s(xi, mean), inv), w, b);
+        }
+        if !ot.is_empty() {
+            let (xi, w, b) = (tail::load(s, xt), tail::load(s, wt), tail::load(s, bt));
+            let t = s.mul_add_f32s(s.mul_f32s(s.sub_f32s(xi, mean), inv), w, b);
+            tail::store(s, ot, t, 0);
+        }
+    }
 }

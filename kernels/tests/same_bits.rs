@@ -76,6 +76,32 @@ fn activations_give_the_scalar_bits_on_every_instruction_set() {
 }
 
 #[test]
+fn the_row_kernels_give_each_row_the_bits_it_has_alone() {
+    // 1 to 9 rows: whole groups of rows, a group and some rows, rows alone; widths with tails
+    for (rows, d) in [(1, 32), (3, 7), (4, 32), (5, 100), (8, 17), (9, 64)] {
+        let x = varied(rows * d, d as f32);
+        let (w, b) = (varied(d, 1.5), varied(d, 2.5));
+        for isa in Isa::available().into_iter().flatten() {
+            let mut out = vec![0.0; rows * d];
+            layer_norm(isa, &mut out, &x, &w, &b, rows, d);
+            for scale in [1.0, 0.25, -0.5] {
+                let mut soft = x.clone();
+                softmax_rows(isa, &mut soft, d, scale);
+                for r in 0..rows {
+                    let row = &x[r * d..][..d];
+                    let mut alone = vec![0.0; d];
+                    layer_norm(isa, &mut alone, row, &w, &b, 1, d);
+                    same_bits("layer_norm row", isa, &out[r * d..][..d], &alone);
+                    let mut alone = row.to_vec();
+                    softmax_rows(isa, &mut alone, d, scale);
+                    same_bits("softmax row", isa, &soft[r * d..][..d], &alone);
+                }
+            }
+        }
+    }
+}
+
+#[test]
 fn the_slice_kernels_give_the_scalar_functions_bits() {
     let x = varied(203, 0.0);
     let mut y = x.clone();
