@@ -16,9 +16,11 @@ class ModelInfo(C.Structure):
                  "vocab_size", "latent_dim")]
 
 
-def _ptr(arr, ctype):
-    """A pointer to a contiguous numpy array, or NULL for None."""
-    return None if arr is None else arr.ctypes.data_as(C.POINTER(ctype))
+def _ptr(arr):
+    """The address of a contiguous numpy array (an int: 2 µs a call, where numpy's
+    `.ctypes.data_as(POINTER(...))` takes 3.6), or NULL for None. The caller converts the
+    array to the element type the C parameter takes."""
+    return None if arr is None else arr.ctypes.data
 
 
 class Library:
@@ -27,7 +29,8 @@ class Library:
     def __init__(self, path):
         lib = C.CDLL(str(path))
         u32, size, vp = C.c_uint32, C.c_size_t, C.c_void_p
-        f32p, u8p, u32p = C.POINTER(C.c_float), C.POINTER(C.c_uint8), C.POINTER(C.c_uint32)
+        # arrays go in as addresses (`_ptr`): `float *`, `uint8_t *`, `uint32_t *` of the header
+        f32p = u8p = u32p = vp
         sig = {
             "mmvae_model_load_file": [C.c_char_p, C.POINTER(vp)],
             "mmvae_model_free": [vp],
@@ -77,25 +80,29 @@ class Session:
     def _u32(tokens):
         return None if tokens is None else np.ascontiguousarray(tokens, np.uint32)
 
+    @staticmethod
+    def _u8(image):
+        return None if image is None else np.ascontiguousarray(image, np.uint8)
+
     def generate(self, image, tokens):
         """trajectory (max_steps, step_dim) of an image (S, S, 3) u8 and token ids (or None)."""
         i = self.info
         out = np.zeros(i.max_steps * i.step_dim, np.float32)
-        steps, tok = C.c_size_t(), self._u32(tokens)
+        steps, tok, image = C.c_size_t(), self._u32(tokens), self._u8(image)
         self.lib.check(self.api.mmvae_session_generate(
-            self.session, _ptr(image, C.c_uint8), 0 if image is None else image.size,
-            _ptr(tok, C.c_uint32), 0 if tok is None else tok.size, None,
-            _ptr(out, C.c_float), out.size, C.byref(steps)), "generate")
+            self.session, _ptr(image), 0 if image is None else image.size,
+            _ptr(tok), 0 if tok is None else tok.size, None,
+            _ptr(out), out.size, C.byref(steps)), "generate")
         return out.reshape(i.max_steps, i.step_dim)[: steps.value]
 
     def caption(self, trajectory, image):
         """Word ids (up to the end token) of a trajectory (steps, step_dim) and an image (or None)."""
-        traj = np.ascontiguousarray(trajectory, np.float32)
+        traj, image = np.ascontiguousarray(trajectory, np.float32), self._u8(image)
         out = np.zeros(self.info.max_tokens, np.uint32)
         n = C.c_size_t()
         self.lib.check(self.api.mmvae_session_caption(
-            self.session, _ptr(traj, C.c_float), traj.shape[0], _ptr(image, C.c_uint8),
-            0 if image is None else image.size, _ptr(out, C.c_uint32), out.size, C.byref(n)),
+            self.session, _ptr(traj), traj.shape[0], _ptr(image),
+            0 if image is None else image.size, _ptr(out), out.size, C.byref(n)),
             "caption")
         return out[: n.value].astype(np.int64)
 
@@ -104,10 +111,10 @@ class Session:
         z = self.info.latent_dim
         mu, var = np.zeros(z, np.float32), np.zeros(z, np.float32)
         traj = None if trajectory is None else np.ascontiguousarray(trajectory, np.float32)
-        tok = self._u32(tokens)
+        tok, image = self._u32(tokens), self._u8(image)
         self.lib.check(self.api.mmvae_session_encode(
-            self.session, _ptr(image, C.c_uint8), 0 if image is None else image.size,
-            _ptr(traj, C.c_float), 0 if traj is None else traj.shape[0],
-            _ptr(tok, C.c_uint32), 0 if tok is None else tok.size,
-            _ptr(mu, C.c_float), _ptr(var, C.c_float), z), "encode")
+            self.session, _ptr(image), 0 if image is None else image.size,
+            _ptr(traj), 0 if traj is None else traj.shape[0],
+            _ptr(tok), 0 if tok is None else tok.size,
+            _ptr(mu), _ptr(var), z), "encode")
         return mu, var
