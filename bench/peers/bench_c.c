@@ -3,7 +3,11 @@
  *
  *   cc -std=c11 -O2 -Wall -Wextra -Werror -pedantic -Iinclude bench/peers/bench_c.c \
  *      -Ltarget/release -Wl,-rpath,$PWD/target/release -lmmvae -lm -o bench_c
- *   taskset -c 1 ./bench_c MODEL.safetensors CALLS [generate|caption]
+ *   taskset -c 1 ./bench_c MODEL.safetensors CALLS [generate|caption] [COLD_BYTES]
+ *
+ * COLD_BYTES > 0: before each timed call (outside its time), read one byte of every cache line
+ * of a buffer that large, so the call finds its weights and buffers evicted, as after other
+ * work of a controller: 8 MB leaves them in this CPU's 16 MiB L3, 32 MB evicts them to DRAM.
  *
  * Prints one line: "c-abi PATH p50_us=.. p99_us=.. max_us=.. calls=.. checksum=.. cpu_p50_us=..
  * cpu_max_us=.." (wall, then on-CPU time), then what
@@ -123,14 +127,16 @@ static mmvae_result call(struct bench *b, double *check) {
 
 int main(int argc, char **argv) {
     if (argc < 3) {
-        fprintf(stderr, "usage: bench_c MODEL.safetensors CALLS [generate|caption]\n");
+        fprintf(stderr, "usage: bench_c MODEL.safetensors CALLS [generate|caption] [COLD_BYTES]\n");
         return 2;
     }
     long calls = strtol(argv[2], NULL, 10);
     struct bench b = {0};
     b.caption = argc > 3 && strcmp(argv[3], "caption") == 0;
-    if (calls < 1 || (argc > 3 && !b.caption && strcmp(argv[3], "generate") != 0)) {
-        fprintf(stderr, "bench_c: CALLS must be >= 1 and the path generate or caption\n");
+    long long cold = argc > 4 ? strtoll(argv[4], NULL, 10) : 0;
+    if (calls < 1 || (argc > 3 && !b.caption && strcmp(argv[3], "generate") != 0) || cold < 0) {
+        fprintf(stderr, "bench_c: CALLS must be >= 1, the path generate or caption and "
+                        "COLD_BYTES >= 0\n");
         return 2;
     }
     mmvae_model *model = NULL;
@@ -144,7 +150,10 @@ int main(int argc, char **argv) {
     double *lat = malloc((size_t)calls * sizeof(double));
     double *cpu = malloc((size_t)calls * sizeof(double));
     double *wall = malloc((size_t)calls * sizeof(double));
-    if (!b.image || !b.traj || !lat || !cpu || !wall) return 1;
+    /* filled now, so its pages are mapped before the timed calls */
+    volatile uint8_t *evict = calloc(cold > 0 ? (size_t)cold : 1, 1);
+    if (!b.image || !b.traj || !lat || !cpu || !wall || !evict) return 1;
+    for (long long k = 0; k < cold; k += 64) evict[k] = 1;
     /* touched now, so the page faults counted below are the library's own */
     memset(lat, 0, (size_t)calls * sizeof(double));
     memset(cpu, 0, (size_t)calls * sizeof(double));
@@ -169,6 +178,7 @@ int main(int argc, char **argv) {
     long long steal0 = steal_ticks(on_cpu);
     getrusage(RUSAGE_SELF, &before);
     for (long i = 0; i < calls; i++) {
+        for (long long k = 0; k < cold; k += 64) (void)evict[k]; /* volatile: each is read */
         double t0 = now_us(), c0 = cpu_us();
         r = call(&b, &check);
         cpu[i] = cpu_us() - c0;
@@ -185,10 +195,11 @@ int main(int argc, char **argv) {
     memcpy(cpu_sorted, cpu, (size_t)calls * sizeof(double));
     qsort(cpu_sorted, (size_t)calls, sizeof(double), cmp_double);
     printf("c-abi %s p50_us=%.1f p99_us=%.1f max_us=%.1f calls=%ld checksum=%.6g "
-           "cpu_p50_us=%.1f cpu_max_us=%.1f\n",
+           "cpu_p50_us=%.1f cpu_max_us=%.1f%s",
            b.caption ? "caption" : "generate", lat[calls / 2], lat[(calls * 99) / 100],
            lat[calls - 1], calls, sum / (double)calls, cpu_sorted[calls / 2],
-           cpu_sorted[calls - 1]);
+           cpu_sorted[calls - 1], cold > 0 ? "" : "\n");
+    if (cold > 0) printf(" cold_bytes=%lld\n", cold);
     /* slow calls: wall > 1.5 x p50; of those, how many also ran > 1.5 x the on-CPU p50 */
     double wall_p50 = lat[calls / 2], cpu_p50 = cpu_sorted[calls / 2];
     long slow = 0, slow_on_cpu = 0;
