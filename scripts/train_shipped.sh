@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # A shipped multi-preset model from scratch: its demonstrations (kinematic arm, 800 of each
-# preset it trains on, 1,600 for MoPoE's +insert and +close and for tabletop-mmvae; data seed = the preset's
+# preset it trains on, 1,600 for MoPoE's +insert and +close and for tabletop-mmvae[-mse]; data seed = the preset's
 # place in its family's list, from 1), one training run of models/NAME.train.toml on them all,
 # the model copied to models/NAME.safetensors, then its entry in models/models.json (500 unseen
 # scenes of seed 2026 of every preset it serves, kinematic and motor-driven arm).
@@ -68,8 +68,8 @@ out=${2:-$root/runs/$family}
 n=800
 case ${name%-mse} in drawer-close-mopoe | drawer-insert-mopoe) n=1600 ;; esac
 # MMVAE's tabletop model holds its moves among distractors under the authors' code on 1,600
-# (docs/training.md); its MSE twin is still the 800-demonstration run's.
-case $name in tabletop-mmvae) n=1600 ;; esac
+# (docs/training.md), and its MSE twin trains on the same.
+case ${name%-mse} in tabletop-mmvae) n=1600 ;; esac
 
 cargo build --release -p mmvae-lab --bin mmvae
 mmvae=${CARGO_TARGET_DIR:-$root/target}/release/mmvae
