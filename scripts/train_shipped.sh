@@ -8,7 +8,7 @@
 #   tabletop, tabletop-mopoe, tabletop-mmvae: the 12 Table I presets with one random object, one
 #     or two distractors (reach, move left, move right, lift, in that order); they also serve the
 #     2- and 3-action presets of those layouts, whose scenes take the same tasks in turn.
-#     About 30, 15 and 25 minutes.
+#     About 30, 15 and 50 minutes (tabletop-mmvae on its 1,600 demonstrations a preset).
 #   tabletop-fixed, tabletop-fixed-mmvae: the four single-action presets with the object at its
 #     fixed place; they also serve its 2- and 3-action presets. About 15 minutes each.
 #   drawer-reach, drawer-lift, drawer-insert, drawer-close (and their -mopoe, -mmvae): one Table II
