@@ -63,13 +63,12 @@ case $name in
   *) echo "unknown model family of '$name': tabletop* or drawer-*" >&2; exit 2 ;;
 esac
 out=${2:-$root/runs/$family}
-# At 800 demonstrations per variability these two fell short of 90 % on Var. 3; 1,600 did not
-# help MVAE's or MMVAE's +close (docs/training.md).
+# 1,600 demonstrations a preset (an MSE twin's as its model's, docs/training.md): at 800 per
+# variability MoPoE's +insert and +close fell short of 90 % on Var. 3 (1,600 did not help MVAE's
+# or MMVAE's +close), and MMVAE's tabletop model holds its moves among distractors under the
+# authors' code on 1,600.
 n=800
-case ${name%-mse} in drawer-close-mopoe | drawer-insert-mopoe) n=1600 ;; esac
-# MMVAE's tabletop model holds its moves among distractors under the authors' code on 1,600
-# (docs/training.md), and its MSE twin trains on the same.
-case ${name%-mse} in tabletop-mmvae) n=1600 ;; esac
+case ${name%-mse} in drawer-close-mopoe | drawer-insert-mopoe | tabletop-mmvae) n=1600 ;; esac
 
 cargo build --release -p mmvae-lab --bin mmvae
 mmvae=${CARGO_TARGET_DIR:-$root/target}/release/mmvae

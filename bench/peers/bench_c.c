@@ -195,11 +195,12 @@ int main(int argc, char **argv) {
     memcpy(cpu_sorted, cpu, (size_t)calls * sizeof(double));
     qsort(cpu_sorted, (size_t)calls, sizeof(double), cmp_double);
     printf("c-abi %s p50_us=%.1f p99_us=%.1f max_us=%.1f calls=%ld checksum=%.6g "
-           "cpu_p50_us=%.1f cpu_max_us=%.1f%s",
+           "cpu_p50_us=%.1f cpu_max_us=%.1f",
            b.caption ? "caption" : "generate", lat[calls / 2], lat[(calls * 99) / 100],
            lat[calls - 1], calls, sum / (double)calls, cpu_sorted[calls / 2],
-           cpu_sorted[calls - 1], cold > 0 ? "" : "\n");
-    if (cold > 0) printf(" cold_bytes=%lld\n", cold);
+           cpu_sorted[calls - 1]);
+    if (cold > 0) printf(" cold_bytes=%lld", cold);
+    printf("\n");
     /* slow calls: wall > 1.5 x p50; of those, how many also ran > 1.5 x the on-CPU p50 */
     double wall_p50 = lat[calls / 2], cpu_p50 = cpu_sorted[calls / 2];
     long slow = 0, slow_on_cpu = 0;

@@ -77,18 +77,15 @@ class Session:
         self.api.mmvae_model_free(self.model)
 
     @staticmethod
-    def _u32(tokens):
-        return None if tokens is None else np.ascontiguousarray(tokens, np.uint32)
-
-    @staticmethod
-    def _u8(image):
-        return None if image is None else np.ascontiguousarray(image, np.uint8)
+    def _as(arr, dtype):
+        """`arr` contiguous in the element type of its C parameter, or None."""
+        return None if arr is None else np.ascontiguousarray(arr, dtype)
 
     def generate(self, image, tokens):
         """trajectory (max_steps, step_dim) of an image (S, S, 3) u8 and token ids (or None)."""
         i = self.info
         out = np.zeros(i.max_steps * i.step_dim, np.float32)
-        steps, tok, image = C.c_size_t(), self._u32(tokens), self._u8(image)
+        steps, tok, image = C.c_size_t(), self._as(tokens, np.uint32), self._as(image, np.uint8)
         self.lib.check(self.api.mmvae_session_generate(
             self.session, _ptr(image), 0 if image is None else image.size,
             _ptr(tok), 0 if tok is None else tok.size, None,
@@ -97,7 +94,7 @@ class Session:
 
     def caption(self, trajectory, image):
         """Word ids (up to the end token) of a trajectory (steps, step_dim) and an image (or None)."""
-        traj, image = np.ascontiguousarray(trajectory, np.float32), self._u8(image)
+        traj, image = np.ascontiguousarray(trajectory, np.float32), self._as(image, np.uint8)
         out = np.zeros(self.info.max_tokens, np.uint32)
         n = C.c_size_t()
         self.lib.check(self.api.mmvae_session_caption(
@@ -110,8 +107,8 @@ class Session:
         """(mean, var) (latent_dim,) of the joint posterior of the given modalities."""
         z = self.info.latent_dim
         mu, var = np.zeros(z, np.float32), np.zeros(z, np.float32)
-        traj = None if trajectory is None else np.ascontiguousarray(trajectory, np.float32)
-        tok, image = self._u32(tokens), self._u8(image)
+        traj = self._as(trajectory, np.float32)
+        tok, image = self._as(tokens, np.uint32), self._as(image, np.uint8)
         self.lib.check(self.api.mmvae_session_encode(
             self.session, _ptr(image), 0 if image is None else image.size,
             _ptr(traj), 0 if traj is None else traj.shape[0],
